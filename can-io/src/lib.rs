@@ -1,0 +1,4 @@
+//! # can-io
+//!
+//! The valve-controller CAN protocol and its transports.
+#![cfg_attr(not(feature = "std"), no_std)]

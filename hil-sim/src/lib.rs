@@ -1,0 +1,3 @@
+//! # hil-sim
+//!
+//! The hydraulic plant and valve-controller ECUs that stand in for the machine.

@@ -1,0 +1,2 @@
+//! `excavator`: the onboard process.
+fn main() {}
