@@ -1,0 +1,242 @@
+//! End-to-end protection in the AUTOSAR E2E sense: the sender numbers each
+//! frame of a stream with a 4-bit alive counter and seals it with a CRC-8
+//! over the stream's data ID and payload (see [`crate::crc`]); the receiver
+//! runs one [`E2eReceiver`] per stream and classifies every reception (and
+//! every control cycle without one).
+//!
+//! Layout in every protected frame: byte 0 = CRC, byte 1 bits 0..3 = counter.
+//!
+//! A 4-bit counter cannot tell "16 frames lost" from "in sequence": the
+//! timeout closes that gap, so configure it below 16 periods (e.g. 3-5
+//! periods; at 100 Hz, 30-50 ms).
+
+use crate::crc::e2e_crc;
+use crate::frame::Timestamp;
+use crate::spec::Instance;
+
+/// Alive counter modulus.
+pub const COUNTER_MODULUS: u8 = 16;
+
+/// Sender side of one stream: hands out the alive counter.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct E2eSender {
+    next: u8,
+}
+
+impl Default for E2eSender {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl E2eSender {
+    /// Starts at counter 0.
+    pub const fn new() -> Self {
+        Self { next: 0 }
+    }
+
+    /// The counter for the next frame; advances mod 16.
+    pub fn next_counter(&mut self) -> u8 {
+        let c = self.next;
+        self.next = (self.next + 1) % COUNTER_MODULUS;
+        c
+    }
+}
+
+/// What one check found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum E2eStatus {
+    /// CRC correct, counter = previous + 1 (or the first frame / the first
+    /// after a timeout, which (re)starts the sequence).
+    Ok,
+    /// CRC correct, same counter as the previous accepted frame: a stuck or
+    /// duplicating sender. The data is not new.
+    Repeated,
+    /// CRC correct, counter jumped: `lost` frames are missing (1..=14). The
+    /// data itself is intact and current; the sequence resynchronises on it.
+    WrongSequence {
+        /// Frames missed between the previous accepted frame and this one.
+        lost: u8,
+    },
+    /// CRC mismatch: corrupted, or a frame of another message (data ID).
+    CrcError,
+    /// No accepted frame for longer than the timeout.
+    Timeout,
+    /// No frame this cycle, but still within the timeout.
+    NoNewData,
+}
+
+impl E2eStatus {
+    /// Whether the frame's values may be used (fresh and intact).
+    pub const fn is_usable(self) -> bool {
+        matches!(self, E2eStatus::Ok | E2eStatus::WrongSequence { .. })
+    }
+}
+
+/// How often each status occurred (saturating).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct E2eCounters {
+    /// [`E2eStatus::Ok`].
+    pub ok: u32,
+    /// [`E2eStatus::Repeated`].
+    pub repeated: u32,
+    /// [`E2eStatus::WrongSequence`] events.
+    pub wrong_sequence: u32,
+    /// Sum of `lost` over all wrong-sequence events.
+    pub lost_frames: u32,
+    /// [`E2eStatus::CrcError`].
+    pub crc_error: u32,
+    /// [`E2eStatus::Timeout`].
+    pub timeout: u32,
+    /// [`E2eStatus::NoNewData`].
+    pub no_new_data: u32,
+}
+
+impl E2eCounters {
+    /// Total checks performed.
+    pub fn total(&self) -> u64 {
+        [
+            self.ok,
+            self.repeated,
+            self.wrong_sequence,
+            self.crc_error,
+            self.timeout,
+            self.no_new_data,
+        ]
+        .iter()
+        .map(|&c| u64::from(c))
+        .sum()
+    }
+}
+
+/// Receiver side of one stream.
+///
+/// Call [`check`](Self::check) with `Some(payload)` for every frame of the
+/// stream (after [`crate::classify`] routed it here) and with `None` once per
+/// control cycle in which none arrived. `now` must come from one clock (use
+/// the transport's receive timestamps and [`CanTransport::now`](crate::CanTransport::now)).
+///
+/// Timeout is judged against the last *accepted* (Ok / WrongSequence)
+/// frame, so a sender that keeps repeating the same frame times out too.
+/// A new (counter changed) valid frame after a silent gap longer than the
+/// timeout restarts the sequence: it is reported as `Timeout` if no `None`
+/// check reported the gap already, else as `Ok`; the frame after it is
+/// judged normally. The first frame ever is `Ok`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct E2eReceiver {
+    data_id: u16,
+    timeout_us: u64,
+    last_counter: Option<u8>,
+    last_accepted: Timestamp,
+    timed_out: bool,
+    counters: E2eCounters,
+}
+
+impl E2eReceiver {
+    /// A receiver for data ID `data_id`, timing out `timeout_us` µs after the
+    /// last accepted frame; the clock starts at `now` (no frame yet).
+    pub const fn new(data_id: u16, timeout_us: u64, now: Timestamp) -> Self {
+        Self {
+            data_id,
+            timeout_us,
+            last_counter: None,
+            last_accepted: now,
+            timed_out: false,
+            counters: E2eCounters {
+                ok: 0,
+                repeated: 0,
+                wrong_sequence: 0,
+                lost_frames: 0,
+                crc_error: 0,
+                timeout: 0,
+                no_new_data: 0,
+            },
+        }
+    }
+
+    /// A receiver for a protected message instance; `None` for unprotected ones.
+    pub fn for_instance(instance: Instance, timeout_us: u64, now: Timestamp) -> Option<Self> {
+        instance.data_id().map(|id| Self::new(id, timeout_us, now))
+    }
+
+    /// The data ID this receiver expects.
+    pub const fn data_id(&self) -> u16 {
+        self.data_id
+    }
+
+    /// Counts so far.
+    pub const fn counters(&self) -> &E2eCounters {
+        &self.counters
+    }
+
+    /// Checks one reception (`Some`) or one cycle without reception (`None`).
+    pub fn check(&mut self, payload: Option<&[u8; 8]>, now: Timestamp) -> E2eStatus {
+        let status = self.classify(payload, now);
+        let c = &mut self.counters;
+        let slot = match status {
+            E2eStatus::Ok => &mut c.ok,
+            E2eStatus::Repeated => &mut c.repeated,
+            E2eStatus::WrongSequence { lost } => {
+                c.lost_frames = c.lost_frames.saturating_add(lost.into());
+                &mut c.wrong_sequence
+            }
+            E2eStatus::CrcError => &mut c.crc_error,
+            E2eStatus::Timeout => &mut c.timeout,
+            E2eStatus::NoNewData => &mut c.no_new_data,
+        };
+        *slot = slot.saturating_add(1);
+        status
+    }
+
+    fn classify(&mut self, payload: Option<&[u8; 8]>, now: Timestamp) -> E2eStatus {
+        let silent_too_long = now.micros_since(self.last_accepted) > self.timeout_us;
+        let Some(p) = payload else {
+            if silent_too_long {
+                self.timed_out = true;
+                return E2eStatus::Timeout;
+            }
+            return E2eStatus::NoNewData;
+        };
+        if e2e_crc(self.data_id, &p[1..]) != p[0] {
+            return E2eStatus::CrcError;
+        }
+        let counter = p[1] & 0x0F;
+        let Some(last) = self.last_counter else {
+            self.accept(counter, now);
+            return E2eStatus::Ok;
+        };
+        let delta = counter.wrapping_sub(last) % COUNTER_MODULUS;
+        if delta == 0 {
+            // Not new data, so it never refreshes the timeout: a stuck sender
+            // repeating one frame goes from Repeated to Timeout.
+            if silent_too_long {
+                self.timed_out = true;
+                return E2eStatus::Timeout;
+            }
+            return E2eStatus::Repeated;
+        }
+        if self.timed_out || silent_too_long {
+            // The counter history is meaningless after a gap (it may have
+            // wrapped any number of times): restart the sequence here.
+            let unreported = !self.timed_out;
+            self.accept(counter, now);
+            return if unreported {
+                E2eStatus::Timeout
+            } else {
+                E2eStatus::Ok
+            };
+        }
+        self.accept(counter, now);
+        if delta == 1 {
+            E2eStatus::Ok
+        } else {
+            E2eStatus::WrongSequence { lost: delta - 1 }
+        }
+    }
+
+    fn accept(&mut self, counter: u8, now: Timestamp) {
+        self.last_counter = Some(counter);
+        self.last_accepted = now;
+        self.timed_out = false;
+    }
+}
