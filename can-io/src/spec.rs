@@ -758,10 +758,12 @@ pub const CYCLE_MARKER: [SignalSpec; 3] = [
         24,
         false,
         0.001,
-        (0, 16_777_215),
+        // Not the full 24 bits: an f32 holds 1 ms resolution only below
+        // 2^22 ms (see the table test `scaled_signals_fit_f32`).
+        (0, 4_000_000),
         "s",
         Policy::Saturate,
-        "Time since the cycle started (0 at Start)",
+        "Time since the cycle started (0 at Start), up to 4000 s",
     ),
 ];
 
@@ -825,3 +827,113 @@ pub const SUPERVISOR_STATUS: [SignalSpec; 6] = [
         "+1 mod 256 per frame",
     ),
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scaled_signals_fit_f32() {
+        // Scaled values travel as f32 fields: every raw step must stay
+        // distinguishable, i.e. |raw| < 2^22 (half an ulp below half a step).
+        for inst in INSTANCES {
+            for s in inst
+                .signals()
+                .iter()
+                .filter(|s| s.factor != 1.0 || !s.unit.is_empty())
+            {
+                assert!(
+                    s.raw_max.abs().max(s.raw_min.abs()) < 1 << 22,
+                    "{inst}.{}",
+                    s.name
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn signals_fit_their_bits_and_do_not_overlap() {
+        for inst in INSTANCES {
+            let mut used = 0u64;
+            for s in inst.signals() {
+                let (lo, hi) = if s.signed {
+                    (-(1i64 << (s.len - 1)), (1i64 << (s.len - 1)) - 1)
+                } else {
+                    (0, (1i64 << s.len) - 1)
+                };
+                assert!(
+                    s.raw_min >= lo && s.raw_max <= hi && s.raw_min <= s.raw_max,
+                    "{inst}.{}",
+                    s.name
+                );
+                let mask = ((1u64 << s.len) - 1) << s.start;
+                assert!(
+                    u32::from(s.start) + u32::from(s.len) <= 64,
+                    "{inst}.{}",
+                    s.name
+                );
+                assert_eq!(used & mask, 0, "{inst}.{} overlaps", s.name);
+                used |= mask;
+            }
+        }
+    }
+
+    #[test]
+    fn ids_are_unique_and_round_trip_for_default_and_other_addresses() {
+        let other = Addresses::new(0x80, [0x01, 0x02, 0x7F, 0x33]).unwrap();
+        for addrs in [Addresses::DEFAULT, other] {
+            for (i, a) in INSTANCES.iter().enumerate() {
+                let raw = a.id(&addrs).as_raw();
+                assert_eq!(Instance::from_id(raw, &addrs), Some(*a));
+                for b in &INSTANCES[i + 1..] {
+                    assert_ne!(raw, b.id(&addrs).as_raw(), "{a} and {b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn emergency_stop_wins_arbitration_against_everything() {
+        let addrs = Addresses::DEFAULT;
+        let max_estop = INSTANCES
+            .iter()
+            .filter(|i| i.kind == MessageKind::EmergencyStop)
+            .map(|i| i.id(&addrs).as_raw())
+            .max()
+            .unwrap();
+        for i in INSTANCES
+            .iter()
+            .filter(|i| i.kind != MessageKind::EmergencyStop)
+        {
+            assert!(i.id(&addrs).as_raw() > max_estop, "{i}");
+        }
+    }
+
+    #[test]
+    fn setpoints_are_pdu1_addressed_to_their_ecu() {
+        let addrs = Addresses::DEFAULT;
+        for a in Axis::ALL {
+            let j = Instance {
+                kind: MessageKind::Setpoint,
+                node: Node::Ecu(a),
+            }
+            .j1939(&addrs);
+            assert!(j.is_pdu1());
+            assert_eq!(j.destination(), Some(addrs.ecu(a)));
+            assert_eq!(j.sa, addrs.runtime());
+            assert_eq!(j.pgn(), PGN_PROPRIETARY_A);
+        }
+    }
+
+    #[test]
+    fn data_ids_differ_only_in_the_low_byte() {
+        let ids: Vec<u16> = INSTANCES.iter().filter_map(|i| i.data_id()).collect();
+        assert_eq!(ids.len(), 12);
+        for (i, a) in ids.iter().enumerate() {
+            for b in &ids[i + 1..] {
+                assert_ne!(a, b);
+                assert_eq!(a >> 8, b >> 8);
+            }
+        }
+    }
+}
