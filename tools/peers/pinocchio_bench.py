@@ -54,7 +54,7 @@ initialisation), which is part of what a C++ caller pays too.
 A batch figure is also printed: the time of a loop of 200 calls without
 per-call timers, divided by 200 (median over all such chunks of all rounds),
 minus the same for the zero-DOF model; it should agree with the per-call net
-figure to within a few tens of ns.
+figure to within about 15 %.
 
 --cpp also builds and runs pinocchio_bench.cpp: the same algorithms on the
 same model (written out from the Python model, no machine data in the C++) and
