@@ -1,0 +1,166 @@
+//! The E2E receiver state machine: every status, its counter, and the
+//! data-ID masquerade property.
+
+use can_io::crc::e2e_crc;
+use can_io::e2e::COUNTER_MODULUS;
+use can_io::{
+    encode, Addresses, Axis, AxisFeedback, AxisStatus, E2eReceiver, E2eSender, E2eStatus, Instance,
+    Message, MessageKind, Node, SetpointMode, Timestamp, INSTANCES,
+};
+
+const TIMEOUT_US: u64 = 30_000;
+const PERIOD_US: u64 = 10_000;
+
+fn frame(counter: u8) -> [u8; 8] {
+    let fb = AxisFeedback {
+        axis: Axis::Bucket,
+        counter,
+        mode: SetpointMode::Track,
+        position: 0.5,
+        velocity: -0.1,
+        status: AxisStatus::IN_POSITION,
+    };
+    *encode(&Message::AxisFeedback(fb), &Addresses::DEFAULT)
+        .unwrap()
+        .data8()
+}
+
+fn receiver() -> E2eReceiver {
+    let inst = Instance {
+        kind: MessageKind::AxisFeedback,
+        node: Node::Ecu(Axis::Bucket),
+    };
+    E2eReceiver::for_instance(inst, TIMEOUT_US, Timestamp(0)).unwrap()
+}
+
+fn t(n: u64) -> Timestamp {
+    Timestamp(n * PERIOD_US)
+}
+
+#[test]
+fn in_sequence_frames_are_ok_across_the_counter_wrap() {
+    let mut rx = receiver();
+    let mut tx = E2eSender::new();
+    for i in 1..=40 {
+        assert_eq!(
+            rx.check(Some(&frame(tx.next_counter())), t(i)),
+            E2eStatus::Ok,
+            "frame {i}"
+        );
+    }
+    assert_eq!(rx.counters().ok, 40);
+    assert_eq!(rx.counters().total(), 40);
+}
+
+#[test]
+fn repeated_frame_is_reported_and_counted() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(4)), t(1)), E2eStatus::Ok);
+    assert_eq!(rx.check(Some(&frame(4)), t(2)), E2eStatus::Repeated);
+    assert_eq!(rx.check(Some(&frame(5)), t(3)), E2eStatus::Ok);
+    assert_eq!(rx.counters().repeated, 1);
+    assert!(!E2eStatus::Repeated.is_usable());
+}
+
+#[test]
+fn wrong_sequence_reports_the_number_of_lost_frames() {
+    for lost in 1..COUNTER_MODULUS - 1 {
+        let mut rx = receiver();
+        assert_eq!(rx.check(Some(&frame(14)), t(1)), E2eStatus::Ok);
+        let next = (14 + lost + 1) % COUNTER_MODULUS;
+        assert_eq!(
+            rx.check(Some(&frame(next)), t(2)),
+            E2eStatus::WrongSequence { lost }
+        );
+        // The sequence resynchronises on the new frame.
+        assert_eq!(rx.check(Some(&frame((next + 1) % 16)), t(3)), E2eStatus::Ok);
+        assert_eq!(rx.counters().wrong_sequence, 1);
+        assert_eq!(rx.counters().lost_frames, u32::from(lost));
+    }
+}
+
+#[test]
+fn corrupted_frame_is_a_crc_error_and_does_not_disturb_the_sequence() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    let mut bad = frame(1);
+    bad[5] ^= 0x10;
+    assert_eq!(rx.check(Some(&bad), t(2)), E2eStatus::CrcError);
+    assert_eq!(rx.check(Some(&frame(1)), t(2)), E2eStatus::Ok);
+    assert_eq!(rx.counters().crc_error, 1);
+}
+
+#[test]
+fn no_new_data_then_timeout_then_restart() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    assert_eq!(rx.check(None, t(2)), E2eStatus::NoNewData);
+    assert_eq!(rx.check(None, t(4)), E2eStatus::NoNewData); // exactly at the limit
+    assert_eq!(rx.check(None, t(5)), E2eStatus::Timeout);
+    assert_eq!(rx.check(None, t(6)), E2eStatus::Timeout);
+    // Counter 9 after the gap: the history is void, the sequence restarts.
+    assert_eq!(rx.check(Some(&frame(9)), t(7)), E2eStatus::Ok);
+    assert_eq!(rx.check(Some(&frame(10)), t(8)), E2eStatus::Ok);
+    let c = rx.counters();
+    assert_eq!((c.no_new_data, c.timeout, c.ok), (2, 2, 3));
+}
+
+#[test]
+fn never_receiving_times_out_from_construction() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(None, t(3)), E2eStatus::NoNewData);
+    assert_eq!(rx.check(None, t(4)), E2eStatus::Timeout);
+}
+
+#[test]
+fn late_frame_reports_an_unobserved_timeout() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    assert_eq!(rx.check(Some(&frame(1)), t(10)), E2eStatus::Timeout);
+    assert_eq!(rx.check(Some(&frame(2)), t(11)), E2eStatus::Ok);
+}
+
+#[test]
+fn stuck_sender_repeating_one_frame_times_out() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(3)), t(1)), E2eStatus::Ok);
+    for i in 2..=4 {
+        assert_eq!(rx.check(Some(&frame(3)), t(i)), E2eStatus::Repeated);
+    }
+    for i in 5..=8 {
+        assert_eq!(
+            rx.check(Some(&frame(3)), t(i)),
+            E2eStatus::Timeout,
+            "cycle {i}"
+        );
+    }
+}
+
+#[test]
+fn frames_of_every_other_stream_fail_the_crc() {
+    // For every pair of protected streams, a payload sealed for one fails the
+    // other's check. The CRC is affine, so the CRC difference of two data
+    // IDs does not depend on the payload: checking one payload per pair
+    // covers them all; we check a few anyway.
+    let streams: Vec<Instance> = INSTANCES
+        .iter()
+        .copied()
+        .filter(|i| i.data_id().is_some())
+        .collect();
+    let payloads: [[u8; 7]; 3] = [[0; 7], [0xFF; 7], [1, 2, 3, 4, 5, 6, 7]];
+    for a in &streams {
+        for b in &streams {
+            let (ia, ib) = (a.data_id().unwrap(), b.data_id().unwrap());
+            let diff0 = e2e_crc(ia, &payloads[0]) ^ e2e_crc(ib, &payloads[0]);
+            for p in &payloads {
+                let mut d = [0u8; 8];
+                d[1..].copy_from_slice(p);
+                d[0] = e2e_crc(ia, p);
+                let mut rx = E2eReceiver::new(ib, TIMEOUT_US, Timestamp(0));
+                let st = rx.check(Some(&d), t(1));
+                assert_eq!(st == E2eStatus::CrcError, a != b, "{a} as {b}");
+                assert_eq!(e2e_crc(ia, p) ^ e2e_crc(ib, p), diff0, "affine");
+            }
+        }
+    }
+}
