@@ -179,3 +179,86 @@ impl CanTransport for SocketCanTransport {
         micros_since_epoch(SystemTime::now())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The frame and error-frame conversions need no socket, so they run on
+    //! any Linux host, with or without AF_CAN.
+    use super::*;
+    use crate::transport::err;
+    use embedded_can::{ExtendedId, StandardId};
+    use socketcan::CanErrorFrame;
+
+    fn event(class: u32, data: &[u8]) -> BusEvent {
+        let f = CanErrorFrame::new_error(class, data).unwrap();
+        match from_socketcan(&CanFrame::Error(f)) {
+            Rx::Bus(e) => e,
+            Rx::Frame(f) => panic!("error frame converted to data frame {f:?}"),
+        }
+    }
+
+    #[test]
+    fn error_frames_map_to_bus_events() {
+        assert_eq!(event(err::BUSOFF, &[]), BusEvent::BusOff);
+        assert_eq!(event(err::RESTARTED, &[]), BusEvent::Restarted);
+        assert_eq!(
+            event(err::CRTL, &[0, err::CRTL_RX_PASSIVE]),
+            BusEvent::ErrorPassive
+        );
+        assert_eq!(
+            event(err::CRTL, &[0, err::CRTL_TX_PASSIVE]),
+            BusEvent::ErrorPassive
+        );
+        assert_eq!(
+            event(err::CRTL, &[0, err::CRTL_TX_WARNING]),
+            BusEvent::ErrorWarning
+        );
+        assert_eq!(
+            event(err::CRTL, &[0, err::CRTL_ACTIVE]),
+            BusEvent::ErrorActive
+        );
+        assert_eq!(
+            event(err::CRTL, &[0, err::CRTL_RX_OVERFLOW]),
+            BusEvent::Overflow
+        );
+        // Bus-off wins over a controller state reported in the same frame.
+        assert_eq!(
+            event(err::BUSOFF | err::CRTL, &[0, err::CRTL_TX_PASSIVE]),
+            BusEvent::BusOff
+        );
+        // Protocol violation (CAN_ERR_PROT): not a state change.
+        assert_eq!(event(0x08, &[0, 0, 0x08]), BusEvent::Other(0x08));
+    }
+
+    #[test]
+    fn our_events_survive_the_socketcan_error_frame_encoding() {
+        for ev in [
+            BusEvent::BusOff,
+            BusEvent::Restarted,
+            BusEvent::ErrorPassive,
+            BusEvent::ErrorWarning,
+            BusEvent::ErrorActive,
+            BusEvent::Overflow,
+        ] {
+            let (class, data) = ev.to_error_frame();
+            assert_eq!(event(class, &data), ev);
+        }
+    }
+
+    #[test]
+    fn data_and_remote_frames_convert_both_ways() {
+        let frames = [
+            Frame::new(
+                ExtendedId::new(0x18FF_2021).unwrap(),
+                &[1, 2, 3, 4, 5, 6, 7, 8],
+            )
+            .unwrap(),
+            Frame::new(StandardId::new(0x123).unwrap(), &[0xAA]).unwrap(),
+            Frame::new_remote(ExtendedId::new(0x1FFF_FFFF).unwrap(), 3).unwrap(),
+        ];
+        for f in frames {
+            let s = to_socketcan(&f).unwrap();
+            assert_eq!(from_socketcan(&s), Rx::Frame(f));
+        }
+    }
+}
