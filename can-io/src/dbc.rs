@@ -120,3 +120,101 @@ pub fn render(addrs: &Addresses) -> String {
     }
     out
 }
+
+/// The message/signal reference as Markdown (the table in can-io/README.md,
+/// checked by `tests/dbc.rs`). One section per distinct signal table.
+pub fn render_markdown(addrs: &Addresses) -> String {
+    let mut out = String::new();
+    let mut done: Vec<*const SignalSpec> = Vec::new();
+    for inst in &INSTANCES {
+        let table = inst.signals();
+        if done.contains(&table.as_ptr()) {
+            continue;
+        }
+        done.push(table.as_ptr());
+        let same: Vec<&Instance> = INSTANCES
+            .iter()
+            .filter(|i| std::ptr::eq(i.signals().as_ptr(), table.as_ptr()) && i.kind == inst.kind)
+            .collect();
+        let j = inst.j1939(addrs);
+        let _ = writeln!(
+            out,
+            "#### {} ({})\n",
+            inst.kind.name(),
+            same.iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let ids: Vec<String> = same
+            .iter()
+            .map(|i| {
+                let d = i
+                    .data_id()
+                    .map(|d| format!(", data ID 0x{d:04X}"))
+                    .unwrap_or_default();
+                let rx: Vec<&str> = Node::ALL
+                    .iter()
+                    .filter(|n| i.is_received_by(**n))
+                    .map(|n| n.dbc_name())
+                    .collect();
+                format!(
+                    "`{:08X}` {i} ({} → {}{d})",
+                    i.id(addrs).as_raw(),
+                    i.sender().dbc_name(),
+                    rx.join(", ")
+                )
+            })
+            .collect();
+        let _ =
+            writeln!(
+            out,
+            "{}. Priority {}, PF 0x{:02X} ({}), period {}. IDs for the default addresses: {}.\n",
+            inst.kind.comment(),
+            j.priority,
+            j.pf,
+            if j.is_pdu1() { "PDU1, PS = destination" } else { "PDU2, PS = group extension" },
+            match inst.kind.period_ms() {
+                0 => "on event".to_string(),
+                p => format!("{p} ms"),
+            },
+            ids.join("; ")
+        );
+        out.push_str(
+            "| Signal | Bits | Factor | Offset | Unit | Range | Out of range | Description |\n",
+        );
+        out.push_str("|---|---|---|---|---|---|---|---|\n");
+        for s in table {
+            let choices = if s.choices.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " ({})",
+                    s.choices
+                        .iter()
+                        .map(|(v, n)| format!("{v} {n}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            let _ = writeln!(
+                out,
+                "| {} | {}\\|{}{} | {} | {} | {} | {} .. {} | {} | {}{} |",
+                s.name,
+                s.start,
+                s.len,
+                if s.signed { " s" } else { "" },
+                num(s.factor),
+                num(s.offset),
+                if s.unit.is_empty() { "-" } else { s.unit },
+                num(s.min()),
+                num(s.max()),
+                s.policy.as_str(),
+                s.comment,
+                choices
+            );
+        }
+        out.push('\n');
+    }
+    out
+}

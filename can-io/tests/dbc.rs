@@ -128,3 +128,22 @@ fn can_dbc_parses_the_file_and_it_matches_the_tables() {
         }
     }
 }
+
+#[test]
+fn readme_signal_reference_is_the_rendered_table() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md");
+    let readme = std::fs::read_to_string(path).unwrap();
+    let begin = "<!-- signal-table:begin -->\n";
+    let start = readme
+        .find(begin)
+        .expect("README lacks the signal-table markers")
+        + begin.len();
+    let end = readme
+        .find("<!-- signal-table:end -->")
+        .expect("README lacks the end marker");
+    assert!(
+        readme[start..end] == can_io::dbc::render_markdown(&Addresses::DEFAULT),
+        "can-io/README.md's signal reference differs from the tables; regenerate it with \
+         `cargo run -p can-io --example write_dbc -- --markdown`"
+    );
+}
