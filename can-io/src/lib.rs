@@ -14,7 +14,9 @@
 //! 4. [`e2e`]: alive counter + CRC-8 protection, and the per-stream
 //!    receiver state machine (Ok, Repeated, WrongSequence, CrcError, Timeout,
 //!    NoNewData).
-//! 5. [`CanTransport`] and its implementations (feature `std`): the
+//! 5. [`Inbox`]: the receive path of one node (classify, E2E, decode,
+//!    rejection counters, per-cycle stream status) built from 3 and 4.
+//! 6. [`CanTransport`] and its implementations (feature `std`): the
 //!    in-process bus with fault injection, SocketCAN, and the candump
 //!    recorder/reader.
 //!
@@ -39,6 +41,7 @@ pub mod codec;
 pub mod crc;
 pub mod e2e;
 pub mod frame;
+pub mod inbox;
 pub mod j1939;
 pub mod message;
 pub mod signal;
@@ -54,6 +57,7 @@ pub use addr::{AddressError, Addresses, Axis, Node};
 pub use codec::{classify, decode, encode, DecodeError};
 pub use e2e::{E2eCounters, E2eReceiver, E2eSender, E2eStatus};
 pub use frame::{Frame, Timestamp};
+pub use inbox::{Inbound, Inbox, RejectCounters, StreamStatus};
 pub use message::*;
 pub use signal::{EncodeError, Policy, SignalSpec};
 pub use spec::{Instance, MessageKind, INSTANCES};

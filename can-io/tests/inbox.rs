@@ -1,0 +1,208 @@
+//! The per-node receive path: routing to E2E streams, rejection counting,
+//! per-cycle status, and a runtime + four ECUs on the in-process bus.
+
+use can_io::transport::inproc::{BusConfig, Faults, InProcessBus};
+use can_io::{
+    encode, Addresses, Axis, AxisFeedback, AxisStatus, CanTransport, DecodeError, E2eSender,
+    E2eStatus, Frame, Heartbeat, Inbound, Inbox, Instance, Message, MessageKind, Node, NodeState,
+    Rx, Setpoint, SetpointMode, Timestamp,
+};
+use embedded_can::{ExtendedId, Frame as _};
+
+const TIMEOUT: u64 = 30_000;
+
+fn feedback(axis: Axis, counter: u8) -> Frame {
+    let fb = AxisFeedback {
+        axis,
+        counter,
+        mode: SetpointMode::Track,
+        position: if axis.is_rotary() { 0.3 } else { 1.1 },
+        velocity: 0.0,
+        status: AxisStatus::IN_POSITION,
+    };
+    encode(&Message::AxisFeedback(fb), &Addresses::DEFAULT).unwrap()
+}
+
+fn fb_inst(axis: Axis) -> Instance {
+    Instance {
+        kind: MessageKind::AxisFeedback,
+        node: Node::Ecu(axis),
+    }
+}
+
+#[test]
+fn runtime_inbox_routes_checks_and_counts() {
+    let a = Addresses::DEFAULT;
+    let mut inbox = Inbox::for_node(Node::Runtime, a, TIMEOUT, Timestamp(0));
+    let watched = inbox.end_cycle(Timestamp(1)).iter().flatten().count();
+    assert_eq!(watched, 8, "axis + valve feedback of four axes");
+
+    let f = feedback(Axis::Boom, 0);
+    assert!(matches!(
+        inbox.receive(&f, Timestamp(10)),
+        Ok(Inbound::Message {
+            e2e: Some(E2eStatus::Ok),
+            ..
+        })
+    ));
+    assert_eq!(
+        inbox.receive(&f, Timestamp(20)),
+        Ok(Inbound::Discarded {
+            instance: fb_inst(Axis::Boom),
+            e2e: E2eStatus::Repeated
+        })
+    );
+    let mut bad = *feedback(Axis::Boom, 1).data8();
+    bad[4] ^= 1;
+    let bad = Frame::new(ExtendedId::new(f.raw_id()).unwrap(), &bad).unwrap();
+    assert_eq!(
+        inbox.receive(&bad, Timestamp(30)),
+        Ok(Inbound::Discarded {
+            instance: fb_inst(Axis::Boom),
+            e2e: E2eStatus::CrcError
+        })
+    );
+    // Malformed frames: typed error and counted.
+    let unknown = Frame::new(ExtendedId::new(0x18FE_F100).unwrap(), &[0; 8]).unwrap();
+    assert_eq!(
+        inbox.receive(&unknown, Timestamp(40)),
+        Err(DecodeError::UnknownId { id: 0x18FE_F100 })
+    );
+    let short = Frame::new(ExtendedId::new(f.raw_id()).unwrap(), &[0; 3]).unwrap();
+    assert!(matches!(
+        inbox.receive(&short, Timestamp(50)),
+        Err(DecodeError::WrongDlc { dlc: 3, .. })
+    ));
+    // Unprotected messages pass without an E2E status.
+    let hb = Heartbeat {
+        node: Node::Ecu(Axis::Swing),
+        state: NodeState::Ready,
+        counter: 1,
+        can_rx_errors: 0,
+        can_tx_errors: 0,
+        crc_errors: 0,
+        sequence_errors: 0,
+        timeouts: 0,
+        rejected_frames: 0,
+    };
+    let hbf = encode(&Message::Heartbeat(hb), &a).unwrap();
+    assert_eq!(
+        inbox.receive(&hbf, Timestamp(60)),
+        Ok(Inbound::Message {
+            message: Message::Heartbeat(hb),
+            e2e: None
+        })
+    );
+    assert_eq!(inbox.rejected().unknown_id, 1);
+    assert_eq!(inbox.rejected().wrong_dlc, 1);
+    assert_eq!(inbox.heartbeat_counts(), (1, 1, 0, 2));
+
+    // Cycle report: boom's last frame was the CRC error; the rest saw nothing.
+    let report = inbox.end_cycle(Timestamp(100));
+    for s in report.iter().flatten() {
+        let want = if s.instance == fb_inst(Axis::Boom) {
+            E2eStatus::CrcError
+        } else {
+            E2eStatus::NoNewData
+        };
+        assert_eq!(s.status, want, "{}", s.instance);
+    }
+    let report = inbox.end_cycle(Timestamp(100 + TIMEOUT + 1));
+    assert!(report
+        .iter()
+        .flatten()
+        .all(|s| s.status == E2eStatus::Timeout));
+}
+
+#[test]
+fn ecu_inbox_watches_only_its_setpoint() {
+    let a = Addresses::DEFAULT;
+    let mut inbox = Inbox::for_node(Node::Ecu(Axis::Stick), a, TIMEOUT, Timestamp(0));
+    let watched: Vec<Instance> = inbox
+        .end_cycle(Timestamp(1))
+        .iter()
+        .flatten()
+        .map(|s| s.instance)
+        .collect();
+    assert_eq!(
+        watched,
+        vec![Instance {
+            kind: MessageKind::Setpoint,
+            node: Node::Ecu(Axis::Stick)
+        }]
+    );
+    let sp = |axis| Setpoint {
+        axis,
+        counter: 5,
+        mode: SetpointMode::Hold,
+        position: 0.2,
+        velocity: 0.0,
+        feed_forward: 0.0,
+    };
+    let own = encode(&Message::Setpoint(sp(Axis::Stick)), &a).unwrap();
+    let other = encode(&Message::Setpoint(sp(Axis::Bucket)), &a).unwrap();
+    assert!(matches!(
+        inbox.receive(&own, Timestamp(5)),
+        Ok(Inbound::Message {
+            e2e: Some(E2eStatus::Ok),
+            ..
+        })
+    ));
+    assert!(matches!(
+        inbox.receive(&other, Timestamp(5)),
+        Ok(Inbound::Message { e2e: None, .. })
+    ));
+    // An unwatched protected frame is still CRC-checked by decode.
+    let mut d = *other.data8();
+    d[7] ^= 0x80;
+    let bad = Frame::new(ExtendedId::new(other.raw_id()).unwrap(), &d).unwrap();
+    assert!(matches!(
+        inbox.receive(&bad, Timestamp(6)),
+        Err(DecodeError::CrcMismatch { .. })
+    ));
+    assert_eq!(inbox.rejected().crc_mismatch, 1);
+}
+
+#[test]
+fn runtime_sees_a_lossy_ecu_on_the_bus() {
+    let bus = InProcessBus::new(BusConfig::simulated());
+    let mut runtime = bus.connect("runtime");
+    let mut ecus: Vec<_> = Axis::ALL
+        .iter()
+        .map(|a| (*a, bus.connect(a.name()), E2eSender::new()))
+        .collect();
+    bus.set_faults(
+        ecus[2].1.id(),
+        Faults {
+            drop_rate: 1.0,
+            ..Faults::default()
+        },
+    ); // stick goes silent
+    let mut inbox = Inbox::for_node(Node::Runtime, Addresses::DEFAULT, TIMEOUT, bus.now());
+    let mut last = Vec::new();
+    for _cycle in 0..10 {
+        for (axis, node, tx) in ecus.iter_mut() {
+            node.send(&feedback(*axis, tx.next_counter())).unwrap();
+        }
+        bus.advance(10_000);
+        while let Some(r) = runtime.try_recv().unwrap() {
+            if let Rx::Frame(f) = r.rx {
+                inbox.receive(&f, r.at).unwrap();
+            }
+        }
+        last = inbox
+            .end_cycle(bus.now())
+            .iter()
+            .flatten()
+            .copied()
+            .collect();
+    }
+    for s in &last {
+        let want = match s.instance {
+            i if i == fb_inst(Axis::Stick) => E2eStatus::Timeout,
+            i if i.kind == MessageKind::AxisFeedback => E2eStatus::Ok,
+            _ => E2eStatus::Timeout, // no ECU sends valve feedback in this test
+        };
+        assert_eq!(s.status, want, "{}", s.instance);
+    }
+}
