@@ -214,11 +214,11 @@ pub struct Setpoint {
     pub counter: u8,
     /// `Mode`.
     pub mode: SetpointMode,
-    /// `Stroke` [m] 0..3.2 or `Angle` [rad] -π..π. Out of range: rejected.
+    /// `Stroke` (m) 0..3.2 or `Angle` (rad) -π..π. Out of range: rejected.
     pub position: f32,
-    /// `StrokeVelocity` [m/s] or `AngularVelocity` [rad/s], ±2. Saturates.
+    /// `StrokeVelocity` (m/s) or `AngularVelocity` (rad/s), ±2. Saturates.
     pub velocity: f32,
-    /// `Force` [N] ±600 kN or `Torque` [N·m] ±300 kN·m. Saturates.
+    /// `Force` (N) ±600 kN or `Torque` (N·m) ±300 kN·m. Saturates.
     pub feed_forward: f32,
 }
 
@@ -231,9 +231,9 @@ pub struct AxisFeedback {
     pub counter: u8,
     /// `Mode` the controller executes.
     pub mode: SetpointMode,
-    /// `Stroke` [m] (saturates) or `Angle` [rad] (rejected out of range).
+    /// `Stroke` (m) (saturates) or `Angle` (rad) (rejected out of range).
     pub position: f32,
-    /// `StrokeVelocity` [m/s] or `AngularVelocity` [rad/s]. Saturates.
+    /// `StrokeVelocity` (m/s) or `AngularVelocity` (rad/s). Saturates.
     pub velocity: f32,
     /// Status flags.
     pub status: AxisStatus,
@@ -246,11 +246,11 @@ pub struct ValveFeedback {
     pub axis: Axis,
     /// `E2eCounter`, 0..=15.
     pub counter: u8,
-    /// `PressureA` [Pa] 0..50 MPa. Saturates.
+    /// `PressureA` (Pa) 0..50 MPa. Saturates.
     pub pressure_a: f32,
-    /// `PressureB` [Pa] 0..50 MPa. Saturates.
+    /// `PressureB` (Pa) 0..50 MPa. Saturates.
     pub pressure_b: f32,
-    /// `Spool` [-] -1..1, fraction of full travel. Saturates.
+    /// `Spool` (-) -1..1, fraction of full travel. Saturates.
     pub spool: f32,
     /// Fault flags.
     pub faults: ValveFaults,
@@ -300,7 +300,7 @@ pub struct CycleMarker {
     pub event: CycleEvent,
     /// `CycleNumber`, wraps.
     pub cycle: u32,
-    /// `Elapsed` [s] since the cycle started, 0..16777 s at 1 ms. Saturates.
+    /// `Elapsed` (s) since the cycle started, 0..16777 s at 1 ms. Saturates.
     pub elapsed: f32,
 }
 
@@ -315,7 +315,7 @@ pub struct SupervisorStatus {
     pub hold_reason: HoldReason,
     /// `ReasonAxis` (`None` = not axis specific).
     pub reason_axis: Option<Axis>,
-    /// `SpeedScale` [-] 0..1 applied to planned velocities. Saturates.
+    /// `SpeedScale` (-) 0..1 applied to planned velocities. Saturates.
     pub speed_scale: f32,
     /// `StatusCounter`, wraps at 256.
     pub counter: u8,

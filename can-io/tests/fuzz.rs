@@ -139,3 +139,29 @@ proptest! {
         prop_assert_eq!(rx.counters().total(), ops.len() as u64);
     }
 }
+
+proptest! {
+    // String generation is slower; a tenth of the cases still means 1e5 in release.
+    #![proptest_config(Config { cases: (cases() / 10).max(1), ..config() })]
+
+    #[test]
+    fn candump_parser_never_panics(
+        line in prop_oneof![
+            "\\PC{0,64}",
+            "\\(?[0-9]{0,11}\\.?[0-9]{0,7}\\)? ?[a-z0-9]{0,6} ?[0-9A-Fa-f]{0,9}#?R?[0-9A-Fa-f]{0,18}",
+        ]
+    ) {
+        if let Ok(e) = can_io::candump::parse_line(&line, 1) {
+            // Whatever parses must format and parse back to the same entry.
+            let again = can_io::candump::format_line(&e.iface, &e.received);
+            prop_assert_eq!(can_io::candump::parse_line(&again, 1), Ok(e));
+        }
+    }
+
+    #[test]
+    fn candump_lines_round_trip(frame in frame_strategy(), at in 0u64..4_000_000_000_000_000) {
+        let r = can_io::Received { at: Timestamp(at), rx: can_io::Rx::Frame(frame) };
+        let line = can_io::candump::format_line("can0", &r);
+        prop_assert_eq!(can_io::candump::parse_line(&line, 1).map(|e| e.received), Ok(r));
+    }
+}

@@ -38,25 +38,25 @@ pub enum BusEvent {
 pub mod err {
     /// Flag marking an error frame in `can_id`.
     pub const FLAG: u32 = 0x2000_0000;
-    /// Controller problems, details in data[1].
+    /// Controller problems, details in `data[1]`.
     pub const CRTL: u32 = 0x0000_0004;
     /// Bus off.
     pub const BUSOFF: u32 = 0x0000_0040;
     /// Controller restarted.
     pub const RESTARTED: u32 = 0x0000_0100;
-    /// data[1]: RX buffer overflow.
+    /// `data[1]`: RX buffer overflow.
     pub const CRTL_RX_OVERFLOW: u8 = 0x01;
-    /// data[1]: TX buffer overflow.
+    /// `data[1]`: TX buffer overflow.
     pub const CRTL_TX_OVERFLOW: u8 = 0x02;
-    /// data[1]: RX warning level.
+    /// `data[1]`: RX warning level.
     pub const CRTL_RX_WARNING: u8 = 0x04;
-    /// data[1]: TX warning level.
+    /// `data[1]`: TX warning level.
     pub const CRTL_TX_WARNING: u8 = 0x08;
-    /// data[1]: RX error passive.
+    /// `data[1]`: RX error passive.
     pub const CRTL_RX_PASSIVE: u8 = 0x10;
-    /// data[1]: TX error passive.
+    /// `data[1]`: TX error passive.
     pub const CRTL_TX_PASSIVE: u8 = 0x20;
-    /// data[1]: back to error active.
+    /// `data[1]`: back to error active.
     pub const CRTL_ACTIVE: u8 = 0x40;
 }
 
