@@ -91,11 +91,16 @@ fn non_blocking_receive_returns_frames_and_none() {
     let f = Frame::new(ExtendedId::new(0x1CFF_E002).unwrap(), &[0xEE]).unwrap();
     a.send(&f).unwrap();
     wait_for(&mut b, &f, false);
-    // A socket that was never written to by anyone but itself sees nothing
-    // of its own (no RECV_OWN_MSGS), so try_recv must not block.
+    // A node never receives its own frames (no CAN_RAW_RECV_OWN_MSGS): once
+    // b has c's frame, the kernel has delivered it to every socket, so
+    // draining c without seeing it proves it was not looped back to c.
     let mut c = open(&i);
-    c.send(&f).unwrap();
-    let _ = c.try_recv().unwrap();
+    let own = Frame::new(ExtendedId::new(0x1CFF_E004).unwrap(), &[0xC0]).unwrap();
+    c.send(&own).unwrap();
+    wait_for(&mut b, &own, false);
+    while let Some(r) = c.try_recv().unwrap() {
+        assert_ne!(r.rx, Rx::Frame(own), "a socket received its own frame");
+    }
 }
 
 #[test]
