@@ -11,12 +11,17 @@
 //!   functions over the pair, in the style of Pinocchio:
 //!   [`kinematics::forward_kinematics`], [`dynamics::rnea`],
 //!   [`dynamics::crba`], [`derivatives::rnea_derivatives`].
-//! * [`terrain`] and [`soil`]: the ground profile and the paper's soil-bucket
-//!   wrench.
+//! * [`spatial`]: the 6-D twist/wrench algebra everything is written in.
 //!
 //! Nothing here allocates or panics on bad numbers: fallible entry points
-//! return a typed [`error::Error`].
+//! return a typed error ([`error`]).
 #![no_std]
 #![forbid(unsafe_code)]
 
+pub mod derivatives;
+pub mod dynamics;
+pub mod error;
+pub mod kinematics;
+pub mod model;
 pub mod params;
+pub mod spatial;
