@@ -471,7 +471,7 @@ impl SplineSystem {
 }
 
 /// Smooth-mode shape factors at `u = tau / h` on a segment of length `h`:
-/// `q = k_i (1-u) + k_{i+1} u + aq m_i + bq m_{i+1}`,
+/// `q = k_i + u (k_{i+1} - k_i) + aq m_i + bq m_{i+1}`,
 /// `qd = (k_{i+1} - k_i)/h + av m_i + bv m_{i+1}`, `qdd = aa m_i + ba m_{i+1}`.
 #[derive(Debug, Clone, Copy)]
 struct Shape {
@@ -628,11 +628,24 @@ impl Trajectory {
         for row in self.moment_map[n..].iter_mut() {
             *row = [0.0; MAX_KEYPOINTS];
         }
-        for i in 0..n {
-            for j in 0..NJ {
-                self.moments[i][j] = (0..n)
-                    .map(|c| self.moment_map[i][c] * self.keypoints[c][j])
-                    .sum();
+        // m = S k, but solved from the differences d_i so that the rounding
+        // error scales with the keypoint spread, not with |k| (S's rows sum
+        // to zero only up to rounding).
+        for j in 0..NJ {
+            let mut rhs = [0.0; MAX_KEYPOINTS];
+            let mut d_prev = 0.0;
+            for (i, r) in rhs[..n].iter_mut().enumerate() {
+                let d = if i < m_seg {
+                    (self.keypoints[i + 1][j] - self.keypoints[i][j]) / h[i]
+                } else {
+                    0.0
+                };
+                *r = 6.0 * (d - d_prev);
+                d_prev = d;
+            }
+            sys.solve(&mut rhs);
+            for (mi, x) in self.moments[..n].iter_mut().zip(&rhs) {
+                mi[j] = *x;
             }
         }
         for l in 0..m_seg {
@@ -657,7 +670,7 @@ impl Trajectory {
             let h = self.intervals[i];
             let scales = [4.0, 4.0 * h, 4.0 * h * h];
             let fits = |x: f64| x.is_finite() && scales.iter().all(|s| (s * x).is_finite());
-            let mut ok = (4.0 / (h * h)).is_finite();
+            let mut ok = (4.0 / (h * h)).is_finite() && (4.0 * h * h).is_finite();
             for side in [i, i + 1] {
                 ok &= self.moment_map[side][..n].iter().all(|&x| fits(x.abs()));
                 ok &= self.moments[side].iter().all(|&x| fits(x.abs()));
@@ -767,18 +780,18 @@ impl Trajectory {
             let c = s * qf / (t * t);
             d.dqdd_dk[l] = -c;
             d.dqdd_dk[l + 1] = c;
-            d.dqdd_dt[l] = core::array::from_fn(|j| -2.0 * a[j] / t);
+            d.dqdd_dt[l] = core::array::from_fn(|j| -2.0 * (a[j] / t));
         } else {
             let (tp, tn) = (self.intervals[i - 1], self.intervals[i]);
             let sum = tp + tn;
             let c = 2.0 * qf / sum;
             d.dqdd_dk[i - 1] = c / tp;
-            d.dqdd_dk[i] = -c * (1.0 / tn + 1.0 / tp);
+            d.dqdd_dk[i] = -(c / tn + c / tp);
             d.dqdd_dk[i + 1] = c / tn;
             let (vp, vn) = (self.velocity(i - 1), self.velocity(i));
             for j in 0..NJ {
-                d.dqdd_dt[i - 1][j] = c * vp[j] / tp - a[j] / sum;
-                d.dqdd_dt[i][j] = -c * vn[j] / tn - a[j] / sum;
+                d.dqdd_dt[i - 1][j] = c * (vp[j] / tp) - a[j] / sum;
+                d.dqdd_dt[i][j] = -c * (vn[j] / tn) - a[j] / sum;
             }
         }
     }
@@ -932,8 +945,7 @@ impl Trajectory {
         let s = Shape::new(u, h);
         let (ka, kb) = (self.keypoints[i], self.keypoints[i + 1]);
         let (ma, mb) = (self.moments[i], self.moments[i + 1]);
-        let q =
-            core::array::from_fn(|j| ka[j] * (1.0 - u) + kb[j] * u + s.aq * ma[j] + s.bq * mb[j]);
+        let q = core::array::from_fn(|j| ka[j] + u * (kb[j] - ka[j]) + s.aq * ma[j] + s.bq * mb[j]);
         let qd = core::array::from_fn(|j| (kb[j] - ka[j]) / h + s.av * ma[j] + s.bv * mb[j]);
         let qdd = core::array::from_fn(|j| s.aa * ma[j] + s.ba * mb[j]);
         (q, qd, qdd)
@@ -973,7 +985,7 @@ impl Trajectory {
                     }
                     // Explicit dependence on h = T_i: aq, bq ~ h^2; av, bv ~ h.
                     for jj in 0..NJ {
-                        d.dq_dt[i][jj] += 2.0 / h * (s.aq * ma[jj] + s.bq * mb[jj]);
+                        d.dq_dt[i][jj] += 2.0 * (s.aq * ma[jj] + s.bq * mb[jj]) / h;
                         d.dqd_dt[i][jj] +=
                             -(kb[jj] - ka[jj]) / (h * h) + (s.av * ma[jj] + s.bv * mb[jj]) / h;
                     }
