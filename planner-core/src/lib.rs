@@ -12,6 +12,8 @@
 //!   [`kinematics::forward_kinematics`], [`dynamics::rnea`],
 //!   [`dynamics::crba`], [`derivatives::rnea_derivatives`].
 //! * [`spatial`]: the 6-D twist/wrench algebra everything is written in.
+//! * [`trajectory`]: keypoints and intervals -> waypoints (paper and smooth
+//!   modes) with exact derivatives.
 //!
 //! Nothing here allocates or panics on bad numbers: fallible entry points
 //! return a typed error ([`error`]).
@@ -25,3 +27,4 @@ pub mod kinematics;
 pub mod model;
 pub mod params;
 pub mod spatial;
+pub mod trajectory;
