@@ -20,3 +20,5 @@
 #![forbid(unsafe_code)]
 
 pub mod params;
+pub mod soil;
+pub mod terrain;
