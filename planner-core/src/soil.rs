@@ -52,7 +52,10 @@
 //!
 //! Every public entry point checks its inputs: a NaN or infinite position,
 //! velocity, normal, area or reference point gives
-//! [`SoilError::NonFinite`], never a panic and never a NaN force.
+//! [`SoilError::NonFinite`] naming it, a negative area
+//! [`SoilError::NegativeArea`]; finite inputs so large that the arithmetic
+//! overflows give `NonFinite { what: "result" }`. So an `Ok` value is always
+//! finite: never a panic, never a NaN force.
 //! Arrays are `[f64; 3]` (vectors) and `[[f64; 3]; 3]` (row-major matrices).
 
 use crate::params::{BucketShape, SoilParams, SoilSmoothing};
@@ -77,11 +80,14 @@ pub const SHAPE_TOLERANCE: f64 = 2e-3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SoilError {
     /// An input is NaN or infinite; `what` names it (`"position"`,
-    /// `"velocity"`, `"normal"`, `"area"`, `"reference"`).
+    /// `"velocity"`, `"normal"`, `"area"`, `"reference"`), or `"result"`
+    /// when finite but huge inputs overflowed.
     NonFinite {
         /// The offending input.
         what: &'static str,
     },
+    /// An element area is negative, m^2.
+    NegativeArea,
     /// A model parameter is out of range (negative, zero where a positive
     /// value is needed, or not finite); `what` names it.
     InvalidParameter {
@@ -106,6 +112,7 @@ impl core::fmt::Display for SoilError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::NonFinite { what } => write!(f, "soil: {what} is not finite"),
+            Self::NegativeArea => write!(f, "soil: element area is negative"),
             Self::InvalidParameter { what } => write!(f, "soil: parameter {what} out of range"),
             Self::InvalidShape { what } => write!(f, "soil: bucket shape: {what}"),
             Self::TooManyElements {
@@ -370,10 +377,12 @@ impl SoilModel {
     ) -> Result<Vec3, SoilError> {
         check(p, v, n, area)?;
         let (d, _) = depth_and_gradient(surface, p);
-        Ok(match self.core(d, v, n, area) {
+        let f = match self.core(d, v, n, area) {
             Some(c) => scale(c.dir, -c.gate * c.mag),
             None => [0.0; 3],
-        })
+        };
+        finite_result(f.iter())?;
+        Ok(f)
     }
 
     /// Force on one element and its partials with respect to the centre
@@ -438,12 +447,15 @@ impl SoilModel {
                         + c.mag * (k_nn * n[i] * v[j] + c.vn / c.a * delta + t_dvt_dn));
             }
         }
-        Ok(ElementForce {
+        let e = ElementForce {
             force: scale(c.dir, s * c.mag),
             d_dp,
             d_dv,
             d_dn,
-        })
+        };
+        let partials = [e.d_dp, e.d_dv, e.d_dn];
+        finite_result(e.force.iter().chain(partials.iter().flatten().flatten()))?;
+        Ok(e)
     }
 
     /// Sum of the element forces and their moment about `reference`, world.
@@ -473,6 +485,7 @@ impl SoilModel {
                 w.moment[i] += m[i];
             }
         }
+        finite_result(w.force.iter().chain(w.moment.iter()))?;
         Ok(w)
     }
 
@@ -523,7 +536,19 @@ fn check(p: Vec3, v: Vec3, n: Vec3, area: f64) -> Result<(), SoilError> {
     if !area.is_finite() {
         return Err(SoilError::NonFinite { what: "area" });
     }
+    if area < 0.0 {
+        return Err(SoilError::NegativeArea);
+    }
     Ok(())
+}
+
+/// Overflow guard: finite inputs can still be large enough to overflow.
+fn finite_result<'a>(mut values: impl Iterator<Item = &'a f64>) -> Result<(), SoilError> {
+    if values.all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(SoilError::NonFinite { what: "result" })
+    }
 }
 
 /// Depth `d = s(r) - p_z` and its gradient with respect to `p`.

@@ -210,10 +210,20 @@ proptest! {
         let m = model(hard(), 1e-3);
         let finite = p.iter().chain(&v).chain(&n).all(|x| x.is_finite()) && area.is_finite();
         match m.force_and_partials(&flat(), p, v, n, area) {
-            Ok(_) => prop_assert!(finite),
+            Ok(e) => {
+                prop_assert!(finite && area >= 0.0);
+                let partials = [e.d_dp, e.d_dv, e.d_dn];
+                prop_assert!(e.force.iter().chain(partials.iter().flatten().flatten()).all(|x| x.is_finite()));
+            }
+            Err(SoilError::NonFinite { what: "result" }) => prop_assert!(finite),
             Err(SoilError::NonFinite { .. }) => prop_assert!(!finite),
+            Err(SoilError::NegativeArea) => prop_assert!(finite && area < 0.0),
             Err(e) => prop_assert!(false, "unexpected {e:?}"),
         }
+        // Physically sized but otherwise random states are always accepted.
+        let small = |x: [f64; 3]| x.map(|c| if c.is_finite() { c % 10.0 } else { 0.5 });
+        let e = m.force_and_partials(&flat(), small(p), small(v), small(n), 0.1);
+        prop_assert!(e.is_ok(), "{e:?}");
     }
 }
 
@@ -234,6 +244,9 @@ fn non_finite_inputs_are_named() {
     );
     assert_eq!(what(m.force(&t, p, v, [0.0, 0.0, nan], 0.1)), "normal");
     assert_eq!(what(m.force(&t, p, v, n, nan)), "area");
+    assert_eq!(m.force(&t, p, v, n, -0.1), Err(SoilError::NegativeArea));
+    // Finite but overflowing: a typed error, not an infinite force.
+    assert_eq!(what(m.force(&t, p, [1e200, 0.0, 3e200], n, 0.1)), "result");
     let e = ElementState {
         position: p,
         velocity: v,
