@@ -94,10 +94,17 @@ pub const COLLINEAR_TOLERANCE: f64 = 1e-9;
 pub const WALL_WIDTH: f64 = 1e-3;
 
 /// A piecewise-linear terrain profile with room for `P` points.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy)]
 pub struct Terrain<const P: usize> {
     pts: [[f64; 2]; P],
     len: usize,
+}
+
+/// Equal when the points are (the unused slots do not count).
+impl<const P: usize> PartialEq for Terrain<P> {
+    fn eq(&self, other: &Self) -> bool {
+        self.points() == other.points()
+    }
 }
 
 /// The terrain with the capacity of a scenario's profile.
@@ -301,6 +308,10 @@ impl<const P: usize> Terrain<P> {
             }
             let inside = (lo..=hi).contains(&r);
             let diff = if inside { cv.height(r) - z_old } else { 0.0 };
+            if !diff.is_finite() {
+                // Finite inputs whose arithmetic overflowed (|z| ~ 1e308).
+                return Err(TerrainError::NonFinite { index: usize::MAX });
+            }
             if let Some((rp, zp, dp)) = prev {
                 if (dp < 0.0 && diff > 0.0) || (dp > 0.0 && diff < 0.0) {
                     let rx = rp + (r - rp) * dp / (dp - diff);
@@ -316,9 +327,16 @@ impl<const P: usize> Terrain<P> {
         if !out.pts[..out.len].iter().flatten().all(|x| x.is_finite()) {
             return Err(TerrainError::NonFinite { index: usize::MAX });
         }
-        self.pts = out.pts;
-        self.len = out.len;
-        Ok(area_between(&old, self))
+        let new = Self {
+            pts: out.pts,
+            len: out.len,
+        };
+        let area = area_between(&old, &new);
+        if !area.is_finite() {
+            return Err(TerrainError::NonFinite { index: usize::MAX });
+        }
+        *self = new;
+        Ok(area)
     }
 }
 

@@ -226,6 +226,15 @@ fn lower_rejects_bad_cuts_and_keeps_the_terrain() {
         t.lower(&[[5.0, -1.0], [6.0, -2.0], [6.0, -2.5]]),
         Err(NotIncreasing { index: 2 })
     );
+    // Finite but overflowing arithmetic: a typed error, the terrain kept.
+    assert_eq!(
+        t.lower(&[[-1e308, -1e308], [1e308, 1e308]]),
+        Err(NonFinite { index: usize::MAX })
+    );
+    assert_eq!(
+        t.lower(&[[4.0, -1e308], [6.0, 1e308]]),
+        Err(NonFinite { index: usize::MAX })
+    );
     assert_eq!(t, before);
 }
 
