@@ -8,7 +8,9 @@
 //! width `W`, area `S = W ds`, represented by their centres
 //! ([`BucketElements`]). For one element with world centre `p`, velocity `v`
 //! and unit normal `n` (all in the base frame O, m, m/s), over a [`Surface`]
-//! `s(r)` with `r = hypot(p_x, p_y)`:
+//! `s(r)` with `r = hypot(p_x, p_y)` (the profile is taken to be the same at
+//! every swing angle, as the scenarios give one profile for the excavation
+//! plane):
 //!
 //! ```text
 //! d    = s(r) - p_z                         depth below the surface, m
