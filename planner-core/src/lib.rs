@@ -11,6 +11,9 @@
 //!   functions over the pair, in the style of Pinocchio:
 //!   [`kinematics::forward_kinematics`], [`dynamics::rnea`],
 //!   [`dynamics::crba`], [`derivatives::rnea_derivatives`].
+//! * [`terrain`] and [`soil`]: the ground profile and the paper's soil-bucket
+//!   force per bucket element; [`soil_dynamics`] carries it through the
+//!   kinematics into the torques and their derivatives.
 //! * [`spatial`]: the 6-D twist/wrench algebra everything is written in.
 //! * [`trajectory`]: keypoints and intervals -> waypoints (paper and smooth
 //!   modes) with exact derivatives.
@@ -26,5 +29,8 @@ pub mod error;
 pub mod kinematics;
 pub mod model;
 pub mod params;
+pub mod soil;
+pub mod soil_dynamics;
 pub mod spatial;
+pub mod terrain;
 pub mod trajectory;
