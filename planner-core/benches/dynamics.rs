@@ -7,6 +7,10 @@ use planner_core::derivatives::rnea_derivatives;
 use planner_core::dynamics::{crba, rnea, ExternalWrench};
 use planner_core::kinematics::forward_kinematics;
 use planner_core::model::{Data, Model};
+use planner_core::params::SoilSmoothing;
+use planner_core::soil::{BucketElements, SoilModel};
+use planner_core::soil_dynamics::{rnea_derivatives_with_soil, rnea_with_soil, SoilContext};
+use planner_core::terrain::DefaultTerrain;
 
 fn states() -> Vec<([f64; 4], [f64; 4], [f64; 4])> {
     // A digging pose family around Exp I's keypoints, varied deterministically.
@@ -53,6 +57,31 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let (q, _, _) = &st[next()];
             black_box(crba(&model, &mut data, black_box(q)).unwrap())
+        })
+    });
+    // Exp I's flat ground: the digging poses above have the bucket 0.2-0.5 m deep.
+    let smoothing = SoilSmoothing::default();
+    let soil = SoilModel::new(cfg.soils["soft"], smoothing, cfg.machine.gravity).unwrap();
+    let elements =
+        BucketElements::<40>::new(&cfg.machine.bucket_shape, smoothing.elements_per_plate).unwrap();
+    let terrain = DefaultTerrain::new(&[[3.0, 0.0], [12.0, 0.0]]).unwrap();
+    let ctx = SoilContext {
+        soil: &soil,
+        surface: &terrain,
+        elements: &elements,
+    };
+    c.bench_function("id_soil", |b| {
+        b.iter(|| {
+            let (q, qd, qdd) = &st[next()];
+            black_box(rnea_with_soil(&model, &mut data, &ctx, black_box(q), qd, qdd).unwrap())
+        })
+    });
+    c.bench_function("derivatives_soil", |b| {
+        b.iter(|| {
+            let (q, qd, qdd) = &st[next()];
+            black_box(
+                rnea_derivatives_with_soil(&model, &mut data, &ctx, black_box(q), qd, qdd).unwrap(),
+            )
         })
     });
     c.bench_function("derivatives_tip_wrench", |b| {

@@ -115,7 +115,9 @@ pub fn soil_load<S: Surface + ?Sized, const E: usize>(
         let p = bucket.apply(&v3(e.centre_3d()));
         let n = bucket.rotation * v3(e.normal_3d());
         let v = twist.point_velocity(&p);
-        let f = v3(ctx.soil.force(ctx.surface, p.into(), v.into(), n.into(), e.area)?);
+        let f = v3(ctx
+            .soil
+            .force(ctx.surface, p.into(), v.into(), n.into(), e.area)?);
         w = w.add(&Force::at_point(&f, &p));
     }
     Ok(SoilLoad {
