@@ -76,13 +76,7 @@ impl Checker<'_> {
     }
 
     /// `lo < hi`, both finite; the error names the lower key.
-    pub fn ordered(
-        &self,
-        lo_key: &str,
-        lo: f64,
-        hi_key: &str,
-        hi: f64,
-    ) -> Result<(), ConfigError> {
+    pub fn ordered(&self, lo_key: &str, lo: f64, hi_key: &str, hi: f64) -> Result<(), ConfigError> {
         self.finite(lo_key, lo)?;
         self.finite(hi_key, hi)?;
         if lo < hi {

@@ -242,12 +242,7 @@ pub fn parse_machine(text: &str, file: &str) -> Result<MachineParams, ConfigErro
         swing: SwingMotorParams {
             displacement: c.positive("hydraulics.swing.displacement", h.swing.displacement)?,
             gear_ratio: c.positive("hydraulics.swing.gear_ratio", h.swing.gear_ratio)?,
-            efficiency: c.within(
-                "hydraulics.swing.efficiency",
-                h.swing.efficiency,
-                1e-3,
-                1.0,
-            )?,
+            efficiency: c.within("hydraulics.swing.efficiency", h.swing.efficiency, 1e-3, 1.0)?,
         },
     };
 
@@ -311,7 +306,8 @@ fn bucket_shape(c: &Checker<'_>, b: &RawBucket) -> Result<BucketShape, ConfigErr
     let ux = (tip[0] - heel[0]) / d_bottom;
     let uz = (tip[1] - heel[1]) / d_bottom;
     let hn = (heading[0].powi(2) + heading[1].powi(2)).sqrt();
-    if hn < 1e-9 || ((heading[0] / hn - ux).powi(2) + (heading[1] / hn - uz).powi(2)).sqrt() > SHAPE_TOL
+    if hn < 1e-9
+        || ((heading[0] / hn - ux).powi(2) + (heading[1] / hn - uz).powi(2)).sqrt() > SHAPE_TOL
     {
         return Err(c.invalid(
             "bucket.heading",

@@ -226,7 +226,11 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
             return Err(c.invalid(
                 &format!("terrain.points[{i}][0]"),
                 p[0],
-                &format!("> terrain.points[{}][0] = {} (r strictly increasing)", i - 1, pts[i - 1][0]),
+                &format!(
+                    "> terrain.points[{}][0] = {} (r strictly increasing)",
+                    i - 1,
+                    pts[i - 1][0]
+                ),
             ));
         }
         // Capacity checked above.
@@ -234,7 +238,12 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
     }
 
     let t = &raw.task;
-    c.ordered("task.volume_min", t.volume_min, "task.volume_max", t.volume_max)?;
+    c.ordered(
+        "task.volume_min",
+        t.volume_min,
+        "task.volume_max",
+        t.volume_max,
+    )?;
     c.positive("task.volume_min", t.volume_min)?;
     c.ordered("task.depth_min", t.depth_min, "task.depth_max", t.depth_max)?;
     c.non_negative("task.depth_min", t.depth_min)?;

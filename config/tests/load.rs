@@ -62,7 +62,10 @@ fn negative_mass_names_key_and_range() {
     let t = set(&machine_text(), "boom", "mass", "-3.0");
     let (key, msg) = invalid_key(parse_machine(&t, "machine.toml"));
     assert_eq!(key, "boom.mass");
-    assert!(msg.contains("machine.toml") && msg.contains("-3") && msg.contains("> 0"), "{msg}");
+    assert!(
+        msg.contains("machine.toml") && msg.contains("-3") && msg.contains("> 0"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -78,7 +81,10 @@ fn non_finite_numbers_rejected() {
     let t = set(&machine_text(), "swing", "torque_max", "nan");
     assert_eq!(invalid_key(parse_machine(&t, "m")).0, "swing.torque_max");
     let t = set(&machine_text(), "hydraulics", "bulk_modulus", "inf");
-    assert_eq!(invalid_key(parse_machine(&t, "m")).0, "hydraulics.bulk_modulus");
+    assert_eq!(
+        invalid_key(parse_machine(&t, "m")).0,
+        "hydraulics.bulk_modulus"
+    );
 }
 
 #[test]
@@ -102,27 +108,55 @@ fn unknown_key_is_a_parse_error_naming_it() {
 #[test]
 fn cylinder_sign_and_rod() {
     let t = set(&machine_text(), "hydraulics.stick", "sign", "0");
-    assert_eq!(invalid_key(parse_machine(&t, "m")).0, "hydraulics.stick.sign");
+    assert_eq!(
+        invalid_key(parse_machine(&t, "m")).0,
+        "hydraulics.stick.sign"
+    );
     let t = set(&machine_text(), "hydraulics.boom", "rod", "0.2");
     assert_eq!(invalid_key(parse_machine(&t, "m")).0, "hydraulics.boom.rod");
 }
 
 #[test]
 fn scenario_errors() {
-    let soils = parse_soils("[soft]\nrho = 1000.0\nKp = 1.0\nKv = 300.0\nKs = 0.5\n", "soils").unwrap();
+    let soils = parse_soils(
+        "[soft]\nrho = 1000.0\nKp = 1.0\nKv = 300.0\nKs = 0.5\n",
+        "soils",
+    )
+    .unwrap();
     let base = scenario_text("exp3_soft_soil");
     let t = base.replace("[[3.0, 0.0], [12.0, 0.0]]", "[[3.0, 0.0], [2.0, 0.0]]");
-    assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "terrain.points[1][0]");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "terrain.points[1][0]"
+    );
     let t = base.replace("points = [[3.0, 0.0], [12.0, 0.0]]", "points = []");
-    assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "terrain.points");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "terrain.points"
+    );
     let t = set(&base, "task", "volume_min", "1.5");
-    assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "task.volume_min");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "task.volume_min"
+    );
     let t = base.replace("soil = \"soft\"", "soil = \"clay\"");
     assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "soil");
     let t = set(&base, "timing", "intervals", "\"sometimes\"");
-    assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "timing.intervals");
-    let t = base.replace("[0.00000, 0.35161, -1.45451, -0.14451]", "[0.0, nan, 0.0, 0.0]");
-    assert_eq!(invalid_key(parse_scenario(&t, "s", &soils)).0, "initial.keypoints[0][1]");
-    let bad_soil = parse_soils("[soft]\nrho = -1.0\nKp = 1.0\nKv = 300.0\nKs = 0.5\n", "soils.toml");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "timing.intervals"
+    );
+    let t = base.replace(
+        "[0.00000, 0.35161, -1.45451, -0.14451]",
+        "[0.0, nan, 0.0, 0.0]",
+    );
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "initial.keypoints[0][1]"
+    );
+    let bad_soil = parse_soils(
+        "[soft]\nrho = -1.0\nKp = 1.0\nKv = 300.0\nKs = 0.5\n",
+        "soils.toml",
+    );
     assert_eq!(invalid_key(bad_soil).0, "soft.rho");
 }

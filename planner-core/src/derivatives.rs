@@ -66,12 +66,31 @@ pub fn rnea_derivatives(
     let tau = rnea_pass(model, data, qd, qdd, &w);
     derivative_pass(data);
     let m = crba_pass(data);
-    Ok(TorqueDerivatives {
+    let out = TorqueDerivatives {
         tau,
         dtau_dq: data.dtau_dq,
         dtau_dqd: data.dtau_dqd,
         dtau_dqdd: m,
-    })
+    };
+    out.check()?;
+    Ok(out)
+}
+
+impl TorqueDerivatives {
+    /// [`StateError::Overflow`] unless every entry is finite.
+    pub(crate) fn check(&self) -> Result<(), StateError> {
+        let all = self
+            .tau
+            .iter()
+            .chain(self.dtau_dq.iter())
+            .chain(self.dtau_dqd.iter())
+            .chain(self.dtau_dqdd.iter());
+        if all.into_iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(StateError::Overflow)
+        }
+    }
 }
 
 /// The derivative recursion after [`rnea_pass`], with `data.dext_dq` and

@@ -106,7 +106,16 @@ pub fn rnea(
     check_state(model, q, qd, qdd, ext)?;
     forward_kinematics_unchecked(model, data, q);
     let w = ext.to_base(data);
-    Ok(rnea_pass(model, data, qd, qdd, &w))
+    finite_result(rnea_pass(model, data, qd, qdd, &w))
+}
+
+/// `Ok(x)` if every entry is finite, else [`StateError::Overflow`].
+pub(crate) fn finite_result<const K: usize>(x: [f64; K]) -> Result<[f64; K], StateError> {
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(StateError::Overflow)
+    }
 }
 
 /// The RNEA recursion after forward kinematics, with the external wrench

@@ -60,6 +60,8 @@ pub enum StateError {
         /// Joint (or wrench component) index.
         joint: usize,
     },
+    /// Finite inputs so large that a result is not finite.
+    Overflow,
     /// A joint angle outside `[q_min, q_max]`.
     OutOfRange {
         /// Joint index.
@@ -84,6 +86,7 @@ impl fmt::Display for StateError {
                 };
                 write!(f, "{quantity}[{joint}] ({name}) is not finite")
             }
+            StateError::Overflow => f.write_str("the result overflowed (state far too large)"),
             StateError::OutOfRange {
                 joint,
                 value,

@@ -20,7 +20,7 @@ use core::fmt;
 use nalgebra::Vector3;
 
 use crate::derivatives::{derivative_pass, TorqueDerivatives};
-use crate::dynamics::{check_state, crba_pass, rnea_pass, ExternalWrench};
+use crate::dynamics::{check_state, crba_pass, finite_result, rnea_pass, ExternalWrench};
 use crate::error::StateError;
 use crate::kinematics::forward_kinematics_unchecked;
 use crate::model::{Data, JointVector, Model};
@@ -194,7 +194,7 @@ pub fn rnea_with_soil<S: Surface + ?Sized, const E: usize>(
     check_state(model, q, qd, qdd, &ExternalWrench::None)?;
     forward_kinematics_unchecked(model, data, q);
     let load = soil_load(data, ctx, qd)?;
-    let tau = rnea_pass(model, data, qd, qdd, &load.base);
+    let tau = finite_result(rnea_pass(model, data, qd, qdd, &load.base))?;
     Ok((tau, load))
 }
 
@@ -213,13 +213,12 @@ pub fn rnea_derivatives_with_soil<S: Surface + ?Sized, const E: usize>(
     let tau = rnea_pass(model, data, qd, qdd, &load.base);
     derivative_pass(data);
     let m = crba_pass(data);
-    Ok((
-        TorqueDerivatives {
-            tau,
-            dtau_dq: data.dtau_dq,
-            dtau_dqd: data.dtau_dqd,
-            dtau_dqdd: m,
-        },
-        load,
-    ))
+    let out = TorqueDerivatives {
+        tau,
+        dtau_dq: data.dtau_dq,
+        dtau_dqd: data.dtau_dqd,
+        dtau_dqdd: m,
+    };
+    out.check()?;
+    Ok((out, load))
 }

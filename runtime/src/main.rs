@@ -1,2 +1,21 @@
-//! `excavator`: the onboard process.
-fn main() {}
+//! `excavator`: the onboard process of the autonomous excavator.
+//!
+//! Subcommands live in [`cli`]; each is a thin shell over planner-core and
+//! the config loader. Start with `excavator --help`.
+
+mod cli;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    match cli::run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,4 +1,6 @@
 //! Helpers shared by the integration tests in `tests/tests/`.
+pub mod alloc;
+
 use std::path::PathBuf;
 use std::process::Command;
 

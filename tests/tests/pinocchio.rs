@@ -59,7 +59,9 @@ fn flat4(m: &[[f64; 4]; 4]) -> Vec<f64> {
 }
 
 fn ours4(m: &Matrix4<f64>) -> Vec<f64> {
-    (0..4).flat_map(|i| (0..4).map(move |j| m[(i, j)])).collect()
+    (0..4)
+        .flat_map(|i| (0..4).map(move |j| m[(i, j)]))
+        .collect()
 }
 
 #[test]
@@ -71,7 +73,11 @@ fn model_agrees_with_pinocchio_on_1000_random_states() {
     let root = repo_root();
     let status = Command::new(python())
         .current_dir(&root)
-        .args(["tools/peers/pinocchio_ref.py", "--machine", "config/machine.toml"])
+        .args([
+            "tools/peers/pinocchio_ref.py",
+            "--machine",
+            "config/machine.toml",
+        ])
         .args(["--n", "1000", "--seed", "7", "--out"])
         .arg(&out)
         .status()
@@ -87,8 +93,16 @@ fn model_agrees_with_pinocchio_on_1000_random_states() {
     let mut d = Data::new(&model);
     let mut worst = [0.0_f64; 10];
     let names = [
-        "tau", "tau_wrench", "M", "gravity", "tip pose", "J_space", "J_body", "dtau_dq",
-        "dtau_dqd", "dtau_dq_wrench",
+        "tau",
+        "tau_wrench",
+        "M",
+        "gravity",
+        "tip pose",
+        "J_space",
+        "J_body",
+        "dtau_dq",
+        "dtau_dqd",
+        "dtau_dq_wrench",
     ];
     for s in &reference.states {
         let ext = ExternalWrench::Tip {
@@ -106,7 +120,13 @@ fn model_agrees_with_pinocchio_on_1000_random_states() {
             .flat_map(|i| (0..3).map(move |j| r[(i, j)]))
             .chain(d.tip.translation.iter().copied())
             .collect();
-        let pose_ref: Vec<f64> = s.tip_rotation.iter().flatten().chain(s.tip_position.iter()).copied().collect();
+        let pose_ref: Vec<f64> = s
+            .tip_rotation
+            .iter()
+            .flatten()
+            .chain(s.tip_position.iter())
+            .copied()
+            .collect();
         // Pinocchio's Jacobian rows are [v; w], ours [w; v].
         let reorder = |j: &nalgebra::Matrix6x4<f64>| -> Vec<f64> {
             [3, 4, 5, 0, 1, 2]
@@ -125,18 +145,40 @@ fn model_agrees_with_pinocchio_on_1000_random_states() {
             rel(&ours4(&m), &flat4(&s.mass_matrix)),
             rel(&g, &s.gravity_torque),
             rel(&pose, &pose_ref),
-            rel(&js, &s.tip_jacobian_space.iter().flatten().copied().collect::<Vec<_>>()),
-            rel(&jb, &s.tip_jacobian_body.iter().flatten().copied().collect::<Vec<_>>()),
+            rel(
+                &js,
+                &s.tip_jacobian_space
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .collect::<Vec<_>>(),
+            ),
+            rel(
+                &jb,
+                &s.tip_jacobian_body
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .collect::<Vec<_>>(),
+            ),
             rel(&ours4(&der.dtau_dq), &flat4(&s.dtau_dq)),
             rel(&ours4(&der.dtau_dqd), &flat4(&s.dtau_dqd)),
             rel(&ours4(&der_w.dtau_dq), &flat4(&s.dtau_dq_wrench)),
         ];
         for (k, e) in errs.iter().enumerate() {
             worst[k] = worst[k].max(*e);
-            assert!(*e <= TOL, "{}: relative error {e:.2e} at q {:?}", names[k], s.q);
+            assert!(
+                *e <= TOL,
+                "{}: relative error {e:.2e} at q {:?}",
+                names[k],
+                s.q
+            );
         }
     }
-    eprintln!("pinocchio {}: worst relative errors over 1000 states:", reference.pinocchio_version);
+    eprintln!(
+        "pinocchio {}: worst relative errors over 1000 states:",
+        reference.pinocchio_version
+    );
     for (n, w) in names.iter().zip(worst) {
         eprintln!("  {n:16} {w:.2e}");
     }

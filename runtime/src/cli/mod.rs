@@ -1,0 +1,73 @@
+//! Command-line interface: argument types and dispatch.
+
+mod inspect;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// The onboard planning and control process of the autonomous excavator.
+#[derive(Debug, Parser)]
+#[command(name = "excavator", version, about)]
+pub struct Cli {
+    /// Configuration directory (machine.toml, soils.toml, scenarios/);
+    /// default: the repository's config/ or $EXCAVATOR_CONFIG.
+    #[arg(long, global = true)]
+    pub config: Option<PathBuf>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// What to do.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate the model by hand: forward kinematics or inverse dynamics, as JSON.
+    #[command(subcommand)]
+    Inspect(inspect::Inspect),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), String> {
+    let dir = cli
+        .config
+        .clone()
+        .unwrap_or_else(excavator_config::default_config_dir);
+    let config = excavator_config::Config::load(&dir).map_err(|e| e.to_string())?;
+    match cli.command {
+        Command::Inspect(cmd) => inspect::run(&config, cmd),
+    }
+}
+
+/// Parses `"a,b,c"` into exactly `N` finite numbers; the message names what
+/// was expected so clap can prefix it with the argument's name.
+pub fn parse_vector<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(format!(
+            "expected {N} comma-separated numbers ({what}), got {}",
+            parts.len()
+        ));
+    }
+    let mut out = [0.0; N];
+    for (i, p) in parts.iter().enumerate() {
+        let v: f64 = p
+            .parse()
+            .map_err(|_| format!("entry {i} ({p:?}) is not a number ({what})"))?;
+        if !v.is_finite() {
+            return Err(format!("entry {i} ({p}) is not finite ({what})"));
+        }
+        out[i] = v;
+    }
+    Ok(out)
+}
+
+/// Prints a JSON document to stdout; a closed pipe (`| head`) is not an error.
+pub fn print_json(v: &serde_json::Value) -> Result<(), String> {
+    use std::io::Write;
+    let text = serde_json::to_string_pretty(v).map_err(|e| e.to_string())?;
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other.map_err(|e| format!("stdout: {e}")),
+    }
+}
