@@ -12,11 +12,25 @@
 //!   [`kinematics::forward_kinematics`], [`dynamics::rnea`],
 //!   [`dynamics::crba`], [`derivatives::rnea_derivatives`].
 //! * [`terrain`] and [`soil`]: the ground profile and the paper's soil-bucket
-//!   wrench.
+//!   force per bucket element; [`soil_dynamics`] carries it through the
+//!   kinematics into the torques and their derivatives.
+//! * [`spatial`]: the 6-D twist/wrench algebra everything is written in.
+//! * [`trajectory`]: keypoints and intervals -> waypoints (paper and smooth
+//!   modes) with exact derivatives.
 //!
 //! Nothing here allocates or panics on bad numbers: fallible entry points
-//! return a typed [`error::Error`].
+//! return a typed error ([`error`]).
 #![no_std]
 #![forbid(unsafe_code)]
 
+pub mod derivatives;
+pub mod dynamics;
+pub mod error;
+pub mod kinematics;
+pub mod model;
 pub mod params;
+pub mod soil;
+pub mod soil_dynamics;
+pub mod spatial;
+pub mod terrain;
+pub mod trajectory;
