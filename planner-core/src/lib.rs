@@ -27,6 +27,7 @@ pub mod derivatives;
 pub mod dynamics;
 pub mod error;
 pub mod kinematics;
+pub mod linkage;
 pub mod model;
 pub mod params;
 pub mod soil;
