@@ -23,7 +23,7 @@
 
 use nalgebra::Matrix4;
 
-use crate::dynamics::{check_state, crba_pass, rnea_pass, ExternalWrench};
+use crate::dynamics::{all_finite, check_state, crba_pass, rnea_pass, ExternalWrench};
 use crate::error::StateError;
 use crate::kinematics::forward_kinematics_unchecked;
 use crate::model::{Data, JointVector, Model};
@@ -79,13 +79,11 @@ pub fn rnea_derivatives(
 impl TorqueDerivatives {
     /// [`StateError::Overflow`] unless every entry is finite.
     pub(crate) fn check(&self) -> Result<(), StateError> {
-        let all = self
-            .tau
-            .iter()
-            .chain(self.dtau_dq.iter())
-            .chain(self.dtau_dqd.iter())
-            .chain(self.dtau_dqdd.iter());
-        if all.into_iter().all(|v| v.is_finite()) {
+        let finite = all_finite(&self.tau)
+            && all_finite(self.dtau_dq.as_slice())
+            && all_finite(self.dtau_dqd.as_slice())
+            && all_finite(self.dtau_dqdd.as_slice());
+        if finite {
             Ok(())
         } else {
             Err(StateError::Overflow)
@@ -108,28 +106,33 @@ pub fn derivative_pass(data: &mut Data) {
         let mut dfc_qd = data.dext_dqd[j].scale(-1.0);
         let mut dfc_q_at = [Force::ZERO; NJ];
         let mut dfc_qd_at = [Force::ZERO; NJ];
+        // Independent of the link i: the parts of the brackets that involve joint j alone.
+        let sj_x_vj = sj.cross(&vj);
+        let sj_x_aj = sj.cross(&aj);
         for i in (j..NJ).rev() {
             let inertia = &data.inertia[i];
             let vi = data.velocity[i];
-            let ai = data.acceleration[i];
             let hi = data.momentum[i];
-            let dv = sj.cross(&vi.sub(&vj));
-            let da = sj.cross(&ai.sub(&aj)).add(&psij.cross(&vi.sub(&vj)));
-            let ia = inertia.mul_motion(&ai);
-            let di_a = sj.cross_force(&ia).sub(&inertia.mul_motion(&sj.cross(&ai)));
-            let di_v = sj.cross_force(&hi).sub(&inertia.mul_motion(&sj.cross(&vi)));
-            let dh = di_v.add(&inertia.mul_motion(&dv));
-            let df = di_a
-                .add(&inertia.mul_motion(&da))
+            let rel_v = vi.sub(&vj);
+            let dv = sj.cross(&rel_v);
+            // I_i A_i without another inertia product: F_i = I_i A_i + V_i x* h_i.
+            let ia = data.link_force[i].sub(&vi.cross_force(&hi));
+            // dI A + I dA = S_j x* (I A) + I (dA - S_j x A)
+            //             = S_j x* (I A) + I (Psi_j x (V_i - V_j) - S_j x A_j).
+            let di_a_plus_i_da = sj
+                .cross_force(&ia)
+                .add(&inertia.mul_motion(&psij.cross(&rel_v).sub(&sj_x_aj)));
+            // dh = dI V + I dV = S_j x* h_i - I (S_j x V_j).
+            let dh = sj.cross_force(&hi).sub(&inertia.mul_motion(&sj_x_vj));
+            let df = di_a_plus_i_da
                 .add(&dv.cross_force(&hi))
                 .add(&vi.cross_force(&dh));
             dfc_q = dfc_q.add(&df);
             dfc_q_at[i] = dfc_q;
 
-            // Velocity derivative.
-            let da_v = psij.add(&sj.cross(&vi.sub(&vj)));
+            // Velocity derivative: dA = Psi_j + S_j x (V_i - V_j), dh = I S_j.
             let df_v = inertia
-                .mul_motion(&da_v)
+                .mul_motion(&psij.add(&dv))
                 .add(&sj.cross_force(&hi))
                 .add(&vi.cross_force(&inertia.mul_motion(&sj)));
             dfc_qd = dfc_qd.add(&df_v);

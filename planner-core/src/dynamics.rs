@@ -111,7 +111,7 @@ pub fn rnea(
 
 /// `Ok(x)` if every entry is finite, else [`StateError::Overflow`].
 pub(crate) fn finite_result<const K: usize>(x: [f64; K]) -> Result<[f64; K], StateError> {
-    if x.iter().all(|v| v.is_finite()) {
+    if all_finite(&x) {
         Ok(x)
     } else {
         Err(StateError::Overflow)
@@ -223,4 +223,11 @@ pub fn potential_energy(model: &Model, data: &Data) -> f64 {
         .iter()
         .map(|i| -i.mass * model.gravity.dot(&i.com))
         .sum()
+}
+
+/// Whether every entry is finite, branch-free: `x * 0` is 0 for a finite `x`
+/// and NaN for an infinite or NaN one, and NaN survives the sum.
+#[inline]
+pub(crate) fn all_finite(x: &[f64]) -> bool {
+    x.iter().fold(0.0, |acc, v| acc + v * 0.0) == 0.0
 }

@@ -33,16 +33,16 @@ pub fn forward_kinematics_unchecked(model: &Model, data: &mut Data, q: &JointVec
         // S_i(q) = Ad_{E_0 .. E_{i-1}} S_i(home): the axis moved by the joints before it.
         data.screw[i] = prefix.act_motion(&model.screw_home[i]);
         prefix = prefix.compose(&revolute_exp(&model.axis[i], &model.axis_point[i], q[i]));
-        let t = prefix.compose(&model.link_home[i]);
-        data.inertia[i] = Inertia::from_local(
+        let t = prefix.translated(&model.link_home[i]);
+        data.inertia[i] = Inertia::from_principal(
             &t,
             model.mass[i],
             &model.com_local[i],
-            &model.inertia_local[i],
+            &model.principal_inertia[i],
         );
         data.link[i] = t;
     }
-    data.tip = prefix.compose(&model.tip_home);
+    data.tip = prefix.translated(&model.tip_home);
 }
 
 /// Space Jacobian of the tip frame, rows `[w; v]` (v: velocity of the point

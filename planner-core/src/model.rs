@@ -10,7 +10,7 @@
 //! stretched out horizontally) and link `i` the home frame `M_i`, so
 //! `T_i(q) = exp([S_0] q_0) ... exp([S_i] q_i) M_i`.
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{Matrix4, Vector3};
 
 use crate::error::{ModelError, StateError, StateQuantity};
 use crate::params::{BucketShape, JointLimits, MachineParams, MassProperties, NJ};
@@ -28,13 +28,15 @@ pub struct Model {
     pub(crate) axis_point: [Vector3<f64>; NJ],
     /// Space screw axes at home.
     pub(crate) screw_home: [Motion; NJ],
-    /// Home frames of the links (swing, boom, stick, bucket).
-    pub(crate) link_home: [Transform; NJ],
-    /// Home frame of the bucket tip frame B.
-    pub(crate) tip_home: Transform,
+    /// Home frames of the links (swing, boom, stick, bucket). Every link
+    /// frame is aligned with O at home, so a home frame is its origin.
+    pub(crate) link_home: [Vector3<f64>; NJ],
+    /// Origin of the bucket tip frame B at home.
+    pub(crate) tip_home: Vector3<f64>,
     pub(crate) mass: [f64; NJ],
     pub(crate) com_local: [Vector3<f64>; NJ],
-    pub(crate) inertia_local: [Matrix3<f64>; NJ],
+    /// Principal moments of inertia about the COM, along the link axes.
+    pub(crate) principal_inertia: [Vector3<f64>; NJ],
     /// Gravity vector (0, 0, -g), m/s^2.
     pub(crate) gravity: Vector3<f64>,
     /// Heading direction d_h^B in the bucket frame (unit).
@@ -112,30 +114,25 @@ impl Model {
         for i in 0..NJ {
             screw_home[i] = Motion::new(axis[i], -axis[i].cross(&axis_point[i]));
         }
-        let link_home = [
-            Transform::IDENTITY,
-            Transform::from_translation(foot),
-            Transform::from_translation(stick_pin),
-            Transform::from_translation(bucket_pin),
-        ];
+        let link_home = [Vector3::zeros(), foot, stick_pin, bucket_pin];
         let masses = [&p.swing.mass, &p.boom.mass, &p.stick.mass, &p.bucket.mass];
         let mut mass = [0.0; NJ];
         let mut com_local = [Vector3::zeros(); NJ];
-        let mut inertia_local = [Matrix3::zeros(); NJ];
+        let mut principal_inertia = [Vector3::zeros(); NJ];
         for i in 0..NJ {
             mass[i] = masses[i].mass;
             com_local[i] = Vector3::from(masses[i].com);
-            inertia_local[i] = Matrix3::from_diagonal(&Vector3::from(masses[i].inertia_com));
+            principal_inertia[i] = Vector3::from(masses[i].inertia_com);
         }
         Ok(Self {
             axis,
             axis_point,
             screw_home,
             link_home,
-            tip_home: Transform::from_translation(tip),
+            tip_home: tip,
             mass,
             com_local,
-            inertia_local,
+            principal_inertia,
             gravity: Vector3::new(0.0, 0.0, -p.gravity),
             heading_local: Vector3::new(h[0] / hn, 0.0, h[1] / hn),
             limits,
@@ -161,12 +158,12 @@ impl Model {
 
     /// Home frame of link `i` (0 swing .. 3 bucket).
     pub fn link_home(&self, i: usize) -> Transform {
-        self.link_home[i]
+        Transform::from_translation(self.link_home[i])
     }
 
     /// Home frame of the tip frame B.
     pub fn tip_home(&self) -> Transform {
-        self.tip_home
+        Transform::from_translation(self.tip_home)
     }
 
     /// Checks that a position vector is finite and inside the joint range.

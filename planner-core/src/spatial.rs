@@ -175,6 +175,15 @@ impl Transform {
         translation: Vector3::new(0.0, 0.0, 0.0),
     };
 
+    /// `self * Translation(p)`: a frame offset by `p` in this frame's axes.
+    #[inline]
+    pub fn translated(&self, p: &Vector3<f64>) -> Transform {
+        Transform {
+            rotation: self.rotation,
+            translation: self.rotation * p + self.translation,
+        }
+    }
+
     /// A pure translation.
     pub fn from_translation(t: Vector3<f64>) -> Self {
         Self {
@@ -260,11 +269,23 @@ pub fn revolute_exp(w: &Vector3<f64>, p: &Vector3<f64>, theta: f64) -> Transform
     }
 }
 
-/// Rotation by angle (sin `s`, cos `c`) about the unit axis `w`.
+/// Rotation by angle (sin `s`, cos `c`) about the unit axis `w`:
+/// Rodrigues' formula in the form `c I + s [w] + (1 - c) w w^T`.
 #[inline]
 pub fn rodrigues(w: &Vector3<f64>, s: f64, c: f64) -> Matrix3<f64> {
-    let k = skew(w);
-    Matrix3::identity() + k * s + k * k * (1.0 - c)
+    let t = 1.0 - c;
+    let (x, y, z) = (w.x, w.y, w.z);
+    Matrix3::new(
+        c + t * x * x,
+        t * x * y - s * z,
+        t * x * z + s * y,
+        t * x * y + s * z,
+        c + t * y * y,
+        t * y * z - s * x,
+        t * x * z - s * y,
+        t * y * z + s * x,
+        c + t * z * z,
+    )
 }
 
 /// The skew-symmetric matrix with `skew(a) b = a x b`.
@@ -298,12 +319,35 @@ impl Inertia {
     }
 
     /// The inertia of a body whose frame is `t`, given mass, local COM and
-    /// local rotational inertia about the COM.
-    pub fn from_local(t: &Transform, mass: f64, com: &Vector3<f64>, rot: &Matrix3<f64>) -> Self {
+    /// the principal moments about the COM along the frame's axes.
+    pub fn from_principal(
+        t: &Transform,
+        mass: f64,
+        com: &Vector3<f64>,
+        principal: &Vector3<f64>,
+    ) -> Self {
+        // R diag(d) R^T = sum_k d_k r_k r_k^T over the columns r_k of R.
+        let r = &t.rotation;
+        let mut rot = Matrix3::zeros();
+        for k in 0..3 {
+            let c = r.column(k);
+            let d = principal[k];
+            for i in 0..3 {
+                let dci = d * c[i];
+                for j in i..3 {
+                    rot[(i, j)] += dci * c[j];
+                }
+            }
+        }
+        for i in 0..3 {
+            for j in 0..i {
+                rot[(i, j)] = rot[(j, i)];
+            }
+        }
         Self {
             mass,
             com: t.apply(com),
-            rot: t.rotation * rot * t.rotation.transpose(),
+            rot,
         }
     }
 
