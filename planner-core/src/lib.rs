@@ -23,6 +23,8 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
+pub mod checker;
+pub mod constraints;
 pub mod derivatives;
 pub mod dynamics;
 pub mod error;

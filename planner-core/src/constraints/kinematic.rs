@@ -1,0 +1,302 @@
+//! Keypoint families: 1-7, 10 (paper mode), 11, 13, 14.
+
+use super::geometry::{normal_at, surface_at, PlanePoint};
+use super::{
+    ConstraintRow, Family, Jacobians, Location, Part, Problem, VariableLayout, Workspace,
+    DIG_KEYPOINTS, SURFACE_BAND,
+};
+use crate::params::NJ;
+use crate::terrain::Surface;
+use crate::trajectory::{InterpolationMode, Trajectory};
+
+const INF: f64 = f64::INFINITY;
+
+/// `R90 (r, z) = (-z, r)`.
+pub(crate) fn r90(v: [f64; 2]) -> [f64; 2] {
+    [-v[1], v[0]]
+}
+
+/// `v` turned by `a` (rad) from +r towards +z.
+pub(crate) fn rot(v: [f64; 2], a: f64) -> [f64; 2] {
+    let (s, c) = libm::sincos(a);
+    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+}
+
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// The cone hyperplane normals `(n1, n2)` of half-angle `alpha` around `u`.
+pub(crate) fn cone_normals(u: [f64; 2], alpha: f64) -> ([f64; 2], [f64; 2]) {
+    let n1 = r90(rot(u, alpha));
+    let m = r90(rot(u, -alpha));
+    (n1, [-m[0], -m[1]])
+}
+
+/// Adds `cr dr/dq + cz dz/dq` of `p` (keypoint `m`) to `jac`.
+fn add(jac: &mut [f64], layout: &VariableLayout, m: usize, p: &PlanePoint, cr: f64, cz: f64) {
+    for j in 0..NJ {
+        jac[layout.keypoint(m, j)] += cr * p.dr[j] + cz * p.dz[j];
+    }
+}
+
+struct Emitter<'v, F: FnMut(&ConstraintRow)> {
+    jac: bool,
+    visit: &'v mut F,
+}
+
+impl<F: FnMut(&ConstraintRow)> Emitter<'_, F> {
+    /// Fills `row` (Jacobian via `fill` if asked for) and visits it.
+    fn emit(
+        &mut self,
+        row: &mut ConstraintRow,
+        family: Family,
+        location: Location,
+        (value, lower, upper): (f64, f64, f64),
+        fill: impl FnOnce(&mut [f64]),
+    ) {
+        row.family = family;
+        row.location = location;
+        row.value = value;
+        row.lower = lower;
+        row.upper = upper;
+        row.jacobian.fill(0.0);
+        if self.jac {
+            fill(&mut row.jacobian);
+        }
+        (self.visit)(row);
+    }
+}
+
+pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
+    problem: &Problem<'_, S, E>,
+    trajectory: &Trajectory,
+    layout: &VariableLayout,
+    ws: &mut Workspace,
+    jacobians: Jacobians,
+    visit: &mut F,
+) {
+    let sc = problem.scenario;
+    let surf = problem.surface;
+    let g = &ws.geometry;
+    let row = &mut ws.row;
+    let times = trajectory.keypoint_times();
+    let n = trajectory.n_keypoints();
+    let mut out = Emitter {
+        jac: jacobians == Jacobians::Yes,
+        visit,
+    };
+    let l = *layout;
+
+    // 1. Swept volume: W * clockwise shoelace area of a, b, c, d.
+    {
+        let width = problem.model.bucket.width;
+        let p: [[f64; 2]; 4] = core::array::from_fn(|i| g[DIG_KEYPOINTS[i]].tip.rz());
+        let mut area = 0.0;
+        for i in 0..4 {
+            let (a, b) = (p[i], p[(i + 1) % 4]);
+            area += b[0] * a[1] - a[0] * b[1];
+        }
+        let v = 0.5 * width * area;
+        out.emit(
+            row,
+            Family::SweptVolume,
+            Location::keypoint(0, 0.0, Part::Tip),
+            (v, sc.task.volume_min, sc.task.volume_max),
+            |jac| {
+                for i in 0..4 {
+                    let (prev, next) = (p[(i + 3) % 4], p[(i + 1) % 4]);
+                    let cr = 0.5 * width * (prev[1] - next[1]);
+                    let cz = 0.5 * width * (next[0] - prev[0]);
+                    add(jac, &l, DIG_KEYPOINTS[i], &g[DIG_KEYPOINTS[i]].tip, cr, cz);
+                }
+            },
+        );
+    }
+
+    // 2. Depth of the tip (window) and the heel (<= Z2) at b and c.
+    for m in [1usize, 2] {
+        for (part, lower) in [(Part::Tip, sc.task.depth_min), (Part::Heel, -INF)] {
+            let p = if part == Part::Tip {
+                &g[m].tip
+            } else {
+                &g[m].heel
+            };
+            let (s, ds, _) = surface_at(surf, p.r);
+            out.emit(
+                row,
+                Family::Depth,
+                Location::keypoint(m, times[m], part),
+                (s - p.z, lower, sc.task.depth_max),
+                |jac| add(jac, &l, m, p, ds, -1.0),
+            );
+        }
+    }
+
+    // 3. Entry (a) and exit (d) on the surface.
+    for m in [0usize, 4] {
+        let p = &g[m].tip;
+        let (s, ds, _) = surface_at(surf, p.r);
+        out.emit(
+            row,
+            Family::OnSurface,
+            Location::keypoint(m, times[m], Part::Tip),
+            (p.z - s, -SURFACE_BAND, SURFACE_BAND),
+            |jac| add(jac, &l, m, p, -ds, 1.0),
+        );
+    }
+
+    // 4. Entry heading cone around -n(r_a).
+    let (na, dna) = normal_at(surf, g[0].tip.r);
+    {
+        let u = [-na[0], -na[1]];
+        let du = [-dna[0], -dna[1]];
+        let alpha = sc.constraints.entry_heading_tolerance;
+        let (n1, n2) = cone_normals(u, alpha);
+        let (dn1, dn2) = cone_normals(du, alpha);
+        let d = &g[0].heading;
+        for (k, (nk, dnk)) in [(n1, dn1), (n2, dn2)].into_iter().enumerate() {
+            out.emit(
+                row,
+                Family::EntryHeading,
+                Location::keypoint(0, times[0], Part::Hyperplane(k as u8 + 1)),
+                (dot(d.rz(), nk), -INF, 0.0),
+                |jac| {
+                    add(jac, &l, 0, d, nk[0], nk[1]);
+                    // Through the normal: d . dn/dr * dr_a/dq.
+                    add(jac, &l, 0, &g[0].tip, dot(d.rz(), dnk), 0.0);
+                },
+            );
+        }
+    }
+
+    // 5. Lift heading cone around +z.
+    {
+        let (n1, n2) = cone_normals([0.0, 1.0], sc.constraints.lift_heading_tolerance);
+        for &m in sc.constraints.lift_keypoints.iter() {
+            let d = &g[m].heading;
+            for (k, nk) in [n1, n2].into_iter().enumerate() {
+                out.emit(
+                    row,
+                    Family::LiftHeading,
+                    Location::keypoint(m, times[m], Part::Hyperplane(k as u8 + 1)),
+                    (dot(d.rz(), nk), -INF, 0.0),
+                    |jac| add(jac, &l, m, d, nk[0], nk[1]),
+                );
+            }
+        }
+    }
+
+    // 6. Penetration into the soil: (p(k1) - p(k0)) . n(r_a) <= 0.
+    {
+        let (p0, p1) = (&g[0].tip, &g[1].tip);
+        let t = [p1.r - p0.r, p1.z - p0.z];
+        out.emit(
+            row,
+            Family::PenetrationDirection,
+            Location::keypoint(0, times[0], Part::Tip),
+            (dot(t, na), -INF, 0.0),
+            |jac| {
+                add(jac, &l, 1, p1, na[0], na[1]);
+                add(jac, &l, 0, p0, -na[0], -na[1]);
+                add(jac, &l, 0, p0, dot(t, dna), 0.0);
+            },
+        );
+    }
+
+    // 7. Monotonic heading over every consecutive pair: d_{i+1} . R90 d_i <= 0.
+    for i in 0..n - 1 {
+        let (a, b) = (&g[i].heading, &g[i + 1].heading);
+        let ra = r90(a.rz());
+        let rb = r90(b.rz());
+        out.emit(
+            row,
+            Family::HeadingMonotonic,
+            Location::keypoint(i, times[i], Part::None),
+            (dot(b.rz(), ra), -INF, 0.0),
+            |jac| {
+                add(jac, &l, i + 1, b, ra[0], ra[1]);
+                add(jac, &l, i, a, -rb[0], -rb[1]);
+            },
+        );
+    }
+    // Monotonic translation inside the soil: t_i = p(k_{i+1}) - p(k_i), i = 0..3.
+    for i in 0..3 {
+        let (p0, p1, p2) = (&g[i].tip, &g[i + 1].tip, &g[i + 2].tip);
+        let ta = [p1.r - p0.r, p1.z - p0.z];
+        let tb = [p2.r - p1.r, p2.z - p1.z];
+        let ra = r90(ta);
+        let rb = r90(tb);
+        out.emit(
+            row,
+            Family::TranslationMonotonic,
+            Location::keypoint(i, times[i], Part::Tip),
+            (dot(tb, ra), -INF, 0.0),
+            |jac| {
+                // g = tb . R90 ta; dg/dtb = R90 ta, dg/dta = -R90 tb.
+                add(jac, &l, i + 2, p2, ra[0], ra[1]);
+                add(jac, &l, i + 1, p1, -ra[0] - rb[0], -ra[1] - rb[1]);
+                add(jac, &l, i, p0, rb[0], rb[1]);
+            },
+        );
+    }
+
+    // 10. Joint limits at the keypoints (paper mode; smooth mode: per waypoint).
+    if trajectory.mode() == InterpolationMode::Paper {
+        for (m, k) in trajectory.keypoints().iter().enumerate() {
+            for (j, lim) in problem.model.limits.iter().enumerate() {
+                let mut loc = Location::keypoint(m, times[m], Part::None);
+                loc.joint = Some(j);
+                out.emit(
+                    row,
+                    Family::JointLimits,
+                    loc,
+                    (k[j], lim.q_min, lim.q_max),
+                    |jac| jac[l.keypoint(m, j)] = 1.0,
+                );
+            }
+        }
+    }
+
+    // 11. Interval bounds.
+    for (i, &t) in trajectory.intervals().iter().enumerate() {
+        out.emit(
+            row,
+            Family::IntervalBounds,
+            Location::keypoint(i, times[i], Part::None),
+            (t, sc.timing.interval_min, sc.timing.interval_max),
+            |jac| jac[l.interval(i)] = 1.0,
+        );
+    }
+
+    // 13. Dig zone: tip radius of k0..k4.
+    for m in 0..5 {
+        let p = &g[m].tip;
+        let z = sc.constraints.dig_zone_r;
+        out.emit(
+            row,
+            Family::DigZone,
+            Location::keypoint(m, times[m], Part::Tip),
+            (p.r, z[0], z[1]),
+            |jac| add(jac, &l, m, p, 1.0, 0.0),
+        );
+    }
+
+    // 14. Lift clearance: tip, heel, pin above the terrain.
+    for &m in sc.constraints.lift_keypoints.iter() {
+        for (part, p) in [
+            (Part::Tip, &g[m].tip),
+            (Part::Heel, &g[m].heel),
+            (Part::Pin, &g[m].pin),
+        ] {
+            let (s, ds, _) = surface_at(surf, p.r);
+            out.emit(
+                row,
+                Family::LiftClearance,
+                Location::keypoint(m, times[m], part),
+                (p.z - s, 0.0, INF),
+                |jac| add(jac, &l, m, p, -ds, 1.0),
+            );
+        }
+    }
+}

@@ -1,0 +1,245 @@
+//! The independent fine-grid checker: the scenarios' own claims, drawn cases.
+mod common;
+
+use planner_core::checker::{check, CheckError, CheckReport, CheckSettings};
+use planner_core::constraints::Family;
+use planner_core::model::{Data, Model};
+use planner_core::params::ScenarioParams;
+use planner_core::trajectory::{waypoints_for_step, InterpolationMode};
+
+const SCENARIOS: [&str; 6] = [
+    "exp1_constraint_satisfaction",
+    "exp2_variable_time",
+    "exp3_soft_soil",
+    "exp3_hard_soil",
+    "slope_bank_15deg",
+    "trench_near_edge",
+];
+
+fn run(model: &Model, sc: &ScenarioParams, mode: InterpolationMode) -> CheckReport {
+    let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+    let intervals = vec![sc.timing.initial_interval; sc.initial_keypoints.len() - 1];
+    let mut data = Data::new(model);
+    check(
+        model,
+        &mut data,
+        sc,
+        &sc.initial_keypoints,
+        &intervals,
+        &CheckSettings::new(mode, q),
+    )
+    .unwrap()
+}
+
+/// Families the scenario README counts as kinematic (the `[initial]` claim).
+fn kinematic(f: Family) -> bool {
+    !matches!(f, Family::Torque | Family::PumpFlow)
+}
+
+fn print(name: &str, r: &CheckReport) {
+    for f in r.families.iter() {
+        if let Some(w) = f.worst {
+            eprintln!(
+                "{name} {:?} {:24} n={:6} value={:12.6} limit={:12.6} margin={:12.6} at {:?}",
+                r.mode,
+                f.family.name(),
+                f.rows,
+                w.value,
+                w.limit,
+                w.margin,
+                w.location
+            );
+        }
+    }
+    eprintln!(
+        "{name} {:?} cost {:?} boom {:?} stick {:?} out of range {}",
+        r.mode, r.torque_cost, r.boom_clearance, r.stick_clearance, r.out_of_range_states
+    );
+}
+
+#[test]
+fn initial_trajectories_match_the_scenario_claims() {
+    // The claims are about the keypoints joined as in the paper (README:
+    // "evaluated on the keypoints"), so paper mode; exp1 = exp2 violate the
+    // swept volume only, the other four are kinematically feasible.
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    for name in SCENARIOS {
+        let sc = cfg.scenario(name).unwrap();
+        let r = run(&model, &sc.params, InterpolationMode::Paper);
+        print(name, &r);
+        let violated: Vec<&str> = r
+            .violated()
+            .filter(|(_, f)| kinematic(f.family))
+            .map(|(n, _)| n)
+            .collect();
+        let claimed: Vec<&str> = sc.initial.violates.iter().map(String::as_str).collect();
+        assert_eq!(violated, claimed, "{name}");
+        assert_eq!(sc.initial.feasible, claimed.is_empty());
+        // The stated swept volume and depths.
+        if let Some(st) = &sc.initial.stated {
+            let v = r.get(Family::SweptVolume).worst.unwrap().value;
+            assert!(
+                (v - st.swept_volume).abs() < 1e-3,
+                "{name}: V {v} vs {}",
+                st.swept_volume
+            );
+        }
+        // README: every initial trajectory fits the pump (peak 5.9-6.8 of 7 l/s).
+        let pump = r.get(Family::PumpFlow).worst.unwrap();
+        assert!(
+            pump.value > 5.8e-3 && pump.value < 7.0e-3,
+            "{name}: pump {}",
+            pump.value
+        );
+        assert!(r.torque_cost.unwrap() > 0.0);
+        assert_eq!(r.out_of_range_states, 0);
+    }
+}
+
+#[test]
+fn smooth_mode_initial_trajectories_are_reported() {
+    // The spline through the same keypoints overshoots: reported, not claimed.
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let sc = cfg.scenario("trench_near_edge").unwrap();
+    let r = run(&model, &sc.params, InterpolationMode::Smooth);
+    print("trench_near_edge", &r);
+    // The bucket swings past its lower stop between k5 and k6.
+    let jl = r.get(Family::JointLimits).worst.unwrap();
+    assert!(jl.value < -2.4 && jl.location.joint == Some(3), "{jl:?}");
+    assert!(r.out_of_range_states > 0);
+    assert!(r.torque_cost.is_none());
+    assert!(!r.feasible());
+}
+
+#[test]
+fn pump_flow_off_is_reported_but_not_enforced() {
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let sc = cfg.scenario("exp3_soft_soil").unwrap();
+    let q = waypoints_for_step(1.0, 0.02).unwrap();
+    let mut data = Data::new(&model);
+    let mut s = CheckSettings::new(InterpolationMode::Paper, q);
+    // Twice as fast: the pump cannot keep up.
+    let t = vec![0.5; 6];
+    let on = check(
+        &model,
+        &mut data,
+        &sc.params,
+        &sc.params.initial_keypoints,
+        &t,
+        &s,
+    )
+    .unwrap();
+    assert!(!on.get(Family::PumpFlow).satisfied());
+    s.pump_flow = false;
+    let off = check(
+        &model,
+        &mut data,
+        &sc.params,
+        &sc.params.initial_keypoints,
+        &t,
+        &s,
+    )
+    .unwrap();
+    assert_eq!(on.get(Family::PumpFlow), off.get(Family::PumpFlow));
+    assert!(off.violated().all(|(n, _)| n != "pump_flow"));
+}
+
+#[test]
+fn junctions_use_the_q_grid_acceleration_not_the_1ms_grid() {
+    // Short intervals make the junction accelerations dominate the torque.
+    // The checker evaluates each junction with a_i on the plan's Q grid:
+    // its peak grows with Q and stays far below the dv / 1 ms artefact.
+    use planner_core::soil::{BucketElements, SoilModel};
+    use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
+    use planner_core::terrain::DefaultTerrain;
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let sc = cfg.scenario("exp3_hard_soil").unwrap();
+    let k = sc.params.initial_keypoints.clone();
+    let t = vec![0.4; 6];
+    let mut data = Data::new(&model);
+    let peak = |q: usize, data: &mut Data| {
+        let s = CheckSettings::new(InterpolationMode::Paper, q);
+        let r = check(&model, data, &sc.params, &k, &t, &s).unwrap();
+        let w = r.get(Family::Torque).worst.unwrap();
+        (w.value.abs(), w.location)
+    };
+    let (p5, _) = peak(5, &mut data);
+    let (p20, loc) = peak(20, &mut data);
+    assert!(p20 > 1.5 * p5, "{p20} vs {p5}");
+    let i = loc.keypoint.expect("peak at a junction");
+    let j = loc.joint.unwrap();
+    // The same junction with dv / 1 ms instead.
+    let v = |s: usize| -> [f64; 4] { std::array::from_fn(|c| (k[s + 1][c] - k[s][c]) / t[s]) };
+    let (vin, vout) = (
+        if i == 0 { [0.0; 4] } else { v(i - 1) },
+        if i == 6 { [0.0; 4] } else { v(i) },
+    );
+    let a: [f64; 4] = std::array::from_fn(|c| (vout[c] - vin[c]) / 1e-3);
+    let soil = SoilModel::new(sc.params.soil, Default::default(), cfg.machine.gravity).unwrap();
+    let el = BucketElements::<40>::new(&cfg.machine.bucket_shape, 10).unwrap();
+    let terrain = DefaultTerrain::new(&sc.params.terrain).unwrap();
+    let ctx = SoilContext {
+        soil: &soil,
+        surface: &terrain,
+        elements: &el,
+    };
+    let (tau, _) = rnea_with_soil(&model, &mut data, &ctx, &k[i], &vout, &a).unwrap();
+    assert!(tau[j].abs() > 2.0 * p20, "{} vs {p20}", tau[j]);
+}
+
+#[test]
+fn bad_plans_and_terrains_are_typed_errors() {
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let sc = cfg.scenario("exp1_constraint_satisfaction").unwrap();
+    let mut data = Data::new(&model);
+    let s = CheckSettings::new(InterpolationMode::Paper, 10);
+    let k = sc.params.initial_keypoints.clone();
+    let mut bad = k.clone();
+    bad[2][1] = f64::NAN;
+    assert!(matches!(
+        check(&model, &mut data, &sc.params, &bad, &[1.0; 6], &s),
+        Err(CheckError::Trajectory(_))
+    ));
+    for t in [0.0, -1.0] {
+        let mut iv = vec![1.0; 6];
+        iv[3] = t;
+        assert!(matches!(
+            check(&model, &mut data, &sc.params, &k, &iv, &s),
+            Err(CheckError::Trajectory(_))
+        ));
+    }
+    let mut p = sc.params.clone();
+    p.terrain.clear();
+    assert!(matches!(
+        check(&model, &mut data, &p, &k, &[1.0; 6], &s),
+        Err(CheckError::Terrain(_))
+    ));
+    let mut p = sc.params.clone();
+    p.terrain[1][0] = p.terrain[0][0];
+    assert!(matches!(
+        check(&model, &mut data, &p, &k, &[1.0; 6], &s),
+        Err(CheckError::Terrain(_))
+    ));
+    let mut p = sc.params.clone();
+    p.task.volume_min = 10.0;
+    let e = check(&model, &mut data, &p, &k, &[1.0; 6], &s).unwrap_err();
+    assert!(matches!(
+        e,
+        CheckError::TaskInfeasible {
+            family: Family::SweptVolume,
+            ..
+        }
+    ));
+    assert!(e.to_string().contains("capacity"));
+    let mut s2 = s;
+    s2.grid_step = 0.0;
+    assert!(matches!(
+        check(&model, &mut data, &sc.params, &k, &[1.0; 6], &s2),
+        Err(CheckError::GridStep { .. })
+    ));
+}
