@@ -242,12 +242,15 @@ impl Acc {
         } else {
             margin
         };
-        if s.worst.is_none_or(|w| margin < w.margin) {
-            let limit = if value - lower <= upper - value {
-                lower
-            } else {
-                upper
-            };
+        let limit = if value - lower <= upper - value {
+            lower
+        } else {
+            upper
+        };
+        let score = family.normalized_margin(margin, limit);
+        if s.worst
+            .is_none_or(|w| score < family.normalized_margin(w.margin, w.limit))
+        {
             s.worst = Some(WorstRow {
                 value,
                 lower,

@@ -1,5 +1,6 @@
 //! Command-line interface: argument types and dispatch.
 
+mod check;
 mod inspect;
 
 use std::path::PathBuf;
@@ -24,6 +25,8 @@ pub enum Command {
     /// Evaluate the model by hand: forward kinematics or inverse dynamics, as JSON.
     #[command(subcommand)]
     Inspect(inspect::Inspect),
+    /// Check a scenario's initial trajectory or a plan on a 1 ms grid: every constraint family's value, limit and margin, and the torque cost.
+    Check(check::CheckArgs),
 }
 
 /// Runs a parsed command line.
@@ -35,6 +38,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
     let config = excavator_config::Config::load(&dir).map_err(|e| e.to_string())?;
     match cli.command {
         Command::Inspect(cmd) => inspect::run(&config, cmd),
+        Command::Check(args) => check::run(&config, args),
     }
 }
 
