@@ -318,6 +318,8 @@ pub struct SoilModel {
 /// Intermediate quantities shared by the value and the partials.
 struct Core {
     gate: f64,
+    /// `1 - gate = sigmoid(-u)`, kept separately for accuracy where gate ~ 1.
+    gate_complement: f64,
     mag: f64,
     dir: Vec3,
     vn: f64,
@@ -409,9 +411,8 @@ impl SoilModel {
             return Ok(zero);
         };
         let SoilParams { rho, kp, kv, ks } = self.soil;
-        let u = d / self.eps_h;
         // d gate / dd and d mag / dd (P = rho g h, dh/dd = gate).
-        let dgate = c.gate * sigmoid(-u) / self.eps_h;
+        let dgate = c.gate * c.gate_complement / self.eps_h;
         let dmag_dd = kp * rho * self.gravity * c.gate * area;
         // f = -gate mag dir: only gate and mag depend on p, through d.
         let d_dp = outer(c.dir, scale(grad, -(dgate * c.mag + c.gate * dmag_dd)));
@@ -498,8 +499,8 @@ impl SoilModel {
             return None;
         }
         let SoilParams { rho, kp, kv, ks } = self.soil;
-        let gate = sigmoid(u);
-        let h = self.eps_h * softplus(u);
+        let (gate, gate_complement, sp) = gate_and_softplus(u);
+        let h = self.eps_h * sp;
         let pressure = rho * self.gravity * h;
         let vn = dot(v, n);
         let a = libm::sqrt(vn * vn + self.eps_v * self.eps_v);
@@ -513,6 +514,7 @@ impl SoilModel {
         ];
         Some(Core {
             gate,
+            gate_complement,
             mag,
             dir,
             vn,
@@ -555,7 +557,9 @@ fn finite_result<'a>(mut values: impl Iterator<Item = &'a f64>) -> Result<(), So
 
 /// Depth `d = s(r) - p_z` and its gradient with respect to `p`.
 fn depth_and_gradient<S: Surface + ?Sized>(surface: &S, p: Vec3) -> (f64, Vec3) {
-    let r = libm::hypot(p[0], p[1]);
+    // Plain sqrt rather than hypot: the inputs are checked finite, and an
+    // overflow to r = inf only puts the point beyond the last terrain point.
+    let r = libm::sqrt(p[0] * p[0] + p[1] * p[1]);
     let (s, slope) = surface.height_slope(r);
     // |p_x / r| <= 1 for any r > 0, so this never blows up near the axis.
     let grad = if r > 0.0 {
@@ -566,22 +570,23 @@ fn depth_and_gradient<S: Surface + ?Sized>(surface: &S, p: Vec3) -> (f64, Vec3) 
     (s - p[2], grad)
 }
 
-/// `log(1 + e^u)` without overflow for large `|u|`.
-fn softplus(u: f64) -> f64 {
-    if u > 0.0 {
-        u + libm::log1p(libm::exp(-u))
-    } else {
-        libm::log1p(libm::exp(u))
+/// `(sigmoid(u), sigmoid(-u), softplus(u))` from one exponential, without
+/// overflow for large `|u|`. Deep below the surface (`u > 40`) the gate is 1
+/// and the softplus is `u` to the last bit, so no exponential is needed for
+/// the value; the complement `e^-u < 5e-18` is returned as 0 there (it only
+/// scales `d gate/d d`, whose contribution is then below 1e-13 of the
+/// pressure term's).
+fn gate_and_softplus(u: f64) -> (f64, f64, f64) {
+    if u > GATE_CUTOFF {
+        return (1.0, 0.0, u);
     }
-}
-
-/// `1 / (1 + e^-u)` without overflow for large `|u|`.
-fn sigmoid(u: f64) -> f64 {
+    let e = libm::exp(-libm::fabs(u));
+    let inv = 1.0 / (1.0 + e);
+    let sp = libm::log1p(e) + if u > 0.0 { u } else { 0.0 };
     if u >= 0.0 {
-        1.0 / (1.0 + libm::exp(-u))
+        (inv, e * inv, sp)
     } else {
-        let e = libm::exp(u);
-        e / (1.0 + e)
+        (e * inv, inv, sp)
     }
 }
 

@@ -11,7 +11,6 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-
 /// Counts allocations made by the thread that switched counting on.
 #[derive(Debug)]
 pub struct Counting;
