@@ -1,0 +1,290 @@
+//! Input validation, elimination of pinned variables and Ruiz equilibration.
+//!
+//! After [`load`] the workspace holds the reduced, scaled problem
+//! `min 0.5 y'Py + q'y  s.t.  G y + s = b, s in K` over `y = (x_free, t)`
+//! (see the module doc of [`super`]); nothing of the caller's problem is
+//! read again until the objective is evaluated in original units.
+
+use super::problem::{QpProblem, INFINITY_BOUND};
+use super::workspace::{QpWorkspace, EQ, HAS_L, HAS_U, SOFT};
+use super::{QpError, QpSettings};
+
+/// Scaling factors are clamped to this range per Ruiz pass (as OSQP does).
+const SCALE_MIN: f64 = 1e-4;
+const SCALE_MAX: f64 = 1e4;
+
+fn finite(v: f64) -> bool {
+    v.is_finite()
+}
+
+/// Checks sizes, finiteness, bound order and penalties, in this order.
+pub(crate) fn validate<const N: usize, const M: usize>(p: &QpProblem<N, M>) -> Result<(), QpError> {
+    let (n, m) = (p.n, p.m);
+    if n > N {
+        return Err(QpError::DimensionTooLarge {
+            what: "n",
+            value: n,
+            capacity: N,
+        });
+    }
+    if m > M {
+        return Err(QpError::DimensionTooLarge {
+            what: "m",
+            value: m,
+            capacity: M,
+        });
+    }
+    for i in 0..n {
+        for j in 0..n {
+            if !finite(p.hessian[i][j]) {
+                return Err(QpError::NonFinite {
+                    what: "hessian",
+                    index: i * n + j,
+                });
+            }
+        }
+        if !finite(p.gradient[i]) {
+            return Err(QpError::NonFinite {
+                what: "gradient",
+                index: i,
+            });
+        }
+    }
+    for i in 0..m {
+        for j in 0..n {
+            if !finite(p.rows[i][j]) {
+                return Err(QpError::NonFinite {
+                    what: "rows",
+                    index: i * n + j,
+                });
+            }
+        }
+        let w = p.row_penalty[i];
+        if !finite(w) {
+            return Err(QpError::NonFinite {
+                what: "row_penalty",
+                index: i,
+            });
+        }
+        if w < 0.0 {
+            return Err(QpError::NegativePenalty { index: i });
+        }
+        check_interval("row_lower", "row_upper", p.row_lower[i], p.row_upper[i], i)?;
+    }
+    for j in 0..n {
+        check_interval("x_lower", "x_upper", p.x_lower[j], p.x_upper[j], j)?;
+    }
+    Ok(())
+}
+
+fn check_interval(
+    lo_name: &'static str,
+    hi_name: &'static str,
+    lo: f64,
+    hi: f64,
+    index: usize,
+) -> Result<(), QpError> {
+    if lo.is_nan() {
+        return Err(QpError::NonFinite {
+            what: lo_name,
+            index,
+        });
+    }
+    if hi.is_nan() {
+        return Err(QpError::NonFinite {
+            what: hi_name,
+            index,
+        });
+    }
+    if lo >= INFINITY_BOUND || hi <= -INFINITY_BOUND || lo > hi {
+        return Err(QpError::InconsistentBounds {
+            what: lo_name,
+            index,
+        });
+    }
+    Ok(())
+}
+
+/// Validates `p` and writes the reduced, scaled problem into `ws.p`.
+pub(crate) fn load<const N: usize, const M: usize>(
+    p: &QpProblem<N, M>,
+    ws: &mut QpWorkspace<N, M>,
+    st: &QpSettings,
+) -> Result<(), QpError> {
+    validate(p)?;
+    let (n, m) = (p.n, p.m);
+    let sp = &mut ws.p;
+    sp.n = n;
+    sp.m = m;
+    // Pinned variables are substituted; the rest are compacted.
+    let mut nf = 0;
+    for j in 0..n {
+        if p.x_upper[j] - p.x_lower[j] > 0.0 {
+            sp.free[nf] = j;
+            nf += 1;
+        }
+    }
+    sp.nf = nf;
+    for (fi, &oi) in sp.free[..nf].iter().enumerate() {
+        let mut qi = p.gradient[oi];
+        for j in 0..n {
+            if p.x_upper[j] - p.x_lower[j] <= 0.0 {
+                qi += 0.5 * (p.hessian[oi][j] + p.hessian[j][oi]) * p.x_lower[j];
+            }
+        }
+        sp.q[fi] = qi;
+        for (fk, &ok) in sp.free[..nf].iter().enumerate() {
+            sp.h[fi][fk] = 0.5 * (p.hessian[oi][ok] + p.hessian[ok][oi]);
+        }
+        sp.dcol[fi] = 1.0;
+        let (lo, hi) = (p.x_lower[oi], p.x_upper[oi]);
+        let mut fl = 0;
+        sp.b.xu[fi] = 0.0;
+        sp.b.xl[fi] = 0.0;
+        if hi < INFINITY_BOUND {
+            fl |= HAS_U;
+            sp.b.xu[fi] = hi;
+        }
+        if lo > -INFINITY_BOUND {
+            fl |= HAS_L;
+            sp.b.xl[fi] = -lo;
+        }
+        sp.xflag[fi] = fl;
+    }
+    for i in 0..m {
+        let mut shift = 0.0;
+        for j in 0..n {
+            if p.x_upper[j] - p.x_lower[j] <= 0.0 {
+                shift += p.rows[i][j] * p.x_lower[j];
+            }
+        }
+        for (fk, &ok) in sp.free[..nf].iter().enumerate() {
+            sp.a[i][fk] = p.rows[i][ok];
+        }
+        let (lo, hi, w) = (p.row_lower[i], p.row_upper[i], p.row_penalty[i]);
+        let mut fl = 0;
+        sp.b.u[i] = 0.0;
+        sp.b.l[i] = 0.0;
+        sp.b.t[i] = 0.0;
+        if w == 0.0 && lo == hi {
+            fl = EQ;
+            sp.b.u[i] = hi - shift;
+        } else {
+            if hi < INFINITY_BOUND {
+                fl |= HAS_U;
+                sp.b.u[i] = hi - shift;
+            }
+            if lo > -INFINITY_BOUND {
+                fl |= HAS_L;
+                sp.b.l[i] = -(lo - shift);
+            }
+            if fl != 0 && w > 0.0 {
+                fl |= SOFT;
+            }
+        }
+        sp.rflag[i] = fl;
+        sp.w[i] = if fl & SOFT != 0 { w } else { 0.0 };
+        sp.erow[i] = 1.0;
+    }
+    equilibrate(ws, st.scaling_iterations);
+    let sp = &mut ws.p;
+    let mut ncone = 0;
+    for i in 0..m {
+        let fl = sp.rflag[i];
+        ncone += usize::from(fl & HAS_U != 0) + usize::from(fl & HAS_L != 0);
+        ncone += usize::from(fl & SOFT != 0);
+    }
+    for j in 0..nf {
+        ncone += usize::from(sp.xflag[j] & HAS_U != 0) + usize::from(sp.xflag[j] & HAS_L != 0);
+    }
+    sp.ncone = ncone;
+    Ok(())
+}
+
+/// Ruiz equilibration of `[H A'; A 0]` on the free variables, then a cost
+/// scaling so that the Hessian and gradient are of order one. Applies the
+/// scaling to every slot right-hand side and penalty.
+fn equilibrate<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>, passes: usize) {
+    let sp = &mut ws.p;
+    let (nf, m) = (sp.nf, sp.m);
+    // Scratch for the column factors: the Cholesky buffer's first row.
+    for _ in 0..passes {
+        let delta = &mut ws.k.u[0];
+        for j in 0..nf {
+            let mut cm: f64 = 0.0;
+            for k in 0..nf {
+                cm = cm.max(libm::fabs(sp.h[j][k]));
+            }
+            for i in 0..m {
+                if sp.rflag[i] != 0 {
+                    cm = cm.max(libm::fabs(sp.a[i][j]));
+                }
+            }
+            delta[j] = factor(cm);
+        }
+        for i in 0..m {
+            if sp.rflag[i] == 0 {
+                continue;
+            }
+            let mut rm: f64 = 0.0;
+            for j in 0..nf {
+                rm = rm.max(libm::fabs(sp.a[i][j]));
+            }
+            let e = factor(rm);
+            sp.erow[i] *= e;
+            for j in 0..nf {
+                sp.a[i][j] *= e * delta[j];
+            }
+        }
+        for j in 0..nf {
+            sp.dcol[j] *= delta[j];
+            for k in 0..nf {
+                sp.h[j][k] *= delta[j] * delta[k];
+            }
+        }
+    }
+    // Cost scaling from the scaled Hessian's mean column norm and gradient.
+    let mut hmean = 0.0;
+    let mut qmax: f64 = 0.0;
+    for j in 0..nf {
+        let mut cm: f64 = 0.0;
+        for k in 0..nf {
+            cm = cm.max(libm::fabs(sp.h[j][k]));
+        }
+        hmean += cm;
+        qmax = qmax.max(libm::fabs(sp.q[j] * sp.dcol[j]));
+    }
+    if nf > 0 {
+        hmean /= nf as f64;
+    }
+    let mut c = 1.0;
+    let ref_scale = hmean.max(qmax);
+    if ref_scale > 0.0 && ref_scale.is_finite() {
+        c = (1.0 / ref_scale).clamp(SCALE_MIN, SCALE_MAX);
+    }
+    sp.cost = c;
+    for j in 0..nf {
+        let d = sp.dcol[j];
+        sp.q[j] *= c * d;
+        for k in 0..nf {
+            sp.h[j][k] *= c;
+        }
+        sp.b.xu[j] /= d;
+        sp.b.xl[j] /= d;
+    }
+    for i in 0..m {
+        let e = sp.erow[i];
+        sp.b.u[i] *= e;
+        sp.b.l[i] *= e;
+        sp.w[i] *= c / e;
+    }
+}
+
+/// Ruiz factor `1 / sqrt(max)` clamped, or 1 for an empty column or row.
+fn factor(max: f64) -> f64 {
+    if max > 0.0 && max.is_finite() {
+        (1.0 / libm::sqrt(max)).clamp(SCALE_MIN, SCALE_MAX)
+    } else {
+        1.0
+    }
+}

@@ -1,0 +1,206 @@
+//! Garbage in: typed errors or a verdict, never a panic, never a NaN out.
+
+use planner_core::qp::{solve, QpError, QpProblem, QpSettings, QpStatus, QpWorkspace, WarmStart};
+use proptest::prelude::*;
+
+const N: usize = 8;
+const M: usize = 12;
+type Problem = QpProblem<N, M>;
+
+/// Any f64 a broken caller could pass, weighted towards trouble.
+fn wild() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -10.0..10.0f64,
+        1 => Just(0.0),
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => prop_oneof![Just(1e300), Just(-1e300), Just(1e-300), Just(1e19), Just(-1e21)],
+        1 => any::<f64>(),
+    ]
+}
+
+fn problem() -> impl Strategy<Value = Problem> {
+    (
+        0..=N + 2,
+        0..=M + 2,
+        proptest::collection::vec(wild(), N * N),
+        proptest::collection::vec(wild(), N * M),
+        proptest::collection::vec(wild(), N * 3),
+        proptest::collection::vec(wild(), M * 3),
+    )
+        .prop_map(|(n, m, h, a, xv, rv)| {
+            let mut p = Problem::zeroed();
+            p.reset(n, m);
+            for i in 0..N {
+                for j in 0..N {
+                    p.hessian[i][j] = h[i * N + j];
+                }
+                p.gradient[i] = xv[i];
+                p.x_lower[i] = xv[N + i];
+                p.x_upper[i] = xv[2 * N + i];
+            }
+            for i in 0..M {
+                for j in 0..N {
+                    p.rows[i][j] = a[i * N + j];
+                }
+                p.row_lower[i] = rv[i];
+                p.row_upper[i] = rv[M + i];
+                p.row_penalty[i] = rv[2 * M + i];
+            }
+            p
+        })
+}
+
+/// Sane data except for one corrupted entry.
+fn sane(n: usize, m: usize, seed: u64) -> Problem {
+    let mut p = Problem::zeroed();
+    p.reset(n, m);
+    let mut s = seed | 1;
+    let mut r = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for i in 0..n {
+        for j in 0..n {
+            p.hessian[i][j] = if i == j { 1.0 } else { 0.0 };
+        }
+        p.gradient[i] = r();
+        p.x_lower[i] = -1.0;
+        p.x_upper[i] = 1.0;
+    }
+    for i in 0..m {
+        for j in 0..n {
+            p.rows[i][j] = r();
+        }
+        p.row_lower[i] = -1.0;
+        p.row_upper[i] = 1.0;
+        p.row_penalty[i] = if i % 2 == 0 { 1.0 } else { 0.0 };
+    }
+    p
+}
+
+fn check_outcome(
+    p: &Problem,
+    ws: &QpWorkspace<N, M>,
+    r: &Result<planner_core::qp::QpSolution, QpError>,
+) {
+    if let Ok(s) = r {
+        assert!(s.iterations <= QpSettings::default().max_iterations);
+        match s.status {
+            QpStatus::PrimalInfeasible | QpStatus::DualInfeasible => {}
+            _ => {
+                assert!(s.objective.is_finite(), "{s:?}");
+                assert!(s.max_violation.is_finite(), "{s:?}");
+                assert!(ws.x().iter().all(|v| v.is_finite()));
+                assert!(ws.row_multipliers().iter().all(|v| v.is_finite()));
+                assert_eq!(ws.x().len(), p.n);
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
+
+    /// Arbitrary data: a typed error or a verdict, never a panic.
+    #[test]
+    fn wild_data_never_panics(p in problem(), warm in any::<bool>()) {
+        let mut ws = Box::new(QpWorkspace::<N, M>::new());
+        let ws_mode = if warm { WarmStart::FromWorkspace } else { WarmStart::Cold };
+        let r = solve(&p, &mut ws, &QpSettings::default(), ws_mode);
+        check_outcome(&p, &ws, &r);
+        if p.n > N || p.m > M {
+            prop_assert!(matches!(r, Err(QpError::DimensionTooLarge { .. })), "{r:?}");
+        }
+        // A second, warm solve of the same data is just as safe.
+        let r2 = solve(&p, &mut ws, &QpSettings::default(), WarmStart::FromWorkspace);
+        check_outcome(&p, &ws, &r2);
+    }
+
+    /// One NaN in a field that is read: exactly `NonFinite` naming it.
+    #[test]
+    fn one_nan_is_named(n in 1..=N, m in 1..=M, seed in any::<u64>(), field in 0..7usize, pick in any::<usize>()) {
+        let mut p = sane(n, m, seed);
+        let (i, j) = (pick % n, (pick / 7) % n);
+        let r = pick % m;
+        let (what, index) = match field {
+            0 => { p.hessian[i][j] = f64::NAN; ("hessian", i * n + j) }
+            1 => { p.gradient[i] = f64::NAN; ("gradient", i) }
+            2 => { p.rows[r][j] = f64::INFINITY; ("rows", r * n + j) }
+            3 => { p.row_lower[r] = f64::NAN; ("row_lower", r) }
+            4 => { p.row_upper[r] = f64::NAN; ("row_upper", r) }
+            5 => { p.row_penalty[r] = f64::NAN; ("row_penalty", r) }
+            _ => { p.x_upper[i] = f64::NAN; ("x_upper", i) }
+        };
+        let mut ws = Box::new(QpWorkspace::<N, M>::new());
+        let got = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold);
+        prop_assert_eq!(got, Err(QpError::NonFinite { what, index }));
+    }
+
+    /// Inverted bounds, negative penalties and an indefinite Hessian give
+    /// their own errors; the same data without the fault solves.
+    #[test]
+    fn structural_faults_are_typed(n in 1..=N, m in 1..=M, seed in any::<u64>(), fault in 0..4usize, pick in any::<usize>()) {
+        let mut p = sane(n, m, seed);
+        let mut ws = Box::new(QpWorkspace::<N, M>::new());
+        let ok = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold);
+        prop_assert!(matches!(ok.map(|s| s.status), Ok(QpStatus::Solved)), "{ok:?}");
+        let (i, r) = (pick % n, pick % m);
+        let want = match fault {
+            0 => { p.x_lower[i] = 2.0; QpError::InconsistentBounds { what: "x_lower", index: i } }
+            1 => { p.row_lower[r] = 3.0; p.row_upper[r] = 2.0; QpError::InconsistentBounds { what: "row_lower", index: r } }
+            2 => { p.row_penalty[r] = -1.0; QpError::NegativePenalty { index: r } }
+            _ => { p.hessian[i][i] = -1.0; QpError::NotConvex { index: i } }
+        };
+        let got = solve(&p, &mut ws, &QpSettings::default(), WarmStart::FromWorkspace);
+        prop_assert_eq!(got, Err(want));
+    }
+}
+
+#[test]
+fn singular_and_degenerate_data_get_a_verdict() {
+    let mut ws = Box::new(QpWorkspace::<N, M>::new());
+    // Zero Hessian, zero gradient, no rows, no bounds: every x is optimal.
+    let mut p = Problem::zeroed();
+    p.reset(4, 0);
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(s.status, QpStatus::Solved);
+    assert!(s.objective.abs() < 1e-9);
+    // An LP with a free direction of descent: unbounded.
+    p.gradient[0] = -1.0;
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(s.status, QpStatus::DualInfeasible);
+    // Duplicate equality rows and every variable pinned.
+    let mut p = Problem::zeroed();
+    p.reset(3, 4);
+    for j in 0..3 {
+        p.x_lower[j] = 0.5;
+        p.x_upper[j] = 0.5;
+        p.hessian[j][j] = 1.0;
+    }
+    for i in 0..4 {
+        p.rows[i] = [1.0; N];
+        p.row_lower[i] = 1.5;
+        p.row_upper[i] = 1.5;
+    }
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(s.status, QpStatus::Solved);
+    assert!((s.objective - 0.375).abs() < 1e-12);
+    // The same pinned point violating a hard row: infeasible.
+    p.row_lower[2] = 2.0;
+    p.row_upper[2] = 2.0;
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(s.status, QpStatus::PrimalInfeasible);
+    // n = 0 with a soft row: only the constant penalty remains.
+    let mut p = Problem::zeroed();
+    p.reset(0, 1);
+    p.row_lower[0] = 1.0;
+    p.row_upper[0] = 2.0;
+    p.row_penalty[0] = 3.0;
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(s.status, QpStatus::Solved);
+    assert!((s.objective - 3.0).abs() < 1e-6, "{s:?}");
+}
