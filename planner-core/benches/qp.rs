@@ -84,6 +84,9 @@ fn bench(c: &mut Criterion) {
         "qp n=27 m=120: cold {} iterations, warm {} iterations, objective {:.9e} / {:.9e}",
         cold.iterations, warm.iterations, cold.objective, warm.objective
     );
+    if std::env::var("QP_ONLY_COUNT").is_ok() {
+        return;
+    }
     c.bench_function("qp_n27_m120_cold", |b| {
         b.iter(|| solve(black_box(&*next), &mut ws, &settings, WarmStart::Cold))
     });

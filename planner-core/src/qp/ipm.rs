@@ -107,7 +107,15 @@ pub(crate) fn init_cold<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, 
     kkt::set_identity_weights(p, k, &mut it.ds);
     kkt::factor(p, k);
     constant_rhs(p, &mut it.rhs);
-    kkt::solve(p, k, &it.rhs, &mut it.v, &mut it.ir_r, &mut it.ir_c);
+    kkt::solve(
+        p,
+        k,
+        &it.rhs,
+        &mut it.v,
+        &mut it.ir_r,
+        &mut it.ir_c,
+        kkt::IR_MAX,
+    );
     it.s.fill(0.0);
     let mut smin = f64::INFINITY;
     let mut zmin = f64::INFINITY;
@@ -420,7 +428,16 @@ fn direction<const N: usize, const M: usize>(
         let rs = -s * z - corr_weight * get!(it.corr, g, i) + sigma_mu;
         *at!(it.rhs.z, g, i) -= rs / z;
     });
-    kkt::solve(p, k, &it.rhs, &mut it.sol, &mut it.ir_r, &mut it.ir_c);
+    let refine = if corr_weight == 0.0 { 0 } else { kkt::IR_MAX };
+    kkt::solve(
+        p,
+        k,
+        &it.rhs,
+        &mut it.sol,
+        &mut it.ir_r,
+        &mut it.ir_c,
+        refine,
+    );
     let rk = -tau * kappa - corr_weight * it.dtau * it.dkappa + sigma_mu;
     // dtau from the third block row.
     let mut num = -eta * it.r3 - rk / tau;
@@ -528,7 +545,15 @@ pub(crate) fn run<const N: usize, const M: usize>(
             kkt::set_weights(p, k, &it.s, &it.v.z);
             kkt::factor(p, k);
             constant_rhs(p, &mut it.rhs);
-            kkt::solve(p, k, &it.rhs, &mut it.c2, &mut it.ir_r, &mut it.ir_c);
+            kkt::solve(
+                p,
+                k,
+                &it.rhs,
+                &mut it.c2,
+                &mut it.ir_r,
+                &mut it.ir_c,
+                kkt::IR_MAX,
+            );
         }
         let quad2 = tau_curvature(ws);
         let mut mu = 0.0;

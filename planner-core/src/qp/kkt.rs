@@ -25,7 +25,7 @@ const PIVOT_MIN: f64 = 1e-13;
 const PIVOT_BUMP: f64 = 2e-7;
 /// Iterative refinement: relative tolerance, step cap, stall ratio.
 const IR_TOL: f64 = 1e-13;
-const IR_MAX: usize = 8;
+pub(crate) const IR_MAX: usize = 8;
 
 /// Checks that the scaled Hessian is positive semi-definite by a Cholesky
 /// factorisation of `H + 1e-9 max(diag H) I` (into the factor buffer).
@@ -145,10 +145,21 @@ pub(crate) fn factor<const N: usize, const M: usize>(p: &Scaled<N, M>, k: &mut K
         k.u[j][j..nf].copy_from_slice(&p.h[j][j..nf]);
         k.u[j][j] += EPS_P + k.d.xu[j] + k.d.xl[j];
     }
+    // Rank-4 updates: one pass over the matrix per four rows.
+    let mut buf = [0usize; 4];
+    let mut nb = 0;
     for i in 0..p.m {
-        if p.rflag[i] == 0 {
+        if p.rflag[i] == 0 || k.erw[i] == 0.0 {
             continue;
         }
+        buf[nb] = i;
+        nb += 1;
+        if nb == 4 {
+            rank4(p, k, buf);
+            nb = 0;
+        }
+    }
+    for &i in &buf[..nb] {
         let e = k.erw[i];
         let a = &p.a[i];
         for j in 0..nf {
@@ -186,6 +197,27 @@ pub(crate) fn factor<const N: usize, const M: usize>(p: &Scaled<N, M>, k: &mut K
             for (rv, uv) in row[i..nf].iter_mut().zip(&uj[i..nf]) {
                 *rv -= f * uv;
             }
+        }
+    }
+}
+
+/// `U += sum_r e_r a_r a_r'` (upper triangle) for the four rows in `rows`.
+fn rank4<const N: usize, const M: usize>(p: &Scaled<N, M>, k: &mut Kkt<N, M>, rows: [usize; 4]) {
+    let nf = p.nf;
+    let [i0, i1, i2, i3] = rows;
+    let (a0, a1, a2, a3) = (&p.a[i0], &p.a[i1], &p.a[i2], &p.a[i3]);
+    let (e0, e1, e2, e3) = (k.erw[i0], k.erw[i1], k.erw[i2], k.erw[i3]);
+    for j in 0..nf {
+        let (v0, v1, v2, v3) = (e0 * a0[j], e1 * a1[j], e2 * a2[j], e3 * a3[j]);
+        let row = &mut k.u[j][j..nf];
+        let it = row
+            .iter_mut()
+            .zip(&a0[j..nf])
+            .zip(&a1[j..nf])
+            .zip(&a2[j..nf])
+            .zip(&a3[j..nf]);
+        for ((((r, x0), x1), x2), x3) in it {
+            *r += v0 * x0 + v1 * x1 + v2 * x2 + v3 * x3;
         }
     }
 }
@@ -353,7 +385,7 @@ fn norm_inf<const N: usize, const M: usize>(p: &Scaled<N, M>, v: &KVec<N, M>) ->
 }
 
 /// `out = K^-1 rhs`: regularised solve plus iterative refinement against
-/// the true `K`. `r` and `c` are scratch vectors.
+/// the true `K` (at most `refine` steps). `r` and `c` are scratch vectors.
 pub(crate) fn solve<const N: usize, const M: usize>(
     p: &Scaled<N, M>,
     k: &Kkt<N, M>,
@@ -361,11 +393,15 @@ pub(crate) fn solve<const N: usize, const M: usize>(
     out: &mut KVec<N, M>,
     r: &mut KVec<N, M>,
     c: &mut KVec<N, M>,
+    refine: usize,
 ) {
     solve_reg(p, k, rhs, out);
+    if refine == 0 {
+        return;
+    }
     let tol = IR_TOL * (1.0 + norm_inf(p, rhs));
     let mut prev = residual(p, k, rhs, out, r);
-    for _ in 0..IR_MAX {
+    for _ in 0..refine.min(IR_MAX) {
         if prev.is_nan() || prev <= tol {
             break;
         }
@@ -405,16 +441,18 @@ pub(crate) fn add_into<const N: usize, const M: usize>(
 
 /// Dot product of two equally long slices.
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut s0 = 0.0;
-    let mut s1 = 0.0;
-    let mut ca = a.chunks_exact(2);
-    let mut cb = b.chunks_exact(2);
+    let mut acc = [0.0; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
     for (x, y) in (&mut ca).zip(&mut cb) {
-        s0 += x[0] * y[0];
-        s1 += x[1] * y[1];
+        acc[0] += x[0] * y[0];
+        acc[1] += x[1] * y[1];
+        acc[2] += x[2] * y[2];
+        acc[3] += x[3] * y[3];
     }
+    let mut s = (acc[0] + acc[2]) + (acc[1] + acc[3]);
     for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
-        s0 += x * y;
+        s += x * y;
     }
-    s0 + s1
+    s
 }
