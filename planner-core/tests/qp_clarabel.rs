@@ -440,7 +440,32 @@ struct Stats {
     dinf_found: usize,
     clarabel_unresolved: usize,
     clarabel_almost: usize,
+    max_kkt: f64,
     failures: Vec<String>,
+}
+
+/// Relative stationarity of the returned multipliers,
+/// `|H x + g + A' lambda + mu|_inf / (1 + max term)`, and the bounds
+/// `|lambda_i| <= w_i` of the soft rows (a violation counts as infinity).
+fn stationarity(p: &Problem, ws: &QpWorkspace<N, M>) -> f64 {
+    let (n, m) = (p.n, p.m);
+    let (x, lam, mu) = (ws.x(), ws.row_multipliers(), ws.bound_multipliers());
+    for i in 0..m {
+        let w = p.row_penalty[i];
+        if w > 0.0 && lam[i].abs() > w * (1.0 + 1e-6) + 1e-9 {
+            return f64::INFINITY;
+        }
+    }
+    let mut worst: f64 = 0.0;
+    let mut scale: f64 = 1.0;
+    for j in 0..n {
+        let hx: f64 = (0..n).map(|k| p.hessian[j][k] * x[k]).sum();
+        let at: f64 = (0..m).map(|i| p.rows[i][j] * lam[i]).sum();
+        let r = hx + p.gradient[j] + at + mu[j];
+        worst = worst.max(r.abs());
+        scale = scale.max(hx.abs()).max(p.gradient[j].abs()).max(at.abs());
+    }
+    worst / scale
 }
 
 fn compare(
@@ -491,6 +516,13 @@ fn compare(
                 .max_rel
                 .max(if rel.is_nan() { f64::INFINITY } else { rel });
             st.sum_rel += rel;
+            let kkt = stationarity(p, ws);
+            st.max_kkt = st.max_kkt.max(kkt);
+            if kkt.is_nan() || kkt > 1e-6 {
+                st.failures.push(format!(
+                    "{tag}: multipliers off, relative stationarity {kkt:e}"
+                ));
+            }
         }
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
             st.pinf_expected += 1;
@@ -578,12 +610,13 @@ fn agrees_with_clarabel_cold_and_warm() {
     let mean_cold = cold_it as f64 / pairs as f64;
     let mean_warm = warm_it as f64 / pairs as f64;
     println!(
-        "compared {} solutions: max rel objective error {:.2e}, mean {:.2e}; primal infeasible {}/{} detected; \
+        "compared {} solutions: max rel objective error {:.2e}, mean {:.2e}, max rel stationarity {:.2e}; primal infeasible {}/{} detected; \
          dual infeasible {}/{} detected; clarabel almost-solved {} (ours as good or better), unresolved {}; warm vs cold on {} perturbed problems: \
          mean iterations {:.2} warm vs {:.2} cold",
         st.compared,
         st.max_rel,
         st.sum_rel / st.compared.max(1) as f64,
+        st.max_kkt,
         st.pinf_found,
         st.pinf_expected,
         st.dinf_found,

@@ -52,6 +52,72 @@ fn problem() -> impl Strategy<Value = Problem> {
         })
 }
 
+/// Finite numbers of any magnitude.
+fn extreme() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -10.0..10.0f64,
+        1 => Just(0.0),
+        1 => prop_oneof![Just(1e300), Just(-1e300), Just(1e-300), Just(1e19), Just(-1e21), Just(1e150)],
+        1 => any::<f64>().prop_filter("finite", |v| v.is_finite()),
+    ]
+}
+
+/// Valid but extreme data: PSD Hessian `B'B`, ordered bounds (some infinite,
+/// some pinned), non-negative penalties, wild magnitudes everywhere else.
+fn extreme_problem() -> impl Strategy<Value = Problem> {
+    (
+        1..=N,
+        0..=M,
+        proptest::collection::vec(
+            prop_oneof![4 => -3.0..3.0f64, 1 => Just(0.0), 1 => Just(1e8)],
+            N * N,
+        ),
+        proptest::collection::vec(extreme(), N * M),
+        proptest::collection::vec(extreme(), N * 3),
+        proptest::collection::vec(extreme(), M * 3),
+        proptest::collection::vec(0..6u8, N + M),
+    )
+        .prop_map(|(n, m, b, a, xv, rv, kinds)| {
+            let mut p = Problem::zeroed();
+            p.reset(n, m);
+            for i in 0..n {
+                for j in 0..n {
+                    p.hessian[i][j] = (0..n).map(|k| b[k * N + i] * b[k * N + j]).sum();
+                }
+                p.gradient[i] = xv[i];
+                let (lo, hi) = (xv[N + i].min(xv[2 * N + i]), xv[N + i].max(xv[2 * N + i]));
+                let (lo, hi) = match kinds[i] {
+                    0 => (f64::NEG_INFINITY, f64::INFINITY),
+                    1 => (lo, lo),
+                    2 => (f64::NEG_INFINITY, hi),
+                    _ => (lo, hi),
+                };
+                p.x_lower[i] = lo;
+                p.x_upper[i] = hi;
+            }
+            for i in 0..m {
+                for j in 0..n {
+                    p.rows[i][j] = a[i * N + j];
+                }
+                let (lo, hi) = (rv[i].min(rv[M + i]), rv[i].max(rv[M + i]));
+                let (lo, hi) = match kinds[N + i] {
+                    0 => (f64::NEG_INFINITY, hi),
+                    1 => (lo, lo),
+                    2 => (lo, f64::INFINITY),
+                    _ => (lo, hi),
+                };
+                p.row_lower[i] = lo;
+                p.row_upper[i] = hi;
+                p.row_penalty[i] = if kinds[N + i] % 2 == 0 {
+                    rv[2 * M + i].abs()
+                } else {
+                    0.0
+                };
+            }
+            p
+        })
+}
+
 /// Sane data except for one corrupted entry.
 fn sane(n: usize, m: usize, seed: u64) -> Problem {
     let mut p = Problem::zeroed();
@@ -116,6 +182,17 @@ proptest! {
             prop_assert!(matches!(r, Err(QpError::DimensionTooLarge { .. })), "{r:?}");
         }
         // A second, warm solve of the same data is just as safe.
+        let r2 = solve(&p, &mut ws, &QpSettings::default(), WarmStart::FromWorkspace);
+        check_outcome(&p, &ws, &r2);
+    }
+
+    /// Valid data of any magnitude reaches the interior point: a verdict
+    /// or a typed error, never a panic or a NaN in the output.
+    #[test]
+    fn extreme_valid_data_never_panics(p in extreme_problem()) {
+        let mut ws = Box::new(QpWorkspace::<N, M>::new());
+        let r = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold);
+        check_outcome(&p, &ws, &r);
         let r2 = solve(&p, &mut ws, &QpSettings::default(), WarmStart::FromWorkspace);
         check_outcome(&p, &ws, &r2);
     }
@@ -203,4 +280,41 @@ fn singular_and_degenerate_data_get_a_verdict() {
     let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
     assert_eq!(s.status, QpStatus::Solved);
     assert!((s.objective - 3.0).abs() < 1e-6, "{s:?}");
+}
+
+#[test]
+fn iteration_cap_and_warm_start_fallback() {
+    let mut ws = Box::new(QpWorkspace::<N, M>::new());
+    let p = sane(8, 12, 7);
+    let settings = QpSettings {
+        max_iterations: 2,
+        ..QpSettings::default()
+    };
+    let s = solve(&p, &mut ws, &settings, WarmStart::FromWorkspace).unwrap();
+    assert_eq!((s.status, s.iterations), (QpStatus::IterationLimit, 2));
+    // No solution of this size in the workspace yet: the solve starts cold.
+    assert!(!s.warm_started);
+    let full = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).unwrap();
+    assert_eq!(full.status, QpStatus::Solved);
+    let again = solve(
+        &p,
+        &mut ws,
+        &QpSettings::default(),
+        WarmStart::FromWorkspace,
+    )
+    .unwrap();
+    assert!(again.warm_started);
+    assert!((again.objective - full.objective).abs() <= 1e-9 * full.objective.abs().max(1.0));
+    // A different size cannot use the stored solution.
+    let q = sane(7, 12, 7);
+    let other = solve(
+        &q,
+        &mut ws,
+        &QpSettings::default(),
+        WarmStart::FromWorkspace,
+    )
+    .unwrap();
+    assert!(!other.warm_started);
+    ws.clear_warm_start();
+    assert!(!ws.has_warm_start());
 }

@@ -92,7 +92,7 @@ impl Default for QpSettings {
             gap_tolerance: 1e-9,
             infeasibility_tolerance: 1e-8,
             scaling_iterations: 10,
-            warm_start_margin: 1e-3,
+            warm_start_margin: 0.1,
         }
     }
 }
@@ -290,7 +290,14 @@ fn unscale<const N: usize, const M: usize>(p: &QpProblem<N, M>, ws: &mut QpWorks
         };
         ws.wz.u[i] = zu;
         ws.wz.l[i] = zl;
-        ws.y_out[i] = zu - zl;
+        // A soft row's multiplier lies in [-w, w] exactly at the optimum;
+        // clip the interior point's rounding.
+        let w = p.row_penalty[i];
+        ws.y_out[i] = if w > 0.0 {
+            (zu - zl).clamp(-w, w)
+        } else {
+            zu - zl
+        };
     }
     // Pinned variables: their multiplier is the reduced gradient.
     for j in 0..n {
