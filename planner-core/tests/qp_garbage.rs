@@ -317,4 +317,25 @@ fn iteration_cap_and_warm_start_fallback() {
     assert!(!other.warm_started);
     ws.clear_warm_start();
     assert!(!ws.has_warm_start());
+    // Settings that cannot work are refused by name.
+    let bad = QpSettings {
+        gap_tolerance: f64::NAN,
+        ..QpSettings::default()
+    };
+    assert_eq!(
+        solve(&p, &mut ws, &bad, WarmStart::Cold),
+        Err(QpError::InvalidSettings {
+            what: "gap_tolerance"
+        })
+    );
+    let bad = QpSettings {
+        warm_start_margin: 0.0,
+        ..QpSettings::default()
+    };
+    assert_eq!(
+        solve(&p, &mut ws, &bad, WarmStart::Cold),
+        Err(QpError::InvalidSettings {
+            what: "warm_start_margin"
+        })
+    );
 }

@@ -24,7 +24,7 @@ const DELTA_W: f64 = 1e-9;
 const PIVOT_MIN: f64 = 1e-13;
 const PIVOT_BUMP: f64 = 2e-7;
 /// Iterative refinement: relative tolerance, step cap, stall ratio.
-const IR_TOL: f64 = 1e-13;
+const IR_TOL: f64 = 1e-10;
 pub(crate) const IR_MAX: usize = 8;
 
 /// Checks that the scaled Hessian is positive semi-definite by a Cholesky

@@ -179,6 +179,30 @@ pub enum QpError {
     },
     /// A non-finite number appeared in the iterates (data far out of range).
     NumericalFailure,
+    /// A tolerance or the warm-start margin is not a positive finite number.
+    InvalidSettings {
+        /// Field name.
+        what: &'static str,
+    },
+}
+
+impl QpSettings {
+    /// Checks that every tolerance and the warm-start margin are positive
+    /// and finite.
+    pub fn validate(&self) -> Result<(), QpError> {
+        let fields = [
+            ("feasibility_tolerance", self.feasibility_tolerance),
+            ("gap_tolerance", self.gap_tolerance),
+            ("infeasibility_tolerance", self.infeasibility_tolerance),
+            ("warm_start_margin", self.warm_start_margin),
+        ];
+        for (what, v) in fields {
+            if !v.is_finite() || v <= 0.0 {
+                return Err(QpError::InvalidSettings { what });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Solves `p` using `ws`; the solution is read from `ws.x()`,
@@ -194,6 +218,7 @@ pub fn solve<const N: usize, const M: usize>(
         && ws.warm_valid
         && ws.warm_n == p.n
         && ws.warm_m == p.m;
+    settings.validate()?;
     prep::load(p, ws, settings)?;
     kkt::check_convex(ws)?;
     if warm {

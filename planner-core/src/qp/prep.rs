@@ -210,17 +210,21 @@ fn equilibrate<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>, passe
     // Scratch for the column factors: the Cholesky buffer's first row.
     for _ in 0..passes {
         let delta = &mut ws.k.u[0];
+        // Column maxima, row by row (H is symmetric: its row maxima).
         for j in 0..nf {
-            let mut cm: f64 = 0.0;
-            for k in 0..nf {
-                cm = cm.max(libm::fabs(sp.h[j][k]));
-            }
-            for i in 0..m {
-                if sp.rflag[i] != 0 {
-                    cm = cm.max(libm::fabs(sp.a[i][j]));
+            delta[j] = sp.h[j][..nf]
+                .iter()
+                .fold(0.0, |c: f64, v| c.max(libm::fabs(*v)));
+        }
+        for i in 0..m {
+            if sp.rflag[i] != 0 {
+                for (d, a) in delta[..nf].iter_mut().zip(&sp.a[i][..nf]) {
+                    *d = d.max(libm::fabs(*a));
                 }
             }
-            delta[j] = factor(cm);
+        }
+        for d in delta[..nf].iter_mut() {
+            *d = factor(*d);
         }
         for i in 0..m {
             if sp.rflag[i] == 0 {
