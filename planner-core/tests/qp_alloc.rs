@@ -3,8 +3,9 @@
 //!
 //! The allocator is `stats_alloc`'s instrumented system allocator, because
 //! planner-core forbids `unsafe_code` in all its targets and implementing
-//! `GlobalAlloc` needs `unsafe impl`. The binary holds a single test so that
-//! no other test thread allocates while the count is taken.
+//! `GlobalAlloc` needs `unsafe impl`. It counts every thread, so the binary
+//! has its own `main` (`harness = false`): no libtest thread can allocate
+//! while the count is taken.
 
 use std::alloc::System;
 
@@ -66,7 +67,13 @@ fn fill(p: &mut QpProblem<N, M>, seed: u64) {
     p.row_penalty[1] = 0.0;
 }
 
-#[test]
+fn main() {
+    solve_allocates_nothing_cold_or_warm();
+    println!("qp_alloc: 1 passed, 0 failed");
+}
+
+/// Cold, warm and erroring solves under the counting allocator, then the
+/// documented sizes.
 fn solve_allocates_nothing_cold_or_warm() {
     let mut p = Box::new(QpProblem::<N, M>::zeroed());
     let mut ws = Box::new(QpWorkspace::<N, M>::new());
@@ -102,6 +109,7 @@ fn solve_allocates_nothing_cold_or_warm() {
         assert_eq!(formula, bytes);
     }
     assert_eq!(std::mem::size_of::<QpWorkspace<27, 40>>(), 49_408);
+    assert_eq!(std::mem::size_of::<QpProblem<40, 192>>(), 79_824);
     assert_eq!(
         std::mem::size_of::<QpWorkspace<40, 192>>(),
         QpWorkspace::<40, 192>::BYTES

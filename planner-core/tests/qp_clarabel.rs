@@ -559,7 +559,7 @@ fn agrees_with_clarabel_cold_and_warm() {
     let count: usize = std::env::var("QP_TEST_COUNT")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(400);
+        .unwrap_or(500);
     let mut rng = Rng(0x5EED_0001);
     let mut p = Box::new(Problem::zeroed());
     let mut ws = Box::new(QpWorkspace::<N, M>::new());
