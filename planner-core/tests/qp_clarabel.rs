@@ -226,9 +226,16 @@ fn generate(rng: &mut Rng, kind: Kind, p: &mut Problem) {
             for i in 0..m {
                 let rd: f64 = (0..n).map(|c| p.rows[i][c] * d[c]).sum();
                 if p.row_penalty[i] == 0.0 || rng.chance(0.5) {
+                    // Project out d, moving the bounds with a'xf so that
+                    // the reference point stays feasible (the problem is
+                    // unbounded, not also infeasible).
+                    let before: f64 = (0..n).map(|c| p.rows[i][c] * xf[c]).sum();
                     for c in 0..n {
                         p.rows[i][c] -= rd / dd * d[c];
                     }
+                    let after: f64 = (0..n).map(|c| p.rows[i][c] * xf[c]).sum();
+                    p.row_lower[i] += after - before;
+                    p.row_upper[i] += after - before;
                 } else {
                     pen += p.row_penalty[i] * rd.abs();
                 }
@@ -560,7 +567,11 @@ fn agrees_with_clarabel_cold_and_warm() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(500);
-    let mut rng = Rng(0x5EED_0001);
+    let seed: u64 = std::env::var("QP_TEST_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0x5EED_0001);
+    let mut rng = Rng(seed);
     let mut p = Box::new(Problem::zeroed());
     let mut ws = Box::new(QpWorkspace::<N, M>::new());
     let mut st = Stats::default();

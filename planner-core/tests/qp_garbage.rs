@@ -195,6 +195,13 @@ proptest! {
         check_outcome(&p, &ws, &r);
         let r2 = solve(&p, &mut ws, &QpSettings::default(), WarmStart::FromWorkspace);
         check_outcome(&p, &ws, &r2);
+        // Nothing the garbage left in the workspace leaks into the next solve.
+        let good = sane(6, 9, 11);
+        let after = solve(&good, &mut ws, &QpSettings::default(), WarmStart::Cold);
+        let mut fresh = Box::new(QpWorkspace::<N, M>::new());
+        let clean = solve(&good, &mut fresh, &QpSettings::default(), WarmStart::Cold);
+        prop_assert_eq!(after, clean);
+        prop_assert_eq!(ws.x(), fresh.x());
     }
 
     /// One NaN in a field that is read: exactly `NonFinite` naming it.
@@ -338,4 +345,51 @@ fn iteration_cap_and_warm_start_fallback() {
             what: "warm_start_margin"
         })
     );
+}
+
+/// A breakdown leaves nothing behind: after data that overflows inside the
+/// interior point, the same workspace solves a sane problem exactly as a
+/// fresh one does (a stale non-finite entry of an unused slot once
+/// poisoned every later solve).
+#[test]
+fn breakdown_does_not_poison_the_workspace() {
+    let mut ws = Box::new(QpWorkspace::<N, M>::new());
+    let mut bad = Problem::zeroed();
+    bad.reset(N, M);
+    for i in 0..N {
+        bad.hessian[i][i] = 1e300;
+        bad.gradient[i] = if i % 2 == 0 { 1e300 } else { -1e300 };
+        bad.x_lower[i] = -1e19;
+        bad.x_upper[i] = 1e19;
+    }
+    for i in 0..M {
+        for j in 0..N {
+            bad.rows[i][j] = if (i + j) % 3 == 0 { 1e300 } else { -1e-300 };
+        }
+        bad.row_lower[i] = -1e300;
+        bad.row_upper[i] = 1e300;
+        bad.row_penalty[i] = if i % 2 == 0 { 1e300 } else { 0.0 };
+    }
+    let first = solve(&bad, &mut ws, &QpSettings::default(), WarmStart::Cold);
+    check_outcome(&bad, &ws, &first);
+    // x = 0 is feasible and H is positive definite: never an infeasibility
+    // verdict (huge but finite bounds once fooled the certificate test).
+    let verdict = first.map(|s| s.status);
+    assert!(
+        !matches!(
+            verdict,
+            Ok(QpStatus::PrimalInfeasible) | Ok(QpStatus::DualInfeasible)
+        ),
+        "{first:?}"
+    );
+    let mut good = sane(6, 9, 5);
+    for i in 0..9 {
+        good.row_upper[i] = f64::INFINITY;
+    }
+    let after = solve(&good, &mut ws, &QpSettings::default(), WarmStart::Cold);
+    let mut fresh = Box::new(QpWorkspace::<N, M>::new());
+    let clean = solve(&good, &mut fresh, &QpSettings::default(), WarmStart::Cold);
+    assert_eq!(after, clean, "after {first:?}");
+    assert_eq!(ws.x(), fresh.x());
+    assert_eq!(clean.map(|s| s.status), Ok(QpStatus::Solved));
 }

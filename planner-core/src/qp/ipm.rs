@@ -378,7 +378,9 @@ fn verdict(
     // y / |y| with q'y < 0, P y = 0 and G y + s = 0. Sound without a gate
     // on kappa / tau: for a feasible problem with a point x0,
     // b'z >= -|x0|_1 |G'z|_inf, so a false verdict needs |x0|_1 >= 1 / tol.
-    {
+    // Such far-away feasible sets exist in valid data (bounds of 1e19), so
+    // the embedding must also say so: kappa / tau > 10.
+    if kappa > 10.0 * tau {
         let ti = tol_inf;
         if ms.z > 0.0 {
             let bz = ms.bz / ms.z;
@@ -404,7 +406,7 @@ fn direction<const N: usize, const M: usize>(
     corr_weight: f64,
     sigma_mu: f64,
     quad2: f64,
-) -> Result<(), QpError> {
+) -> Result<bool, QpError> {
     let (p, k, it) = (&ws.p, &ws.k, &mut ws.it);
     let nf = p.nf;
     let (tau, kappa) = (it.tau, it.kappa);
@@ -462,7 +464,8 @@ fn direction<const N: usize, const M: usize>(
     let den = quad2 - kappa / tau;
     let dtau = num / den;
     if !dtau.is_finite() {
-        return Err(QpError::NumericalFailure);
+        // The embedding's tau row is singular here: no usable direction.
+        return Ok(false);
     }
     it.dv.fill(0.0);
     it.ds.fill(0.0);
@@ -485,7 +488,7 @@ fn direction<const N: usize, const M: usize>(
     });
     it.dtau = dtau;
     it.dkappa = (rk - kappa * dtau) / tau;
-    Ok(())
+    Ok(true)
 }
 
 /// Largest step in `(0, 1]` keeping `s, z, tau, kappa` non-negative.
@@ -567,8 +570,12 @@ pub(crate) fn run<const N: usize, const M: usize>(
             it.dtau = 0.0;
             it.dkappa = 0.0;
         }
-        // Predictor.
-        direction(ws, 1.0, 0.0, 0.0, quad2)?;
+        // Predictor. Without a usable direction, stop as a stall (the
+        // relaxed tests still run on the current iterate).
+        if !direction(ws, 1.0, 0.0, 0.0, quad2)? {
+            short_steps = STALL_COUNT;
+            continue;
+        }
         let a_aff = step_length(ws);
         let sigma = {
             let s = 1.0 - a_aff;
@@ -581,7 +588,10 @@ pub(crate) fn run<const N: usize, const M: usize>(
             });
         }
         // Corrector.
-        direction(ws, 1.0 - sigma, 1.0, sigma * mu, quad2)?;
+        if !direction(ws, 1.0 - sigma, 1.0, sigma * mu, quad2)? {
+            short_steps = STALL_COUNT;
+            continue;
+        }
         let alpha = STEP_FRACTION * step_length(ws);
         if alpha < STALL_STEP {
             short_steps += 1;
@@ -604,7 +614,44 @@ pub(crate) fn run<const N: usize, const M: usize>(
         });
         it.tau += alpha * it.dtau;
         it.kappa += alpha * it.dkappa;
+        rescale(ws);
     }
+}
+
+/// The embedding is homogeneous: `(y, z, s, tau, kappa)` and `c (y, z, s,
+/// tau, kappa)` are the same point. Keeps the iterate of order one so that
+/// an infeasible problem's growing iterate cannot overflow.
+fn rescale<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) {
+    let (p, it) = (&ws.p, &mut ws.it);
+    let mut big = it.tau.max(it.kappa);
+    for j in 0..p.nf {
+        big = big.max(libm::fabs(it.v.x[j]));
+    }
+    for i in 0..p.m {
+        big = big.max(libm::fabs(it.v.t[i])).max(libm::fabs(it.v.z.u[i]));
+    }
+    for_cone_slots!(p, |g, i| {
+        big = big.max(get!(it.s, g, i)).max(get!(it.v.z, g, i));
+    });
+    if !(big > 1e6 && big.is_finite()) {
+        return;
+    }
+    let c = 1.0 / big;
+    for j in 0..p.nf {
+        it.v.x[j] *= c;
+    }
+    for i in 0..p.m {
+        it.v.t[i] *= c;
+        if p.rflag[i] & EQ != 0 {
+            it.v.z.u[i] *= c;
+        }
+    }
+    for_cone_slots!(p, |g, i| {
+        *at!(it.s, g, i) *= c;
+        *at!(it.v.z, g, i) *= c;
+    });
+    it.tau *= c;
+    it.kappa *= c;
 }
 
 /// The `dtau` equation's coefficient without its `-kappa / tau` term:

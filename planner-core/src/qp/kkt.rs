@@ -320,6 +320,12 @@ fn residual<const N: usize, const M: usize>(
 ) -> f64 {
     let nf = p.nf;
     let mut nrm: f64 = 0.0;
+    out.t[..p.m].fill(0.0);
+    out.z.u[..p.m].fill(0.0);
+    out.z.l[..p.m].fill(0.0);
+    out.z.t[..p.m].fill(0.0);
+    out.z.xu[..nf].fill(0.0);
+    out.z.xl[..nf].fill(0.0);
     for j in 0..nf {
         let hv = dot(&p.h[j][..nf], &v.x[..nf]);
         out.x[j] = rhs.x[j] - hv - (v.z.xu[j] - v.z.xl[j]);

@@ -219,6 +219,7 @@ pub fn solve<const N: usize, const M: usize>(
         && ws.warm_n == p.n
         && ws.warm_m == p.m;
     settings.validate()?;
+    ws.reset_scratch();
     prep::load(p, ws, settings)?;
     kkt::check_convex(ws)?;
     if warm {

@@ -250,6 +250,37 @@ impl<const N: usize, const M: usize> QpWorkspace<N, M> {
         }
     }
 
+    /// Zeroes every scratch vector and iterate, so that nothing a previous
+    /// solve left (in particular a non-finite value after a breakdown) can
+    /// leak into this one through entries of slots that do not exist.
+    pub(crate) fn reset_scratch(&mut self) {
+        let it = &mut self.it;
+        for v in [
+            &mut it.v,
+            &mut it.dv,
+            &mut it.c2,
+            &mut it.rhs,
+            &mut it.sol,
+            &mut it.ir_r,
+            &mut it.ir_c,
+            &mut it.res,
+        ] {
+            v.fill(0.0);
+        }
+        for s in [
+            &mut it.s,
+            &mut it.ds,
+            &mut it.corr,
+            &mut self.k.w,
+            &mut self.k.d,
+        ] {
+            s.fill(0.0);
+        }
+        it.px.fill(0.0);
+        it.ax.fill(0.0);
+        (it.tau, it.kappa, it.dtau, it.dkappa, it.r3) = (1.0, 1.0, 0.0, 0.0, 0.0);
+    }
+
     /// The last solve's primal solution `x` (length `n`), original units.
     /// Meaningful after `Solved`, `AlmostSolved`, `IterationLimit` and
     /// `Stalled` (the last iterate); zero after an infeasibility verdict.
