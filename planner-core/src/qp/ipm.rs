@@ -74,7 +74,7 @@ macro_rules! for_cone_slots {
     }};
 }
 
-/// Reads slot `(group, index)` of a [`Slots`](super::workspace::Slots).
+/// Reads slot `(group, index)` of a `Slots`.
 macro_rules! get {
     ($v:expr, $g:expr, $i:expr) => {
         match $g {

@@ -17,7 +17,7 @@
 //!   `t_i >= 0` per soft row (`l_i - t_i <= a_i'x <= u_i + t_i`, cost
 //!   `w_i t_i`) is exact and costs nothing: its block is diagonal and is
 //!   eliminated inside the linear algebra, so the dense system stays
-//!   `n x n` whatever the number of rows (see [`kkt`]).
+//!   `n x n` whatever the number of rows (see `kkt.rs`).
 //! * ADMM reaches 1e-6 relative objective accuracy only slowly on problems
 //!   conditioned up to 1e6; the interior point converges in 10-30 Newton
 //!   steps almost independently of conditioning and of the active set.
@@ -30,7 +30,7 @@
 //! constant system of the embedding).
 //!
 //! Pinned variables (`x_lower = x_upper`) are substituted out; the rest is
-//! Ruiz-equilibrated and cost-scaled ([`prep`]); the Hessian is checked to be
+//! Ruiz-equilibrated and cost-scaled (`prep.rs`); the Hessian is checked to be
 //! positive semi-definite on the free variables ([`QpError::NotConvex`]).
 //!
 //! # Warm start
