@@ -1,6 +1,10 @@
 //! The QP solver against Clarabel (explicit-slack formulation of the soft
 //! rows) on random QPs with the SQP's structure: feasible, primal
 //! infeasible and unbounded, cold and warm-started.
+//!
+//! `QP_TEST_COUNT` (base problems, default 500), `QP_TEST_SEED` and
+//! `QP_PERTURB` (relative size of the change to the next subproblem, default
+//! 0.01) vary the run; `--nocapture` prints the statistics.
 #![allow(clippy::needless_range_loop)]
 
 use clarabel::algebra::CscMatrix;
@@ -572,6 +576,11 @@ fn agrees_with_clarabel_cold_and_warm() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(0x5EED_0001);
     let mut rng = Rng(seed);
+    // Relative size of the change between consecutive SQP subproblems.
+    let size: f64 = std::env::var("QP_PERTURB")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1e-2);
     let mut p = Box::new(Problem::zeroed());
     let mut ws = Box::new(QpWorkspace::<N, M>::new());
     let mut st = Stats::default();
@@ -593,7 +602,7 @@ fn agrees_with_clarabel_cold_and_warm() {
         let base_solved = base_ok.is_some() && ws.has_warm_start();
         // The next SQP iteration: a perturbed problem, cold and warm.
         let mut q = p.clone();
-        perturb(&mut rng, &mut q, 1e-2, kind != Kind::Unbounded);
+        perturb(&mut rng, &mut q, size, kind != Kind::Unbounded);
         let cold = compare(
             &format!("case {case} {kind:?} perturbed cold"),
             &q,
