@@ -345,6 +345,16 @@ fn iteration_cap_and_warm_start_fallback() {
             what: "warm_start_margin"
         })
     );
+    let bad = QpSettings {
+        scaling_iterations: usize::MAX,
+        ..QpSettings::default()
+    };
+    assert_eq!(
+        solve(&p, &mut ws, &bad, WarmStart::Cold),
+        Err(QpError::InvalidSettings {
+            what: "scaling_iterations"
+        })
+    );
 }
 
 /// A breakdown leaves nothing behind: after data that overflows inside the

@@ -67,6 +67,10 @@ pub use workspace::QpWorkspace;
 
 use workspace::{EQ, HAS_L, HAS_U};
 
+/// Largest accepted [`QpSettings::scaling_iterations`] (each pass is
+/// `O(n^2 + m n)`; more than a few tens gain nothing).
+pub const MAX_SCALING_ITERATIONS: usize = 100;
+
 /// Solver settings. The defaults suit the SQP's subproblems.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QpSettings {
@@ -179,7 +183,8 @@ pub enum QpError {
     },
     /// A non-finite number appeared in the iterates (data far out of range).
     NumericalFailure,
-    /// A tolerance or the warm-start margin is not a positive finite number.
+    /// A tolerance or the warm-start margin is not a positive finite number,
+    /// or `scaling_iterations > MAX_SCALING_ITERATIONS`.
     InvalidSettings {
         /// Field name.
         what: &'static str,
@@ -188,7 +193,7 @@ pub enum QpError {
 
 impl QpSettings {
     /// Checks that every tolerance and the warm-start margin are positive
-    /// and finite.
+    /// and finite and that the scaling passes are capped.
     pub fn validate(&self) -> Result<(), QpError> {
         let fields = [
             ("feasibility_tolerance", self.feasibility_tolerance),
@@ -200,6 +205,11 @@ impl QpSettings {
             if !v.is_finite() || v <= 0.0 {
                 return Err(QpError::InvalidSettings { what });
             }
+        }
+        if self.scaling_iterations > MAX_SCALING_ITERATIONS {
+            return Err(QpError::InvalidSettings {
+                what: "scaling_iterations",
+            });
         }
         Ok(())
     }
