@@ -32,6 +32,7 @@ pub mod kinematics;
 pub mod linkage;
 pub mod model;
 pub mod params;
+pub mod qp;
 pub mod soil;
 pub mod soil_dynamics;
 pub mod spatial;
