@@ -243,3 +243,112 @@ fn bad_plans_and_terrains_are_typed_errors() {
         Err(CheckError::GridStep { .. })
     ));
 }
+
+mod garbage {
+    use super::*;
+    use planner_core::constraints::{summarize, Problem, Settings, Workspace};
+    use planner_core::linkage::Linkage;
+    use planner_core::params::SoilSmoothing;
+    use planner_core::soil::{BucketElements, SoilModel};
+    use planner_core::terrain::DefaultTerrain;
+    use planner_core::trajectory::Trajectory;
+    use proptest::prelude::*;
+
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            4 => -3.0..3.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(-1e300),
+            1 => Just(0.0),
+            1 => -1.0..0.0f64,
+        ]
+    }
+
+    fn interval() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            40 => 0.3..2.0f64,
+            1 => Just(0.0),
+            1 => -2.0..0.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(1e-300),
+            1 => Just(1e300),
+        ]
+    }
+
+    fn terrain() -> impl Strategy<Value = Vec<[f64; 2]>> {
+        prop_oneof![
+            3 => Just(vec![[3.0, 0.0], [12.0, 0.0]]),
+            1 => Just(vec![]),
+            1 => Just(vec![[3.0, 0.0]]),
+            1 => Just(vec![[3.0, 0.0], [2.0, 0.0]]),
+            1 => prop::collection::vec([value(), value()], 0..6),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn garbage_gives_typed_errors_never_a_panic(
+            n in prop_oneof![4 => Just(7usize), 1 => 0usize..11],
+            corrupt in prop::collection::vec((0usize..40, value()), 0..3),
+            jitter in prop::collection::vec(-0.3..0.3f64, 40),
+            t in prop::collection::vec(interval(), 0..11),
+            kill in 0usize..4,
+            ter in terrain(),
+            smooth in any::<bool>(),
+            q in 0usize..70,
+        ) {
+            let cfg = excavator_config::Config::load_default().unwrap();
+            let model = Model::new(&cfg.machine).unwrap();
+            let mut sc = cfg.scenario("exp1_constraint_satisfaction").unwrap().params;
+            // Near the initial keypoints (often outside the joint range), a few entries garbage.
+            let base = sc.initial_keypoints.clone();
+            let mut k: Vec<[f64; 4]> = (0..n)
+                .map(|i| {
+                    let mut q = base[i % base.len()];
+                    for j in 1..4 {
+                        q[j] += jitter[4 * i + j];
+                    }
+                    q
+                })
+                .collect();
+            for (at, v) in corrupt.into_iter().take(kill) {
+                if at / 4 < k.len() {
+                    k[at / 4][at % 4] = v;
+                }
+            }
+            // Mostly the right number of intervals.
+            let t: Vec<f64> = if t.len() % 5 == 0 { t } else { (0..n.saturating_sub(1)).map(|i| t.get(i).copied().unwrap_or(1.0)).collect() };
+            sc.terrain.clear();
+            for p in ter.iter().take(64) {
+                sc.terrain.push(*p).unwrap();
+            }
+            let mode = if smooth { InterpolationMode::Smooth } else { InterpolationMode::Paper };
+            let mut s = CheckSettings::new(mode, q);
+            s.grid_step = 0.01;
+            let mut data = Data::new(&model);
+            let r = check(&model, &mut data, &sc, &k, &t, &s);
+            // Every failure is typed; a valid plan on a valid terrain is checked.
+            let plan_ok = Trajectory::new(mode, q, &k, &t).is_ok();
+            let terrain_ok = DefaultTerrain::new(&sc.terrain).is_ok();
+            match &r {
+                Err(CheckError::Trajectory(_)) => prop_assert!(!plan_ok),
+                Err(CheckError::Terrain(_)) => prop_assert!(plan_ok && !terrain_ok),
+                Err(CheckError::Keypoints { .. }) => prop_assert!(k.len() < 7),
+                Err(CheckError::GridStep { .. }) => {} // plans longer than 1000 s at 10 ms
+                Err(e) => prop_assert!(false, "unexpected {e}"),
+                Ok(_) => prop_assert!(plan_ok && terrain_ok),
+            }
+            // The constraint rows on the same input: Ok or a typed error.
+            if let (Ok(traj), Ok(terrain)) = (Trajectory::new(mode, q.clamp(1, 8), &k, &t), DefaultTerrain::new(&sc.terrain)) {
+                let soil = SoilModel::new(sc.soil, SoilSmoothing::default(), cfg.machine.gravity).unwrap();
+                let el = BucketElements::<40>::new(&cfg.machine.bucket_shape, 10).unwrap();
+                let linkage = Linkage::new(&cfg.machine.hydraulics);
+                let p = Problem { model: &model, scenario: &sc, surface: &terrain, soil: &soil, elements: &el, linkage: &linkage, settings: Settings::default() };
+                let mut ws = Workspace::new(&model);
+                let _ = summarize(&p, &traj, &mut ws).map(|s| s.feasible());
+            }
+        }
+    }
+}

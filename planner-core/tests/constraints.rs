@@ -686,3 +686,60 @@ fn pump_flow_switch_and_distinct_velocity_rows() {
     };
     assert_eq!(max(&on), max(&distinct));
 }
+
+#[test]
+fn rows_and_checker_agree_on_the_scenarios() {
+    // Same verdict per family on every scenario's initial trajectory (paper
+    // mode, true terrain), and the same values where both compute the same
+    // quantity; the checker's torque peak (1 ms grid and junctions) is never
+    // below the rows' (waypoints and junction states).
+    for name in [
+        "exp1_constraint_satisfaction",
+        "exp3_soft_soil",
+        "exp3_hard_soil",
+        "slope_bank_15deg",
+        "trench_near_edge",
+    ] {
+        let f = fixture(name, SoilSmoothing::default());
+        let terrain = DefaultTerrain::new(&f.scenario.terrain).unwrap();
+        let p = f.problem(&terrain, Settings::default());
+        let k = f.scenario.initial_keypoints.clone();
+        let t = vec![1.0; k.len() - 1];
+        let traj = Trajectory::new(InterpolationMode::Paper, 50, &k, &t).unwrap();
+        let mut ws = Workspace::new(&f.model);
+        let rows = summarize(&p, &traj, &mut ws).unwrap();
+        let mut data = Data::new(&f.model);
+        let report = check(
+            &f.model,
+            &mut data,
+            &f.scenario,
+            &k,
+            &t,
+            &CheckSettings::new(InterpolationMode::Paper, 50),
+        )
+        .unwrap();
+        for fam in Family::ALL {
+            assert_eq!(
+                rows.get(fam).satisfied(),
+                report.get(fam).satisfied(),
+                "{name} {fam}: rows {:?} checker {:?}",
+                rows.get(fam).worst,
+                report.get(fam).worst
+            );
+        }
+        for fam in [Family::SweptVolume, Family::DigZone, Family::IntervalBounds] {
+            let (a, b) = (rows.get(fam).worst.unwrap(), report.get(fam).worst.unwrap());
+            assert!(
+                (a.value - b.value).abs() < 1e-9,
+                "{name} {fam}: {} vs {}",
+                a.value,
+                b.value
+            );
+        }
+        let peak = |w: planner_core::constraints::WorstRow| w.value.abs() / w.limit.abs();
+        assert!(
+            peak(report.get(Family::Torque).worst.unwrap())
+                >= peak(rows.get(Family::Torque).worst.unwrap()) - 1e-12
+        );
+    }
+}
