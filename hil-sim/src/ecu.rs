@@ -1,0 +1,474 @@
+//! One valve-controller ECU: receives its setpoints over CAN, closes a local
+//! position loop on the spool, reports feedback and heartbeats.
+//!
+//! Behaviour per control tick ([`ValveEcu::tick`], 1 kHz in [`crate::rig`]):
+//!
+//! 1. **Receive**: every pending frame goes through `can_io::Inbox` (classify,
+//!    E2E check of this axis' setpoint stream, decode). A usable setpoint for
+//!    this axis becomes the target; its position is **clamped** to the axis
+//!    range (the stroke, or swing angle, over the joint range) and the clamp
+//!    is counted and flagged (`Saturated`, the protocol has no flag of its
+//!    own for it). An `EmergencyStop` with `active` from any node latches
+//!    the e-stop until [`ValveEcu::reset`]. Malformed frames are counted by
+//!    the inbox (`RejectedFrames` in the heartbeat), never a panic.
+//! 2. **Safe state**: spool centred, integrator cleared, when the e-stop is
+//!    latched, the setpoint stream timed out (no usable setpoint for
+//!    `setpoint_timeout_us`), the last setpoint frame failed E2E (CRC,
+//!    repeated counter) until the next good one, the setpoint says `Hold`,
+//!    or no setpoint came yet. The closed-centre spool traps the oil: the
+//!    load is held.
+//! 3. **Position loop** otherwise: the target is extrapolated from the last
+//!    setpoint with its velocity, `v = v_ff + kp e + ki ∫e` (stroke m/s or
+//!    swing rad/s), and turned into a spool position by the valve's inverse
+//!    flow characteristic at the measured pressures (pressure-compensated
+//!    feed-forward: `x = A v / (Cd A_max sqrt(2 dp / rho))`, with `dp` of the
+//!    meter-in edge for a resistive load and of the meter-out edge for an
+//!    overrunning one); saturated at |x| = 1 with anti-windup. Dynamic
+//!    pressure feedback (`- k_pf HP(p_load)`, high-passed so it leaves no
+//!    static droop) damps the hydraulic resonance, which the pump-fed,
+//!    closed-centre circuit hardly damps by itself.
+//! 4. **Transmit**: `AxisFeedback` every 10 ms, `ValveFeedback` every 20 ms,
+//!    `Heartbeat` every 100 ms (periods of the DBC).
+//!
+//! The setpoint's force feed-forward is received but not used: a
+//! flow-controlled valve sets speed, the force follows from the load.
+
+use can_io::{
+    encode, Addresses, AxisFeedback, AxisStatus, CanTransport, E2eSender, E2eStatus, Heartbeat,
+    Inbound, Inbox, Message, MessageKind, Node, NodeState, Received, Rx, SetpointMode, Timestamp,
+    ValveFaults, ValveFeedback,
+};
+
+pub use can_io::Axis;
+
+use crate::actuator::Actuator;
+use crate::valve::ssqrt;
+
+/// Tunables of one ECU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EcuConfig {
+    /// Axis the ECU drives.
+    pub axis: Axis,
+    /// Bus addresses.
+    pub addrs: Addresses,
+    /// Setpoint stream timeout, µs (5 setpoint periods).
+    pub setpoint_timeout_us: u64,
+    /// AxisFeedback period, µs.
+    pub feedback_period_us: u64,
+    /// ValveFeedback period, µs.
+    pub valve_period_us: u64,
+    /// Heartbeat period, µs.
+    pub heartbeat_period_us: u64,
+    /// Proportional gain, 1/s (velocity per position error).
+    pub kp: f64,
+    /// Integral gain, 1/s^2.
+    pub ki: f64,
+    /// `InPosition` tolerance, m (rad for the swing).
+    pub in_position: f64,
+    /// Smallest pressure drop the feed-forward divides by, Pa.
+    pub min_dp: f64,
+    /// Dynamic pressure feedback gain, (m/s)/Pa ((rad/s)/Pa for the swing):
+    /// the speed command is lowered by `k_pf HP(p_load)`, `p_load = F_p / A_A`.
+    pub pressure_feedback: f64,
+    /// Time constant of the pressure feedback's high-pass filter, s.
+    pub pressure_feedback_tau: f64,
+}
+
+impl EcuConfig {
+    /// Defaults for `axis`.
+    pub fn new(axis: Axis) -> Self {
+        Self {
+            axis,
+            addrs: Addresses::DEFAULT,
+            setpoint_timeout_us: 50_000,
+            feedback_period_us: 10_000,
+            valve_period_us: 20_000,
+            heartbeat_period_us: 100_000,
+            kp: 8.0,
+            ki: 4.0,
+            in_position: if axis == Axis::Swing { 0.005 } else { 0.003 },
+            min_dp: 5.0e5,
+            // zeta = beta A^2 k_pf / (2 V omega_h) ~ 0.3 at mid-stroke (README).
+            pressure_feedback: match axis {
+                Axis::Swing => 1.0e-7,
+                Axis::Boom => 2.0e-8,
+                Axis::Stick => 5.0e-8,
+                Axis::Bucket => 1.0e-7,
+            },
+            pressure_feedback_tau: 0.05,
+        }
+    }
+}
+
+/// What the ECU's sensors read this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Stroke from fully retracted (m) or swing angle (rad).
+    pub position: f64,
+    /// Its rate.
+    pub velocity: f64,
+    /// Chamber A pressure, Pa.
+    pub p_a: f64,
+    /// Chamber B pressure, Pa.
+    pub p_b: f64,
+    /// Supply pressure, Pa.
+    pub p_supply: f64,
+    /// Tank pressure, Pa.
+    pub p_tank: f64,
+    /// Spool position, [-1, 1].
+    pub spool: f64,
+    /// A chamber at the relief setting.
+    pub over_pressure: bool,
+}
+
+/// Counters of one ECU.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EcuStats {
+    /// Setpoints accepted.
+    pub setpoints: u64,
+    /// Setpoints whose position was clamped to the axis range.
+    pub clamped: u64,
+    /// Setpoint frames discarded by E2E (CRC, repeated, late).
+    pub e2e_discarded: u64,
+    /// Ticks spent in the safe state.
+    pub safe_ticks: u64,
+    /// Frames that could not be sent (transport error) or encoded.
+    pub tx_errors: u64,
+    /// Bus events (error passive, bus-off, ...).
+    pub bus_events: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Target {
+    position: f64,
+    velocity: f64,
+    at: Timestamp,
+    mode: SetpointMode,
+}
+
+/// One valve controller on the bus (see the module doc).
+#[derive(Debug)]
+pub struct ValveEcu<T: CanTransport> {
+    cfg: EcuConfig,
+    actuator: Actuator,
+    range: (f64, f64),
+    transport: T,
+    inbox: Inbox,
+    tx_axis: E2eSender,
+    tx_valve: E2eSender,
+    hb_counter: u8,
+    target: Option<Target>,
+    integral: f64,
+    p_load_lp: Option<f64>,
+    estop: bool,
+    timed_out: bool,
+    e2e_error: bool,
+    clamped: bool,
+    saturated: bool,
+    next_feedback: u64,
+    next_valve: u64,
+    next_heartbeat: u64,
+    cycle_events: Vec<can_io::CycleMarker>,
+    stats: EcuStats,
+}
+
+impl<T: CanTransport> ValveEcu<T> {
+    /// An ECU for `actuator` on `transport`; `range` = the axis' position range
+    /// (stroke or angle) setpoints are clamped to.
+    pub fn new(cfg: EcuConfig, actuator: Actuator, range: (f64, f64), transport: T) -> Self {
+        let now = transport.now();
+        let inbox = Inbox::for_node(Node::Ecu(cfg.axis), cfg.addrs, cfg.setpoint_timeout_us, now);
+        Self {
+            cfg,
+            actuator,
+            range,
+            transport,
+            inbox,
+            tx_axis: E2eSender::new(),
+            tx_valve: E2eSender::new(),
+            hb_counter: 0,
+            target: None,
+            integral: 0.0,
+            p_load_lp: None,
+            estop: false,
+            timed_out: false,
+            e2e_error: false,
+            clamped: false,
+            saturated: false,
+            next_feedback: now.0,
+            next_valve: now.0,
+            next_heartbeat: now.0,
+            cycle_events: Vec::new(),
+            stats: EcuStats::default(),
+        }
+    }
+
+    /// Clears the latched e-stop and the target (a power cycle).
+    pub fn reset(&mut self) {
+        self.estop = false;
+        self.target = None;
+        self.integral = 0.0;
+    }
+
+    /// One control tick of `dt` seconds: receive, control, transmit. Returns
+    /// the spool command, [-1, 1].
+    pub fn tick(&mut self, m: &Measurement, dt: f64) -> f64 {
+        self.receive();
+        let now = self.transport.now();
+        for s in self.inbox.end_cycle(now).into_iter().flatten() {
+            if s.instance.kind == MessageKind::Setpoint && s.status == E2eStatus::Timeout {
+                self.timed_out = true;
+            }
+        }
+        // Load pressure and its high-pass part (the resonance's signature).
+        let p_load =
+            (m.p_a * self.actuator.area_a - m.p_b * self.actuator.area_b) / self.actuator.area_a;
+        let lp = self.p_load_lp.unwrap_or(p_load);
+        let hp = p_load - lp;
+        let lp = lp + (dt / self.cfg.pressure_feedback_tau).min(1.0) * hp;
+        self.p_load_lp = lp.is_finite().then_some(lp);
+        let hp = if hp.is_finite() { hp } else { 0.0 };
+        let spool = match self.target {
+            Some(t) if !self.in_safe_state() => self.control(&t, m, now, dt, hp),
+            _ => {
+                self.integral = 0.0;
+                self.saturated = false;
+                self.stats.safe_ticks += 1;
+                0.0
+            }
+        };
+        self.transmit(m, now, spool);
+        spool
+    }
+
+    /// True while the spool is held centred.
+    pub fn in_safe_state(&self) -> bool {
+        self.estop
+            || self.timed_out
+            || self.e2e_error
+            || !matches!(self.target, Some(t) if t.mode == SetpointMode::Track)
+    }
+
+    fn receive(&mut self) {
+        loop {
+            let r: Received = match self.transport.try_recv() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(_) => {
+                    self.stats.bus_events += 1;
+                    break;
+                }
+            };
+            let frame = match r.rx {
+                Rx::Frame(f) => f,
+                Rx::Bus(_) => {
+                    self.stats.bus_events += 1;
+                    continue;
+                }
+            };
+            match self.inbox.receive(&frame, r.at) {
+                Ok(Inbound::Message { message, .. }) => self.handle(message, r.at),
+                Ok(Inbound::Discarded { instance, .. }) => {
+                    if instance.kind == MessageKind::Setpoint {
+                        self.e2e_error = true;
+                        self.stats.e2e_discarded += 1;
+                    }
+                }
+                Err(_) => {} // counted by the inbox
+            }
+        }
+    }
+
+    fn handle(&mut self, msg: Message, at: Timestamp) {
+        match msg {
+            Message::Setpoint(sp) if sp.axis == self.cfg.axis => {
+                let p = f64::from(sp.position);
+                let clamped = p.clamp(self.range.0, self.range.1);
+                self.clamped = clamped != p;
+                self.stats.clamped += self.clamped as u64;
+                self.stats.setpoints += 1;
+                self.target = Some(Target {
+                    position: clamped,
+                    velocity: if self.clamped {
+                        0.0
+                    } else {
+                        f64::from(sp.velocity)
+                    },
+                    at,
+                    mode: sp.mode,
+                });
+                self.timed_out = false;
+                self.e2e_error = false;
+            }
+            Message::EmergencyStop(e) if e.active => self.estop = true,
+            Message::CycleMarker(c) => self.cycle_events.push(c),
+            _ => {}
+        }
+    }
+
+    fn control(&mut self, t: &Target, m: &Measurement, now: Timestamp, dt: f64, hp: f64) -> f64 {
+        let age = now.0.saturating_sub(t.at.0) as f64 * 1e-6;
+        let reference = (t.position + t.velocity * age).clamp(self.range.0, self.range.1);
+        let e = reference - m.position;
+        let v = t.velocity + self.cfg.kp * e + self.cfg.ki * self.integral
+            - self.cfg.pressure_feedback * hp;
+        let x = self.spool_for(v, m);
+        self.saturated = x.abs() >= 1.0;
+        if !self.saturated {
+            self.integral += e * dt;
+        }
+        x.clamp(-1.0, 1.0)
+    }
+
+    /// Inverse valve characteristic: spool for piston speed `v` at the measured pressures.
+    fn spool_for(&self, v: f64, m: &Measurement) -> f64 {
+        let a = &self.actuator;
+        let f_p = m.p_a * a.area_a - m.p_b * a.area_b;
+        let dp = |d: f64| ssqrt(d.max(self.cfg.min_dp), a.valve.transition).0;
+        let k = a.valve.gain;
+        if v >= 0.0 {
+            // extend: P->A in, B->T out
+            if f_p >= 0.0 {
+                a.area_a * v / (k * dp(m.p_supply - m.p_a))
+            } else {
+                a.area_b * v / (k * dp(m.p_b - m.p_tank))
+            }
+        } else if f_p <= 0.0 {
+            // retract, resistive: P->B in
+            a.area_b * v / (k * dp(m.p_supply - m.p_b))
+        } else {
+            a.area_a * v / (k * dp(m.p_a - m.p_tank))
+        }
+    }
+
+    fn status(&self, m: &Measurement) -> AxisStatus {
+        let mut s = AxisStatus::EMPTY;
+        if let Some(t) = &self.target {
+            s.set(
+                AxisStatus::IN_POSITION,
+                (t.position - m.position).abs() <= self.cfg.in_position,
+            );
+        }
+        s.set(AxisStatus::AT_LIMIT_LOW, m.position <= self.range.0 + 1e-3);
+        s.set(AxisStatus::AT_LIMIT_HIGH, m.position >= self.range.1 - 1e-3);
+        s.set(AxisStatus::SETPOINT_TIMEOUT, self.timed_out);
+        s.set(AxisStatus::SETPOINT_E2E_ERROR, self.e2e_error);
+        s.set(AxisStatus::ESTOP_LATCHED, self.estop);
+        s.set(AxisStatus::SATURATED, self.saturated || self.clamped);
+        s.set(AxisStatus::VALVE_FAULT, m.over_pressure);
+        s
+    }
+
+    fn node_state(&self) -> NodeState {
+        if self.target.is_none() && !self.estop {
+            NodeState::Ready
+        } else if self.in_safe_state() {
+            NodeState::Hold
+        } else {
+            NodeState::Active
+        }
+    }
+
+    fn send(&mut self, msg: Message) {
+        let ok = encode(&msg, &self.cfg.addrs)
+            .ok()
+            .is_some_and(|f| self.transport.send(&f).is_ok());
+        if !ok {
+            self.stats.tx_errors += 1;
+        }
+    }
+
+    fn transmit(&mut self, m: &Measurement, now: Timestamp, spool: f64) {
+        let axis = self.cfg.axis;
+        let finite = |x: f64| if x.is_finite() { x as f32 } else { 0.0 };
+        if now.0 >= self.next_feedback {
+            self.next_feedback = now.0 + self.cfg.feedback_period_us;
+            let mode = if self.in_safe_state() {
+                SetpointMode::Hold
+            } else {
+                SetpointMode::Track
+            };
+            let position = if axis == Axis::Swing {
+                wrap_angle(finite(m.position))
+            } else {
+                finite(m.position).clamp(0.0, 3.2)
+            };
+            let fb = AxisFeedback {
+                axis,
+                counter: self.tx_axis.next_counter(),
+                mode,
+                position,
+                velocity: finite(m.velocity),
+                status: self.status(m),
+            };
+            self.send(Message::AxisFeedback(fb));
+        }
+        if now.0 >= self.next_valve {
+            self.next_valve = now.0 + self.cfg.valve_period_us;
+            let mut faults = ValveFaults::EMPTY;
+            faults.set(ValveFaults::OVER_PRESSURE, m.over_pressure);
+            let vf = ValveFeedback {
+                axis,
+                counter: self.tx_valve.next_counter(),
+                pressure_a: finite(m.p_a),
+                pressure_b: finite(m.p_b),
+                spool: finite(spool),
+                faults,
+            };
+            self.send(Message::ValveFeedback(vf));
+        }
+        if now.0 >= self.next_heartbeat {
+            self.next_heartbeat = now.0 + self.cfg.heartbeat_period_us;
+            let (crc, seq, to, rej) = self.inbox.heartbeat_counts();
+            let hb = Heartbeat {
+                node: Node::Ecu(axis),
+                state: self.node_state(),
+                counter: self.hb_counter,
+                can_rx_errors: 0,
+                can_tx_errors: 0,
+                crc_errors: crc,
+                sequence_errors: seq,
+                timeouts: to,
+                rejected_frames: rej,
+            };
+            self.hb_counter = self.hb_counter.wrapping_add(1);
+            self.send(Message::Heartbeat(hb));
+        }
+    }
+
+    /// Cycle markers received since the last call.
+    pub fn take_cycle_events(&mut self) -> Vec<can_io::CycleMarker> {
+        core::mem::take(&mut self.cycle_events)
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &EcuStats {
+        &self.stats
+    }
+
+    /// Frames rejected by the receive path (unknown ID, DLC, CRC of unwatched streams, range).
+    pub fn rejected_frames(&self) -> u32 {
+        self.inbox.rejected().total()
+    }
+
+    /// True once an e-stop was received (until [`ValveEcu::reset`]).
+    pub fn estop_latched(&self) -> bool {
+        self.estop
+    }
+
+    /// The axis.
+    pub fn axis(&self) -> Axis {
+        self.cfg.axis
+    }
+
+    /// The transport (e.g. to read its clock).
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+}
+
+/// Wraps an angle to [-pi, pi), rad.
+pub fn wrap_angle(a: f32) -> f32 {
+    use core::f32::consts::PI;
+    ((a + PI).rem_euclid(2.0 * PI) - PI).clamp(-PI, PI)
+}
