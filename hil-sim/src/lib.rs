@@ -49,6 +49,7 @@ pub mod actuator;
 pub mod dig;
 pub mod ecu;
 pub mod plant;
+pub mod plot;
 pub mod pump;
 pub mod rig;
 pub mod settings;
