@@ -92,3 +92,89 @@ fn natural_frequency_times_step_is_small() {
     );
     assert!(worst.0 * dt < 0.5);
 }
+
+/// Hard cases for the pressures: an axis driven into its end stop with the
+/// spool open (the chamber stalls at the supply = relief pressure), and the
+/// boom lowered at full spool then shut (the trapped oil is compressed by
+/// the arm's momentum: the port relief must cap it).
+#[test]
+fn pressures_never_exceed_the_relief_setting() {
+    let cfg = config();
+    let relief = cfg.machine.hydraulics.supply_pressure;
+    // Bucket curled into its stop.
+    let mut p = plant(&cfg, "soft", MID);
+    p.set_spool_commands([0.0, 0.0, 0.0, 1.0]);
+    let mut max_p: f64 = 0.0;
+    for _ in 0..3000 {
+        p.advance(1e-3).unwrap();
+        for a in &p.state().axes {
+            max_p = max_p.max(a.p_a).max(a.p_b);
+        }
+    }
+    println!(
+        "bucket into its stop: q3 = {:.3} (range {:?}), max pressure {:.1} bar, relief steps {}",
+        p.state().q[3],
+        p.ranges()[3],
+        max_p / 1e5,
+        p.stats().relief_steps
+    );
+    assert!(max_p <= relief);
+    assert!(
+        max_p > 0.95 * relief,
+        "the stalled chamber reaches the supply pressure"
+    );
+    // Boom dropped and stopped hard.
+    let mut p = plant(&cfg, "soft", [0.0, 0.8, -1.2, -1.0]);
+    p.set_spool_commands([0.0, -1.0, 0.0, 0.0]);
+    p.advance(0.6).unwrap();
+    p.set_spool_commands([0.0; 4]);
+    let mut max_p: f64 = 0.0;
+    for _ in 0..1000 {
+        p.advance(1e-3).unwrap();
+        for a in &p.state().axes {
+            max_p = max_p.max(a.p_a).max(a.p_b);
+        }
+    }
+    let st = p.stats();
+    println!(
+        "boom dropped and shut: max pressure {:.1} bar, port relief open in {} sub-steps ({:.2e} m^3)",
+        max_p / 1e5, st.relief_steps, st.relief_volume
+    );
+    assert!(max_p <= relief && st.max_pressure <= relief);
+}
+
+/// Over moves driven by random spool commands, the circuit takes at least
+/// the energy the pressures put into the pistons plus what the oil stores.
+#[test]
+fn hydraulic_power_in_covers_mechanical_power_out() {
+    let cfg = config();
+    let mut p = plant(&cfg, "soft", MID);
+    let e0 = p.stored_energy();
+    let mut seed = 0x1234_5678_u64;
+    let mut rnd = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    for k in 0..40 {
+        let cmd = [0.3 * rnd(), 0.6 * rnd(), 0.6 * rnd(), 0.6 * rnd()];
+        p.set_spool_commands(cmd);
+        p.advance(0.1).unwrap();
+        let st = p.stats();
+        let de = p.stored_energy() - e0;
+        assert!(
+            st.hydraulic_energy >= st.mechanical_energy + de - 1e-3 * st.hydraulic_energy.abs(),
+            "after {} s: in {} J < out {} J + stored {} J",
+            (k + 1) as f64 * 0.1,
+            st.hydraulic_energy,
+            st.mechanical_energy,
+            de
+        );
+    }
+    let st = p.stats();
+    println!(
+        "4 s of random spools: hydraulic energy in {:.0} kJ, mechanical out {:.0} kJ, stored {:+.1} kJ",
+        st.hydraulic_energy / 1e3, st.mechanical_energy / 1e3, (p.stored_energy() - e0) / 1e3
+    );
+}
