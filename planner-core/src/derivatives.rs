@@ -63,7 +63,20 @@ pub fn rnea_derivatives(
         };
         data.dext_dqd[j] = Force::ZERO;
     }
-    let tau = rnea_pass(model, data, qd, qdd, &w);
+    derivatives_after_fk(model, data, qd, qdd, &w)
+}
+
+/// RNEA, its derivative pass and CRBA after forward kinematics, with the
+/// external wrench `w` (base frame) and its derivatives already in
+/// `data.dext_dq` / `data.dext_dqd`.
+pub(crate) fn derivatives_after_fk(
+    model: &Model,
+    data: &mut Data,
+    qd: &JointVector,
+    qdd: &JointVector,
+    w: &Force,
+) -> Result<TorqueDerivatives, StateError> {
+    let tau = rnea_pass(model, data, qd, qdd, w);
     derivative_pass(data);
     let m = crba_pass(data);
     let out = TorqueDerivatives {

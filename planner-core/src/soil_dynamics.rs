@@ -19,8 +19,8 @@ use core::fmt;
 
 use nalgebra::Vector3;
 
-use crate::derivatives::{derivative_pass, TorqueDerivatives};
-use crate::dynamics::{check_state, crba_pass, finite_result, rnea_pass, ExternalWrench};
+use crate::derivatives::{derivatives_after_fk, TorqueDerivatives};
+use crate::dynamics::{check_state, finite_result, rnea_pass, ExternalWrench};
 use crate::error::StateError;
 use crate::kinematics::forward_kinematics_unchecked;
 use crate::model::{Data, JointVector, Model};
@@ -210,15 +210,6 @@ pub fn rnea_derivatives_with_soil<S: Surface + ?Sized, const E: usize>(
     check_state(model, q, qd, qdd, &ExternalWrench::None)?;
     forward_kinematics_unchecked(model, data, q);
     let load = soil_load_and_derivatives(data, ctx, qd)?;
-    let tau = rnea_pass(model, data, qd, qdd, &load.base);
-    derivative_pass(data);
-    let m = crba_pass(data);
-    let out = TorqueDerivatives {
-        tau,
-        dtau_dq: data.dtau_dq,
-        dtau_dqd: data.dtau_dqd,
-        dtau_dqdd: m,
-    };
-    out.check()?;
+    let out = derivatives_after_fk(model, data, qd, qdd, &load.base)?;
     Ok((out, load))
 }
