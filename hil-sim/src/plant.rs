@@ -468,6 +468,11 @@ impl Plant {
         Ok(())
     }
 
+    /// The spool commands in force.
+    pub fn spool_commands(&self) -> [f64; NJ] {
+        self.command
+    }
+
     /// Outputs of the last step.
     pub fn outputs(&self) -> &StepOutputs {
         &self.last

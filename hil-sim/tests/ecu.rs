@@ -1,0 +1,133 @@
+//! ECU behaviour on the in-process bus in lock-step: safe state on setpoint
+//! timeout, E2E errors and emergency stop; clamped setpoints are flagged.
+
+mod common;
+
+use can_io::transport::inproc::BusNode;
+use can_io::{Addresses, AxisStatus, CanTransport, Inbound, Inbox, Message, Node, Rx};
+use common::*;
+use hil_sim::rig::LockStep;
+use hil_sim::stream::SetpointStreamer;
+
+fn rig() -> (LockStep, SetpointStreamer<BusNode>, Inbox) {
+    let cfg = config();
+    let p = plant(&cfg, "soft", MID);
+    let acts = *p.actuators();
+    let ls = LockStep::new(p);
+    let rt = SetpointStreamer::new(ls.connect("runtime"), acts, Addresses::DEFAULT);
+    let inbox = Inbox::for_node(Node::Runtime, Addresses::DEFAULT, 50_000, ls.bus.now());
+    (ls, rt, inbox)
+}
+
+/// Latest boom AxisFeedback status seen by the runtime node.
+fn boom_status(rt: &mut SetpointStreamer<BusNode>, inbox: &mut Inbox) -> Option<AxisStatus> {
+    let mut last = None;
+    while let Ok(Some(r)) = rt.transport_mut().try_recv() {
+        if let Rx::Frame(f) = r.rx {
+            let x = inbox.receive(&f, r.at);
+            if let Ok(Inbound::Message {
+                message: Message::AxisFeedback(fb),
+                ..
+            }) = x
+            {
+                if fb.axis == can_io::Axis::Boom {
+                    last = Some(fb.status);
+                }
+            }
+        }
+    }
+    last
+}
+
+/// Streams setpoints that raise the boom for `ms` control periods.
+fn stream(ls: &mut LockStep, rt: &mut SetpointStreamer<BusNode>, ms: u64, boom_target: f32) {
+    for k in 0..ms {
+        if k % 10 == 0 {
+            let mut sps = rt.setpoints(&MID, &[0.0; 4], &[0.0; 4]);
+            sps[1].position = boom_target;
+            for sp in sps {
+                rt.send_message(&Message::Setpoint(sp)).unwrap();
+            }
+        }
+        ls.step().unwrap();
+    }
+}
+
+#[test]
+fn setpoint_timeout_centres_the_spool_and_holds_the_load() {
+    let (mut ls, mut rt, mut inbox) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 300, s0 + 0.3);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+    assert!(
+        ls.rig.plant.state().axes[1].spool.abs() > 0.1,
+        "boom moving"
+    );
+    ls.run(60).unwrap(); // 60 ms of silence > 50 ms timeout
+    assert!(ls.rig.ecus[1].in_safe_state());
+    let st = boom_status(&mut rt, &mut inbox).expect("feedback");
+    assert!(st.contains(AxisStatus::SETPOINT_TIMEOUT));
+    ls.run(500).unwrap();
+    let q = ls.rig.plant.state().q[1];
+    ls.run(1000).unwrap();
+    assert_eq!(ls.rig.plant.spool_commands()[1], 0.0);
+    assert!(ls.rig.plant.state().axes[1].spool.abs() < 1e-6);
+    assert!((ls.rig.plant.state().q[1] - q).abs() < 1e-3, "load held");
+    // A new setpoint stream resumes tracking.
+    stream(&mut ls, &mut rt, 50, s0);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+}
+
+#[test]
+fn emergency_stop_latches_every_ecu() {
+    let (mut ls, mut rt, mut inbox) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 200, s0 + 0.3);
+    rt.emergency_stop().unwrap();
+    stream(&mut ls, &mut rt, 300, s0 + 0.3); // setpoints keep coming
+    for e in &ls.rig.ecus {
+        assert!(e.estop_latched() && e.in_safe_state());
+    }
+    assert_eq!(ls.rig.plant.spool_commands(), [0.0; 4]);
+    let st = boom_status(&mut rt, &mut inbox).expect("feedback");
+    assert!(st.contains(AxisStatus::ESTOP_LATCHED));
+}
+
+#[test]
+fn corrupted_setpoints_hold_until_a_good_one() {
+    let (mut ls, mut rt, _) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 100, s0);
+    let sp = rt.setpoints(&MID, &[0.0; 4], &[0.0; 4])[1];
+    let f = can_io::encode(&Message::Setpoint(sp), &Addresses::DEFAULT).unwrap();
+    let mut data = *f.data8();
+    data[3] ^= 0x10; // bit error the CAN CRC missed
+    let bad = can_io::Frame::with_data8(embedded_can::ExtendedId::new(f.raw_id()).unwrap(), data);
+    rt.transport_mut().send(&bad).unwrap();
+    ls.run(2).unwrap();
+    assert!(ls.rig.ecus[1].in_safe_state(), "E2E error -> safe state");
+    assert_eq!(ls.rig.ecus[1].stats().e2e_discarded, 1);
+    stream(&mut ls, &mut rt, 20, s0);
+    assert!(
+        !ls.rig.ecus[1].in_safe_state(),
+        "next good setpoint resumes"
+    );
+}
+
+#[test]
+fn out_of_range_setpoints_are_clamped_and_flagged() {
+    let (mut ls, mut rt, mut inbox) = rig();
+    // 3.2 m is a valid CAN value but beyond the boom's stroke over its range.
+    stream(&mut ls, &mut rt, 3000, 3.2);
+    let e = &ls.rig.ecus[1];
+    assert!(e.stats().clamped > 0);
+    let st = boom_status(&mut rt, &mut inbox).expect("feedback");
+    assert!(st.contains(AxisStatus::SATURATED));
+    let q = ls.rig.plant.state().q[1];
+    let (_, hi) = ls.rig.plant.ranges()[1];
+    println!("boom driven to the clamped target: q1 = {q:.4}, range max {hi}");
+    assert!(
+        q <= hi + 0.01 && q > hi - 0.02,
+        "at the end of the range, not beyond"
+    );
+}
