@@ -2,6 +2,7 @@
 
 mod check;
 mod inspect;
+mod sim;
 
 use std::path::PathBuf;
 
@@ -25,6 +26,8 @@ pub enum Command {
     /// Evaluate the model by hand: forward kinematics or inverse dynamics, as JSON.
     #[command(subcommand)]
     Inspect(inspect::Inspect),
+    /// Run the hydraulic plant and its four valve ECUs on a CAN interface (hil-sim).
+    Sim(sim::SimArgs),
     /// Check a scenario's initial trajectory or a plan on a 1 ms grid: every constraint family's value, limit and margin, and the torque cost.
     Check(check::CheckArgs),
 }
@@ -38,6 +41,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
     let config = excavator_config::Config::load(&dir).map_err(|e| e.to_string())?;
     match cli.command {
         Command::Inspect(cmd) => inspect::run(&config, cmd),
+        Command::Sim(args) => sim::run(&config, args),
         Command::Check(args) => check::run(&config, args),
     }
 }

@@ -1,0 +1,193 @@
+//! `excavator sim`: the hydraulic plant and its four valve-controller ECUs
+//! (hil-sim) on a CAN interface, paced to the wall clock.
+//!
+//! `--can vcan0` (or any SocketCAN interface) opens one socket per ECU, so a
+//! runtime process on the same interface drives the simulated machine.
+//! `--can inproc` runs on an in-process bus on which nobody sends
+//! setpoints: the ECUs time out after 50 ms and stay in their safe state
+//! (spools centred, load held by the trapped oil), so the arm holds its pose;
+//! this demonstrates the safe state and the plant's static balance.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use can_io::transport::inproc::{BusConfig, InProcessBus};
+use can_io::CanTransport;
+use clap::Args;
+use excavator_config::Config;
+use hil_sim::{Plant, PlantSettings, Rig};
+use serde_json::json;
+
+/// `sim` arguments.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// CAN interface (e.g. vcan0) or `inproc` for an in-process bus.
+    #[arg(long)]
+    can: String,
+    /// Write the plant state every 10 ms to this CSV file.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Soil preset of soils.toml the plant digs (default: the scenario's).
+    #[arg(long)]
+    soil: Option<String>,
+    /// Run time, s (default: until killed).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Scenario for the terrain and the initial pose (its first keypoint).
+    #[arg(long, default_value = "exp3_soft_soil")]
+    scenario: String,
+}
+
+/// Runs `sim`.
+pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
+    let sc = config.scenario(&a.scenario).map_err(|e| e.to_string())?;
+    let soil_name = a.soil.clone().unwrap_or_else(|| sc.soil_name.clone());
+    let soil = *config.soils.get(&soil_name).ok_or_else(|| {
+        format!(
+            "--soil: {soil_name:?} is not in soils.toml ({:?})",
+            config.soils.keys().collect::<Vec<_>>()
+        )
+    })?;
+    let duration = match a.duration {
+        Some(d) if d.is_finite() && d > 0.0 => Duration::from_secs_f64(d),
+        Some(d) => {
+            return Err(format!(
+                "--duration: {d} is not a positive number of seconds"
+            ))
+        }
+        None => Duration::MAX,
+    };
+    let q0 = sc.params.initial_keypoints[0];
+    let plant = Plant::new(
+        &config.machine,
+        soil,
+        &sc.params.terrain,
+        q0,
+        PlantSettings::default(),
+    )
+    .map_err(|e| e.to_string())?;
+    let mut log = match &a.log {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("--log {}: {e}", p.display()))?,
+        )),
+        None => None,
+    };
+    if a.can == "inproc" {
+        let bus = InProcessBus::new(BusConfig::default());
+        let nodes = ["swing", "boom", "stick", "bucket"].map(|n| bus.connect(&format!("ecu-{n}")));
+        drive(
+            Rig::new(plant, nodes),
+            duration,
+            log.as_mut(),
+            &a,
+            &soil_name,
+        )
+    } else {
+        open_socketcan(&a.can)
+            .and_then(|t| drive(Rig::new(plant, t), duration, log.as_mut(), &a, &soil_name))
+    }
+}
+
+#[cfg(target_os = "linux")]
+fn open_socketcan(
+    iface: &str,
+) -> Result<[can_io::transport::socketcan::SocketCanTransport; 4], String> {
+    use can_io::transport::socketcan::SocketCanTransport;
+    let open = || SocketCanTransport::open(iface).map_err(|e| format!("--can {iface}: {e:?}"));
+    Ok([open()?, open()?, open()?, open()?])
+}
+
+#[cfg(not(target_os = "linux"))]
+fn open_socketcan(iface: &str) -> Result<[can_io::transport::inproc::BusNode; 4], String> {
+    Err(format!(
+        "--can {iface}: SocketCAN needs Linux; use --can inproc"
+    ))
+}
+
+const HEADER: &str = "t,q0,q1,q2,q3,qd0,qd1,qd2,qd3,spool0,spool1,spool2,spool3,\
+pa0,pa1,pa2,pa3,pb0,pb1,pb2,pb3,p_supply,pump_flow,tau0,tau1,tau2,tau3,tip_r,tip_z,\
+safe0,safe1,safe2,safe3";
+
+fn csv_line<T: CanTransport>(rig: &Rig<T>) -> String {
+    let st = rig.plant.state();
+    let o = rig.plant.outputs();
+    let mut v: Vec<String> = vec![format!("{:.4}", st.time)];
+    v.extend(st.q.iter().map(|x| format!("{x:.6}")));
+    v.extend(st.qd.iter().map(|x| format!("{x:.6}")));
+    v.extend(st.axes.iter().map(|a| format!("{:.4}", a.spool)));
+    v.extend(st.axes.iter().map(|a| format!("{:.0}", a.p_a)));
+    v.extend(st.axes.iter().map(|a| format!("{:.0}", a.p_b)));
+    v.push(format!("{:.0}", o.supply_pressure));
+    v.push(format!("{:.6}", o.pump_flow));
+    v.extend(o.tau_actuator.iter().map(|x| format!("{x:.1}")));
+    v.push(format!("{:.4}", o.tip[0]));
+    v.push(format!("{:.4}", o.tip[1]));
+    v.extend(
+        rig.ecus
+            .iter()
+            .map(|e| (e.in_safe_state() as u8).to_string()),
+    );
+    v.join(",")
+}
+
+fn drive<T: CanTransport>(
+    mut rig: Rig<T>,
+    duration: Duration,
+    mut log: Option<&mut std::io::BufWriter<std::fs::File>>,
+    a: &SimArgs,
+    soil: &str,
+) -> Result<(), String> {
+    use std::io::Write;
+    let mut io_error = None;
+    if let Some(w) = log.as_mut() {
+        if let Err(e) = writeln!(w, "{HEADER}") {
+            io_error = Some(e.to_string());
+        }
+    }
+    let mut ticks: u64 = 0;
+    let mut until_log: u32 = 0;
+    let q0 = rig.plant.state().q;
+    rig.run_paced(duration, |r| {
+        ticks += 1;
+        until_log = until_log.checked_sub(1).unwrap_or(9);
+        if until_log == 0 && io_error.is_none() {
+            if let Some(w) = log.as_mut() {
+                if let Err(e) = writeln!(w, "{}", csv_line(r)) {
+                    io_error = Some(e.to_string());
+                }
+            }
+        }
+        true
+    })
+    .map_err(|e| e.to_string())?;
+    if let Some(w) = log.as_mut() {
+        if let Err(e) = w.flush() {
+            io_error.get_or_insert(e.to_string());
+        }
+    }
+    if let Some(e) = io_error {
+        return Err(format!("--log: {e}"));
+    }
+    let st = rig.plant.state();
+    let stats = rig.plant.stats();
+    let out = json!({
+        "can": a.can,
+        "soil": soil,
+        "scenario": a.scenario,
+        "simulated_time_s": st.time,
+        "ticks": ticks,
+        "late_ticks": rig.overruns,
+        "q_start": q0,
+        "q_end": st.q,
+        "drift_rad": (0..4).map(|j| st.q[j] - q0[j]).collect::<Vec<_>>(),
+        "ecus_in_safe_state": rig.ecus.iter().map(|e| e.in_safe_state()).collect::<Vec<_>>(),
+        "estop_latched": rig.ecus.iter().map(|e| e.estop_latched()).collect::<Vec<_>>(),
+        "setpoints_received": rig.ecus.iter().map(|e| e.stats().setpoints).collect::<Vec<_>>(),
+        "rejected_frames": rig.ecus.iter().map(|e| e.rejected_frames()).collect::<Vec<_>>(),
+        "relief_steps": stats.relief_steps,
+        "max_pressure_pa": stats.max_pressure,
+        "volumes_dug_m3": rig.cycles.iter().map(|c| c.volume).collect::<Vec<_>>(),
+        "log": a.log.as_ref().map(|p| p.display().to_string()),
+    });
+    super::print_json(&out)
+}
