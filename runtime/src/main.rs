@@ -4,6 +4,7 @@
 //! the config loader. Start with `excavator --help`.
 
 mod cli;
+mod ipc;
 
 use std::process::ExitCode;
 

@@ -1,0 +1,31 @@
+//! Service names: `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`.
+
+/// The three service names. [`ServiceNames::default`] gives
+/// `excavator/plan`, `excavator/state`, `excavator/status`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Plan service.
+    pub plan: String,
+    /// State service.
+    pub state: String,
+    /// Status service.
+    pub status: String,
+}
+
+impl ServiceNames {
+    /// `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`.
+    pub fn with_prefix(prefix: &str) -> Self {
+        let p = prefix.trim_end_matches('/');
+        Self {
+            plan: format!("{p}/plan"),
+            state: format!("{p}/state"),
+            status: format!("{p}/status"),
+        }
+    }
+}
+
+impl Default for ServiceNames {
+    fn default() -> Self {
+        Self::with_prefix(super::DEFAULT_PREFIX)
+    }
+}
