@@ -2,6 +2,7 @@
 
 mod check;
 mod inspect;
+mod ipc;
 mod sim;
 
 use std::path::PathBuf;
@@ -30,6 +31,8 @@ pub enum Command {
     Sim(sim::SimArgs),
     /// Check a scenario's initial trajectory or a plan on a 1 ms grid: every constraint family's value, limit and margin, and the torque cost.
     Check(check::CheckArgs),
+    /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
+    IpcPublish(ipc::IpcPublishArgs),
 }
 
 /// Runs a parsed command line.
@@ -43,6 +46,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Inspect(cmd) => inspect::run(&config, cmd),
         Command::Sim(args) => sim::run(&config, args),
         Command::Check(args) => check::run(&config, args),
+        Command::IpcPublish(args) => ipc::run(&config, args),
     }
 }
 
