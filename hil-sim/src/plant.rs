@@ -25,7 +25,7 @@ use planner_core::dynamics::ExternalWrench;
 use planner_core::kinematics::forward_kinematics_unchecked;
 use planner_core::model::{Data, Model};
 use planner_core::params::{MachineParams, SoilParams, SoilSmoothing, NJ};
-use planner_core::soil::{DefaultBucketElements, SoilModel};
+use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_derivatives_with_soil, SoilContext};
 use planner_core::terrain::DefaultTerrain;
 
@@ -202,11 +202,8 @@ impl Plant {
         let model = Model::new(&wide).map_err(|e| PlantError::Model(format!("{e:?}")))?;
         let data = Data::new(&model);
         let smoothing = SoilSmoothing::default();
-        let soil_model = SoilModel::new(soil, smoothing, machine.gravity)
-            .map_err(|e| PlantError::Soil(e.to_string()))?;
-        let elements =
-            DefaultBucketElements::new(&machine.bucket_shape, smoothing.elements_per_plate)
-                .map_err(|e| PlantError::Soil(e.to_string()))?;
+        let (soil_model, elements) =
+            bucket_soil(machine, soil, smoothing).map_err(|e| PlantError::Soil(e.to_string()))?;
         let terrain =
             DefaultTerrain::new(terrain).map_err(|e| PlantError::Terrain(e.to_string()))?;
         let h = &machine.hydraulics;

@@ -26,7 +26,7 @@ use can_io::{Addresses, CycleEvent};
 use planner_core::kinematics::forward_kinematics;
 use planner_core::model::{Data, Model};
 use planner_core::params::{MachineParams, SoilParams, SoilSmoothing, NJ};
-use planner_core::soil::{DefaultBucketElements, SoilModel};
+use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{InterpolationMode, Trajectory};
@@ -159,13 +159,13 @@ impl Planner {
     fn new(spec: &TrackingSpec<'_>) -> Result<Self, TrackingError> {
         let setup = |e: String| TrackingError::Setup(e);
         let model = Model::new(spec.machine).map_err(|e| setup(format!("{e:?}")))?;
-        let s = SoilSmoothing::default();
+        let (soil, elements) =
+            bucket_soil(spec.machine, spec.planner_soil, SoilSmoothing::default())
+                .map_err(|e| setup(e.to_string()))?;
         Ok(Self {
             data: Data::new(&model),
-            soil: SoilModel::new(spec.planner_soil, s, spec.machine.gravity)
-                .map_err(|e| setup(e.to_string()))?,
-            elements: DefaultBucketElements::new(&spec.machine.bucket_shape, s.elements_per_plate)
-                .map_err(|e| setup(e.to_string()))?,
+            soil,
+            elements,
             terrain: DefaultTerrain::new(spec.terrain).map_err(|e| setup(e.to_string()))?,
             model,
         })

@@ -49,7 +49,7 @@ use crate::kinematics::{bucket_point, forward_kinematics_unchecked, heading};
 use crate::linkage::Linkage;
 use crate::model::{Data, Model};
 use crate::params::{ScenarioParams, SoilSmoothing, NJ};
-use crate::soil::{DefaultBucketElements, SoilError, SoilModel};
+use crate::soil::{bucket_soil, DefaultBucketElements, SoilError, SoilModel};
 use crate::soil_dynamics::{rnea_with_soil, SoilContext};
 use crate::terrain::{DefaultTerrain, TerrainError};
 use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
@@ -481,10 +481,8 @@ pub fn check(
         });
     }
     let terrain = DefaultTerrain::new(&scenario.terrain).map_err(CheckError::Terrain)?;
-    let soil = SoilModel::new(scenario.soil, settings.smoothing, model.params.gravity)
-        .map_err(CheckError::Soil)?;
-    let elements = DefaultBucketElements::new(&model.bucket, settings.smoothing.elements_per_plate)
-        .map_err(CheckError::Soil)?;
+    let (soil, elements) =
+        bucket_soil(&model.params, scenario.soil, settings.smoothing).map_err(CheckError::Soil)?;
     let total = traj.total_time();
     let step = settings.grid_step;
     let n_grid = total / step;

@@ -60,7 +60,7 @@
 //! finite: never a panic, never a NaN force.
 //! Arrays are `[f64; 3]` (vectors) and `[[f64; 3]; 3]` (row-major matrices).
 
-use crate::params::{BucketShape, SoilParams, SoilSmoothing};
+use crate::params::{BucketShape, MachineParams, SoilParams, SoilSmoothing};
 use crate::terrain::Surface;
 
 /// A 3-vector, world (base frame O) unless stated.
@@ -162,6 +162,19 @@ pub struct BucketElements<const E: usize> {
 
 /// Bucket elements with room for [`MAX_BUCKET_ELEMENTS`].
 pub type DefaultBucketElements = BucketElements<MAX_BUCKET_ELEMENTS>;
+
+/// The soil model and the bucket's elements of one machine, built together
+/// so that the element count always follows `smoothing.elements_per_plate`
+/// and gravity is the machine's.
+pub fn bucket_soil(
+    machine: &MachineParams,
+    soil: SoilParams,
+    smoothing: SoilSmoothing,
+) -> Result<(SoilModel, DefaultBucketElements), SoilError> {
+    let model = SoilModel::new(soil, smoothing, machine.gravity)?;
+    let elements = BucketElements::new(&machine.bucket_shape, smoothing.elements_per_plate)?;
+    Ok((model, elements))
+}
 
 impl<const E: usize> BucketElements<E> {
     /// Cuts `shape`'s two plates into `elements_per_plate` elements each.

@@ -8,7 +8,7 @@ use planner_core::constraints::{
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
 use planner_core::params::SoilSmoothing;
-use planner_core::soil::{BucketElements, SoilModel};
+use planner_core::soil::bucket_soil;
 use planner_core::terrain::{DefaultTerrain, SmoothedTerrain};
 use planner_core::trajectory::{InterpolationMode, Trajectory};
 
@@ -21,8 +21,7 @@ fn constraints_and_checker_allocate_nothing() {
     let sc = cfg.scenario("slope_bank_15deg").unwrap();
     let model = Model::new(&cfg.machine).unwrap();
     let smoothing = SoilSmoothing::default();
-    let soil = SoilModel::new(sc.params.soil, smoothing, cfg.machine.gravity).unwrap();
-    let elements = BucketElements::<40>::new(&cfg.machine.bucket_shape, 10).unwrap();
+    let (soil, elements) = bucket_soil(&cfg.machine, sc.params.soil, smoothing).unwrap();
     let terrain = DefaultTerrain::new(&sc.params.terrain).unwrap();
     let smooth = SmoothedTerrain::new(&terrain, 0.5);
     let linkage = Linkage::new(&cfg.machine.hydraulics);

@@ -8,7 +8,7 @@ use planner_core::kinematics::{
 };
 use planner_core::model::{Data, Model};
 use planner_core::params::SoilSmoothing;
-use planner_core::soil::{BucketElements, SoilModel};
+use planner_core::soil::bucket_soil;
 use planner_core::soil_dynamics::{rnea_derivatives_with_soil, rnea_with_soil, SoilContext};
 use planner_core::terrain::DefaultTerrain;
 
@@ -22,8 +22,7 @@ fn model_algorithms_allocate_nothing() {
     let model = Model::new(&cfg.machine).unwrap();
     let mut d = Data::new(&model);
     let smoothing = SoilSmoothing::default();
-    let soil = SoilModel::new(sc.params.soil, smoothing, cfg.machine.gravity).unwrap();
-    let elements = BucketElements::<40>::new(&cfg.machine.bucket_shape, 10).unwrap();
+    let (soil, elements) = bucket_soil(&cfg.machine, sc.params.soil, smoothing).unwrap();
     let terrain = DefaultTerrain::new(&sc.params.terrain).unwrap();
     let ctx = SoilContext {
         soil: &soil,

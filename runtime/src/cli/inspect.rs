@@ -8,7 +8,7 @@ use planner_core::dynamics::{rnea, ExternalWrench};
 use planner_core::kinematics::{forward_kinematics, heading, plane_coordinates, tip_jacobian_body};
 use planner_core::model::{Data, Model};
 use planner_core::params::{joint::NAMES, SoilSmoothing};
-use planner_core::soil::{BucketElements, SoilModel};
+use planner_core::soil::bucket_soil;
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 use planner_core::spatial::Transform;
 use planner_core::terrain::DefaultTerrain;
@@ -131,11 +131,8 @@ fn id(config: &Config, model: &Model, data: &mut Data, a: &IdArgs) -> Result<Val
             )
         })?;
         let smoothing = SoilSmoothing::default();
-        let sm = SoilModel::new(soil, smoothing, config.machine.gravity)
-            .map_err(|e| format!("{e:?}"))?;
-        let elements =
-            BucketElements::<40>::new(&config.machine.bucket_shape, smoothing.elements_per_plate)
-                .map_err(|e| format!("{e:?}"))?;
+        let (sm, elements) =
+            bucket_soil(&config.machine, soil, smoothing).map_err(|e| format!("{e:?}"))?;
         let points: Vec<[f64; 2]> = match &scenario {
             Some(s) => s.params.terrain.to_vec(),
             None => vec![[0.0, 0.0], [20.0, 0.0]],
