@@ -222,3 +222,13 @@ fn python_can_reads_our_logs() {
         .collect();
     assert_eq!(theirs, ours);
 }
+
+/// Found by the fuzz harness: an error frame whose `can_id` also has the RTR
+/// flag set must keep only the error-class bits, so that it formats and
+/// parses back to the same entry.
+#[test]
+fn error_frame_with_rtr_flag_round_trips() {
+    let e = can_io::candump::parse_line("(0.000000) a 6aaaA6aA#A0", 1).unwrap();
+    let again = can_io::candump::format_line(&e.iface, &e.received);
+    assert_eq!(can_io::candump::parse_line(&again, 1), Ok(e));
+}

@@ -38,6 +38,9 @@ pub enum BusEvent {
 pub mod err {
     /// Flag marking an error frame in `can_id`.
     pub const FLAG: u32 = 0x2000_0000;
+    /// The error-class bits of `can_id` (`CAN_ERR_MASK`); the RTR and EFF
+    /// flags above them carry no error class.
+    pub const MASK: u32 = 0x1FFF_FFFF;
     /// Controller problems, details in `data[1]`.
     pub const CRTL: u32 = 0x0000_0004;
     /// Bus off.
@@ -65,7 +68,7 @@ impl BusEvent {
     /// `data`) to the most severe event it reports: bus-off, restarted,
     /// error-passive, warning, active, overflow, else `Other`.
     pub fn from_error_frame(class: u32, data: &[u8; 8]) -> BusEvent {
-        let class = class & !err::FLAG;
+        let class = class & err::MASK;
         let ctrl = if class & err::CRTL != 0 { data[1] } else { 0 };
         if class & err::BUSOFF != 0 {
             BusEvent::BusOff
@@ -108,7 +111,7 @@ impl BusEvent {
                 d[1] = err::CRTL_RX_OVERFLOW;
                 err::CRTL
             }
-            BusEvent::Other(bits) => bits & 0x1FFF_FFFF,
+            BusEvent::Other(bits) => bits & err::MASK,
         };
         (class, d)
     }
