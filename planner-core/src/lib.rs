@@ -36,5 +36,6 @@ pub mod qp;
 pub mod soil;
 pub mod soil_dynamics;
 pub mod spatial;
+pub mod sqp;
 pub mod terrain;
 pub mod trajectory;

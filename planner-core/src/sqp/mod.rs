@@ -1,0 +1,71 @@
+//! TrajOpt-style sequential convex optimisation of a dig trajectory
+//! (Schulman et al. 2014), bounded and allocation-free.
+//!
+//! # The method
+//!
+//! Each iteration convexifies the problem of `problem.md` at the current
+//! keypoints and intervals `x` and solves one QP for the step `d`:
+//!
+//! ```text
+//! minimise  c (J(x) + g'd + 0.5 d' H d)  +  mu sum_rows dist(v_r + a_r'd, [l_r, u_r]) / s_r
+//! subject to  joint limits of the keypoints, interval bounds        (hard bounds)
+//!             |d_k| <= Delta (rad),  |d_T| <= Delta * interval_trust_scale (s)   (trust region)
+//! ```
+//!
+//! * **Cost**: Gauss-Newton on the residuals `r = sqrt(w) tau_j` of every
+//!   trajectory state, so `H = 2 sum dr dr'` is positive semi-definite and the
+//!   gradient is exact (including `d w / d T`). `c = 1 / J(x_0)` scales the cost
+//!   to order one.
+//! * **Constraints**: every row becomes an exact l1 penalty (a soft QP row,
+//!   see [`crate::qp`]), scaled by `s_r` (the limit for velocity, torque
+//!   and pump flow; 1 for the geometric rows). Rows evaluated at every state
+//!   (velocity, torque, pump flow, smooth-mode joint limits) are **grouped**
+//!   by (family, segment, joint): only the worst state of each group enters the
+//!   QP and the merit, so a 7-keypoint plan with 300 states has about 150 QP
+//!   rows instead of 2 800. Joint limits of keypoints and the interval bounds
+//!   are hard bounds of the QP.
+//! * **Trust region** with accept / reject on the true merit
+//!   `phi = c J + mu sum viol / s` (the same grouping): a step is accepted when
+//!   the actual decrease is at least [`SqpSettings::accept_ratio`] of the
+//!   decrease the QP predicted; the radius grows after good steps and shrinks
+//!   after rejected ones.
+//! * **Penalty loop**: when the QP predicts no further decrease (or the radius
+//!   collapses) and a row is still violated, `mu` grows by
+//!   [`SqpSettings::penalty_factor`], at most
+//!   [`SqpSettings::max_penalty_increases`] times; then the task is reported
+//!   [`SqpStatus::Infeasible`] naming the worst family.
+//! * **Margins**: velocity, torque and pump-flow bounds are tightened by
+//!   [`SqpSettings::limit_margin`] so that the 1 ms checker, which also
+//!   evaluates between the plan's waypoints, finds the plan feasible.
+//!
+//! # Bounds on the work
+//!
+//! At most [`SqpSettings::max_iterations`] convexifications, each with at most
+//! [`SqpSettings::max_trust_steps`] QP solves of at most
+//! [`SqpSettings::max_qp_iterations`] interior-point iterations, and an
+//! optional wall-clock budget read from a [`Clock`] before every QP solve.
+//! One convexification costs one evaluation of every row with Jacobians; one
+//! trial step costs one evaluation of the values.
+//!
+//! # Warm start
+//!
+//! `warm = true` keeps the QP's primal-dual point, the trust radius and the
+//! penalty of the previous solve in the same [`SqpWorkspace`]; start it from
+//! the previous plan moved onto the new terrain by [`shift_onto_terrain`].
+//!
+//! Files: `settings.rs` (settings, status, outcome, history), `rows.rs`
+//! (row grouping, the QP's rows and the merit), `solve.rs` (the loop),
+//! `shift.rs` (warm-start shift), `workspace.rs` (memory).
+
+mod rows;
+mod settings;
+mod shift;
+mod solve;
+mod workspace;
+
+pub use settings::{
+    Clock, IterationRecord, NoClock, SqpOutcome, SqpSettings, SqpStatus, MAX_HISTORY,
+};
+pub use shift::{shift_onto_terrain, ShiftError};
+pub use solve::solve;
+pub use workspace::{DefaultSqpWorkspace, SqpWorkspace, SQP_ROWS};

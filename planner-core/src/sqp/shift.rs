@@ -1,0 +1,155 @@
+//! Moves a plan onto a changed terrain for a warm-started replan.
+//!
+//! After a cycle the ground under the cut is lower by what the bucket took.
+//! Replaying the old keypoints would dig air, so every dig keypoint
+//! (`k0 ..= k4`, a to d) keeps its depth below the *local* surface: its tip
+//! moves vertically by `s_new(r) - s_old(r)` at its own `r`, with the same `r`
+//! and the same heading. Entry and exit, which sat on the old surface beside
+//! the cut, stay on the new one; b and c sink by the depth that was dug
+//! there. The lift keypoints stay. The SQP then repairs what the move breaks
+//! (typically the volume window).
+
+use crate::constraints::keypoint_geometry;
+use crate::model::{Data, Model};
+use crate::params::{MAX_KEYPOINTS, NJ};
+use crate::terrain::Surface;
+
+/// Keypoints moved (k0 ..= k4).
+const DIG: core::ops::RangeInclusive<usize> = 0..=4;
+
+/// Newton iterations per keypoint.
+const MAX_NEWTON: usize = 30;
+
+/// Why a plan could not be moved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ShiftError {
+    /// Fewer than five keypoints, or more than [`MAX_KEYPOINTS`].
+    KeypointCount(usize),
+    /// A keypoint or a terrain height is not finite.
+    NonFinite {
+        /// Keypoint index.
+        keypoint: usize,
+    },
+    /// The moved pose is outside the reach or the joint range.
+    Unreachable {
+        /// Keypoint index.
+        keypoint: usize,
+    },
+}
+
+impl core::fmt::Display for ShiftError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ShiftError::KeypointCount(n) => {
+                write!(f, "shift: {n} keypoints (5 ..= {MAX_KEYPOINTS})")
+            }
+            ShiftError::NonFinite { keypoint } => write!(
+                f,
+                "shift: keypoint {keypoint} or the terrain under it is not finite"
+            ),
+            ShiftError::Unreachable { keypoint } => write!(
+                f,
+                "shift: keypoint {keypoint} moved out of reach or joint range"
+            ),
+        }
+    }
+}
+
+/// Solves for boom, stick and bucket angles that put the tip at `(r, z)`
+/// with heading `h` (unit, plane), from `q`; Newton on the analytic
+/// keypoint geometry. Returns `None` if it does not converge or leaves the
+/// joint range.
+fn place(
+    model: &Model,
+    data: &mut Data,
+    q: [f64; NJ],
+    target: [f64; 2],
+    h: [f64; 2],
+) -> Option<[f64; NJ]> {
+    let mut q = q;
+    for _ in 0..MAX_NEWTON {
+        let g = keypoint_geometry(model, data, &q);
+        // Residual: tip position, and sin of the heading error.
+        let f = [
+            g.tip.r - target[0],
+            g.tip.z - target[1],
+            g.heading.r * h[1] - g.heading.z * h[0],
+        ];
+        if f.iter().all(|v| libm::fabs(*v) < 1e-11) {
+            let inside =
+                (1..NJ).all(|j| (model.limits[j].q_min..=model.limits[j].q_max).contains(&q[j]));
+            return inside.then_some(q);
+        }
+        let mut a = [[0.0; 3]; 3];
+        for (c, j) in (1..NJ).enumerate() {
+            a[0][c] = g.tip.dr[j];
+            a[1][c] = g.tip.dz[j];
+            a[2][c] = g.heading.dr[j] * h[1] - g.heading.dz[j] * h[0];
+        }
+        let dq = solve3(&a, &[-f[0], -f[1], -f[2]])?;
+        for (c, j) in (1..NJ).enumerate() {
+            q[j] += dq[c].clamp(-0.3, 0.3);
+        }
+        if !q.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+    }
+    None
+}
+
+/// Cramer's rule for a 3x3 system; `None` when singular.
+fn solve3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(a);
+    if libm::fabs(d).is_nan() || libm::fabs(d) <= 1e-14 {
+        return None;
+    }
+    let mut out = [0.0; 3];
+    for (c, o) in out.iter_mut().enumerate() {
+        let mut m = *a;
+        for r in 0..3 {
+            m[r][c] = b[r];
+        }
+        *o = det(&m) / d;
+    }
+    Some(out)
+}
+
+/// The plan `keypoints` moved from `old` to `new` terrain (see the module
+/// documentation); `data` is scratch.
+pub fn shift_onto_terrain<A: Surface + ?Sized, B: Surface + ?Sized>(
+    model: &Model,
+    data: &mut Data,
+    old: &A,
+    new: &B,
+    keypoints: &[[f64; NJ]],
+) -> Result<heapless::Vec<[f64; NJ], MAX_KEYPOINTS>, ShiftError> {
+    let n = keypoints.len();
+    if !(5..=MAX_KEYPOINTS).contains(&n) {
+        return Err(ShiftError::KeypointCount(n));
+    }
+    let mut out: heapless::Vec<[f64; NJ], MAX_KEYPOINTS> = keypoints.iter().copied().collect();
+    for m in DIG {
+        let q = keypoints[m];
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err(ShiftError::NonFinite { keypoint: m });
+        }
+        let g = keypoint_geometry(model, data, &q);
+        let (r, z) = (g.tip.r, g.tip.z);
+        let dz = new.height_slope(r).0 - old.height_slope(r).0;
+        if !dz.is_finite() {
+            return Err(ShiftError::NonFinite { keypoint: m });
+        }
+        if libm::fabs(dz) < 1e-9 {
+            continue;
+        }
+        let h = [g.heading.r, g.heading.z];
+        out[m] =
+            place(model, data, q, [r, z + dz], h).ok_or(ShiftError::Unreachable { keypoint: m })?;
+    }
+    Ok(out)
+}

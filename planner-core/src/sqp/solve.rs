@@ -1,0 +1,455 @@
+//! The SQP loop: convexify, trust-region steps, penalty increases.
+
+use super::rows::{pass, Measure, PassError, Target};
+use super::settings::{Clock, IterationRecord, SqpOutcome, SqpSettings, SqpStatus};
+use super::workspace::SqpWorkspace;
+use crate::constraints::{
+    check_task, ConstraintError, Family, Problem, VariableLayout, MAX_VARIABLES,
+};
+use crate::params::{IntervalMode, NJ};
+use crate::qp::{self, QpSettings, WarmStart};
+use crate::terrain::Surface;
+use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
+
+fn error_field(e: &ConstraintError) -> &'static str {
+    match e {
+        ConstraintError::TaskInfeasible { .. } => "task: volume_min",
+        ConstraintError::TooFewKeypoints { .. } => "keypoints: fewer than 5",
+        ConstraintError::LiftKeypoint { .. } => "scenario: lift_keypoints",
+        ConstraintError::InvalidScenario { what } => what,
+        ConstraintError::Trajectory(_) => "keypoints or intervals",
+        ConstraintError::Terrain(_) => "terrain",
+        ConstraintError::Soil(_) => "soil",
+        ConstraintError::Keypoint { .. } => "keypoints: not finite",
+        ConstraintError::Dynamics { .. } => "keypoints: dynamics overflow",
+    }
+}
+
+fn trajectory_field(e: &TrajectoryError) -> &'static str {
+    match e {
+        TrajectoryError::WaypointsPerSegment { .. } => "waypoints_per_segment",
+        TrajectoryError::TooFewKeypoints { .. } | TrajectoryError::TooManyKeypoints { .. } => {
+            "keypoints: count"
+        }
+        TrajectoryError::IntervalCount { .. } => "intervals: count (keypoints - 1)",
+        TrajectoryError::NonFiniteKeypoint { .. } => "keypoints: not finite",
+        TrajectoryError::InvalidInterval { .. } => "intervals: not positive and finite",
+        _ => "keypoints or intervals",
+    }
+}
+
+/// Bounds of the decision variables: joint ranges (swing pinned), interval
+/// bounds (pinned when the scenario's intervals are fixed).
+fn variable_bounds<S: Surface + ?Sized, const E: usize>(
+    problem: &Problem<'_, S, E>,
+    layout: &VariableLayout,
+    x0: &[f64; MAX_VARIABLES],
+) -> ([f64; MAX_VARIABLES], [f64; MAX_VARIABLES]) {
+    let mut lo = [0.0; MAX_VARIABLES];
+    let mut hi = [0.0; MAX_VARIABLES];
+    let limits = &problem.model.limits;
+    for m in 0..layout.n_keypoints() {
+        for j in 0..NJ {
+            let c = layout.keypoint(m, j);
+            if j == 0 {
+                lo[c] = x0[c];
+                hi[c] = x0[c];
+            } else {
+                lo[c] = limits[j].q_min;
+                hi[c] = limits[j].q_max;
+            }
+        }
+    }
+    let timing = &problem.scenario.timing;
+    for l in 0..layout.n_intervals() {
+        let c = layout.interval(l);
+        if timing.mode == IntervalMode::Fixed {
+            lo[c] = x0[c];
+            hi[c] = x0[c];
+        } else {
+            lo[c] = timing.interval_min;
+            hi[c] = timing.interval_max;
+        }
+    }
+    (lo, hi)
+}
+
+struct Run<'s, C: Clock> {
+    settings: &'s SqpSettings,
+    clock: &'s C,
+    start_us: u64,
+    iterations: usize,
+    qp_solves: usize,
+    qp_iterations: usize,
+    warm_started: bool,
+}
+
+impl<C: Clock> Run<'_, C> {
+    fn out_of_time(&self) -> bool {
+        self.settings
+            .time_budget_us
+            .is_some_and(|b| self.clock.now_us().saturating_sub(self.start_us) >= b)
+    }
+}
+
+/// Plans from `keypoints` (rad) and `intervals` (s): see the module
+/// documentation for the method. `waypoints_per_segment` is `Q`; `warm`
+/// reuses the QP point, penalty and trust radius of the previous solve in
+/// `ws` (the caller moves the previous plan onto the new terrain first, see
+/// [`super::shift_onto_terrain`]). The swing angle of every keypoint is held,
+/// and so are the intervals when the scenario fixes them.
+///
+/// Never panics and never allocates; every outcome carries the best plan
+/// found (for `InvalidInput`, the input), the per-iteration history stays in
+/// `ws` ([`SqpWorkspace::history`]).
+#[allow(clippy::too_many_arguments)]
+pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
+    problem: &Problem<'_, S, E>,
+    mode: InterpolationMode,
+    waypoints_per_segment: usize,
+    keypoints: &[[f64; NJ]],
+    intervals: &[f64],
+    warm: bool,
+    settings: &SqpSettings,
+    ws: &mut SqpWorkspace<M>,
+    clock: &C,
+) -> SqpOutcome {
+    let start_us = clock.now_us();
+    ws.history.clear();
+    let mut run = Run {
+        settings,
+        clock,
+        start_us,
+        iterations: 0,
+        qp_solves: 0,
+        qp_iterations: 0,
+        warm_started: false,
+    };
+    let mut out = SqpOutcome {
+        status: SqpStatus::InvalidInput(""),
+        keypoints: keypoints
+            .iter()
+            .take(crate::params::MAX_KEYPOINTS)
+            .copied()
+            .collect(),
+        intervals: intervals
+            .iter()
+            .take(crate::trajectory::MAX_SEGMENTS)
+            .copied()
+            .collect(),
+        torque_cost: f64::NAN,
+        iterations: 0,
+        qp_solves: 0,
+        qp_iterations: 0,
+        max_violation: f64::NAN,
+        worst_family: None,
+        penalty: f64::NAN,
+        trust_radius: f64::NAN,
+        warm_started: false,
+        solve_time_us: 0,
+    };
+    let status = match solve_inner(
+        problem,
+        mode,
+        waypoints_per_segment,
+        keypoints,
+        intervals,
+        warm,
+        ws,
+        &mut run,
+    ) {
+        Ok((status, x, measure, penalty, radius)) => {
+            let layout = VariableLayout::new(keypoints.len());
+            let (k, t) = layout.unpack(&x[..layout.len()]);
+            out.keypoints = k;
+            out.intervals = t;
+            out.torque_cost = measure.cost;
+            out.max_violation = measure.max_normalized;
+            out.worst_family = measure.worst;
+            out.penalty = penalty;
+            out.trust_radius = radius;
+            status
+        }
+        Err(status) => status,
+    };
+    out.status = status;
+    out.iterations = run.iterations;
+    out.qp_solves = run.qp_solves;
+    out.qp_iterations = run.qp_iterations;
+    out.warm_started = run.warm_started;
+    out.solve_time_us = clock.now_us().saturating_sub(start_us);
+    out
+}
+
+type Solved = (SqpStatus, [f64; MAX_VARIABLES], Measure, f64, f64);
+
+fn pass_status(e: PassError) -> SqpStatus {
+    match e {
+        PassError::Constraints(ConstraintError::TaskInfeasible { family, .. }) => {
+            SqpStatus::Infeasible(family)
+        }
+        PassError::Constraints(e) => SqpStatus::InvalidInput(error_field(&e)),
+        PassError::TooManyRows => {
+            SqpStatus::InvalidInput("keypoints: more constraint rows than the SQP workspace holds")
+        }
+        PassError::Structure => SqpStatus::InvalidInput("scenario: rows changed during the solve"),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
+    problem: &Problem<'_, S, E>,
+    mode: InterpolationMode,
+    q_per_segment: usize,
+    keypoints: &[[f64; NJ]],
+    intervals: &[f64],
+    warm: bool,
+    ws: &mut SqpWorkspace<M>,
+    run: &mut Run<'_, C>,
+) -> Result<Solved, SqpStatus> {
+    let settings = run.settings;
+    settings.validate().map_err(SqpStatus::InvalidInput)?;
+    check_task(problem.model, problem.scenario)
+        .map_err(|e| pass_status(PassError::Constraints(e)))?;
+    let traj = Trajectory::new(mode, q_per_segment, keypoints, intervals)
+        .map_err(|e| SqpStatus::InvalidInput(trajectory_field(&e)))?;
+    if keypoints.len() < crate::constraints::MIN_KEYPOINTS {
+        return Err(SqpStatus::InvalidInput("keypoints: fewer than 5"));
+    }
+    let layout = VariableLayout::new(keypoints.len());
+    let n = layout.len();
+    let mut x = layout.pack(keypoints, intervals);
+    let (lo, hi) = variable_bounds(problem, &layout, &x);
+    for c in 0..n {
+        if lo[c].is_nan() || hi[c].is_nan() || lo[c] > hi[c] {
+            return Err(SqpStatus::InvalidInput(
+                "scenario: interval bounds or joint limits",
+            ));
+        }
+        x[c] = x[c].clamp(lo[c], hi[c]);
+    }
+    let (k0, t0) = layout.unpack(&x[..n]);
+    ws.traj = Some(traj);
+    ws.trial = ws.traj.clone();
+    let SqpWorkspace {
+        qp: qp_data,
+        qp_ws,
+        rows,
+        traj,
+        trial,
+        slots,
+        scratch,
+        history,
+        last,
+    } = ws;
+    let (Some(traj), Some(trial)) = (traj.as_mut(), trial.as_mut()) else {
+        return Err(SqpStatus::InvalidInput("keypoints"));
+    };
+    traj.update(&k0, &t0)
+        .map_err(|e| SqpStatus::InvalidInput(trajectory_field(&e)))?;
+
+    let margin = settings.limit_margin;
+    slots.len = 0;
+    let mut measure = pass(
+        problem,
+        traj,
+        rows,
+        slots,
+        scratch,
+        margin,
+        Target::<MAX_VARIABLES, M>::Merit,
+    )
+    .map_err(pass_status)?;
+    if !measure.cost.is_finite() {
+        return Err(SqpStatus::InvalidInput("keypoints: torque cost not finite"));
+    }
+    let cost_scale = 1.0 / measure.cost.max(1.0);
+    let (mut penalty, mut radius) = match (*last, warm) {
+        (Some((p, r)), true) => (
+            p.max(settings.initial_penalty),
+            r.clamp(settings.min_trust_radius * 100.0, settings.max_trust_radius),
+        ),
+        _ => (settings.initial_penalty, settings.initial_trust_radius),
+    };
+    if !warm {
+        qp_ws.clear_warm_start();
+    }
+    let mut increases = 0usize;
+    let qp_settings = QpSettings {
+        max_iterations: settings.max_qp_iterations,
+        feasibility_tolerance: 1e-7,
+        gap_tolerance: 1e-7,
+        ..QpSettings::default()
+    };
+    let feasible = |m: &Measure| m.max_normalized <= settings.feasibility_fraction;
+    let mut first_qp = true;
+
+    let status = 'outer: loop {
+        if run.iterations >= settings.max_iterations {
+            break SqpStatus::IterationLimit;
+        }
+        if run.out_of_time() {
+            break SqpStatus::TimeLimit;
+        }
+        run.iterations += 1;
+        let phi = measure.merit(cost_scale, penalty);
+        let base = pass(
+            problem,
+            traj,
+            rows,
+            slots,
+            scratch,
+            margin,
+            Target::Qp {
+                qp: qp_data,
+                cost_scale,
+                penalty,
+            },
+        )
+        .map_err(pass_status)?;
+        measure = base;
+        let model_zero = penalty * base.violation;
+        let mut accepted = false;
+        let mut converged_here = false;
+        let mut qp_its = 0usize;
+        for _ in 0..settings.max_trust_steps {
+            if run.out_of_time() {
+                record(
+                    history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+                );
+                break 'outer SqpStatus::TimeLimit;
+            }
+            for c in 0..n {
+                let is_interval = c >= layout.interval(0);
+                let r = if is_interval {
+                    radius * settings.interval_trust_scale
+                } else {
+                    radius
+                };
+                qp_data.x_lower[c] = (lo[c] - x[c]).max(-r).min(0.0);
+                qp_data.x_upper[c] = (hi[c] - x[c]).min(r).max(0.0);
+            }
+            let start = if first_qp && !warm {
+                WarmStart::Cold
+            } else {
+                WarmStart::FromWorkspace
+            };
+            run.qp_solves += 1;
+            let sol = qp::solve(qp_data, qp_ws, &qp_settings, start);
+            let sol = match sol {
+                Ok(s) => s,
+                Err(_) => {
+                    radius *= 0.3;
+                    qp_ws.clear_warm_start();
+                    if radius < settings.min_trust_radius {
+                        converged_here = true;
+                        break;
+                    }
+                    continue;
+                }
+            };
+            if first_qp {
+                run.warm_started = sol.warm_started;
+            }
+            first_qp = false;
+            qp_its += sol.iterations;
+            run.qp_iterations += sol.iterations;
+            let predicted = model_zero - sol.objective;
+            let enough = predicted > settings.improvement_tolerance * (1.0 + libm::fabs(phi));
+            if !enough {
+                converged_here = true;
+                break;
+            }
+            let d = qp_ws.x();
+            let mut xt = x;
+            let mut step = 0.0_f64;
+            for c in 0..n {
+                let dc = d.get(c).copied().unwrap_or(0.0);
+                xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
+                if c < layout.interval(0) {
+                    step = step.max(libm::fabs(dc));
+                }
+            }
+            let (kt, tt) = layout.unpack(&xt[..n]);
+            let trial_measure = match trial.update(&kt, &tt) {
+                Ok(()) => pass(
+                    problem,
+                    trial,
+                    rows,
+                    slots,
+                    scratch,
+                    margin,
+                    Target::<MAX_VARIABLES, M>::Merit,
+                )
+                .ok(),
+                Err(_) => None,
+            };
+            let Some(tm) = trial_measure.filter(|m| m.cost.is_finite() && m.violation.is_finite())
+            else {
+                radius *= 0.3;
+                continue;
+            };
+            let phi_t = tm.merit(cost_scale, penalty);
+            let ratio = (phi - phi_t) / predicted;
+            if ratio > settings.accept_ratio {
+                x = xt;
+                core::mem::swap(traj, trial);
+                measure = tm;
+                accepted = true;
+                if ratio > 0.75 && step > 0.9 * radius {
+                    radius = (radius * 2.0).min(settings.max_trust_radius);
+                } else if ratio < 0.25 {
+                    radius *= 0.5;
+                }
+                if phi - phi_t <= settings.improvement_tolerance * (1.0 + libm::fabs(phi))
+                    && feasible(&measure)
+                {
+                    converged_here = true;
+                }
+                break;
+            }
+            radius *= 0.3;
+            if radius < settings.min_trust_radius {
+                converged_here = true;
+                break;
+            }
+        }
+        record(
+            history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+        );
+        if !converged_here {
+            continue;
+        }
+        if feasible(&measure) {
+            break SqpStatus::Converged;
+        }
+        if increases >= settings.max_penalty_increases {
+            break SqpStatus::Infeasible(measure.worst.unwrap_or(Family::SweptVolume));
+        }
+        increases += 1;
+        penalty *= settings.penalty_factor;
+        radius = radius.max(settings.initial_trust_radius * 0.1);
+    };
+    *last = Some((penalty, radius));
+    Ok((status, x, measure, penalty, radius))
+}
+
+fn record<const H: usize>(
+    history: &mut heapless::Vec<IterationRecord, H>,
+    m: &Measure,
+    cost_scale: f64,
+    penalty: f64,
+    radius: f64,
+    qp_iterations: usize,
+    accepted: bool,
+) {
+    let _ = history.push(IterationRecord {
+        cost: m.cost,
+        merit: m.merit(cost_scale, penalty),
+        max_violation: m.family_max,
+        trust_radius: radius,
+        penalty,
+        qp_iterations,
+        accepted,
+    });
+}

@@ -1,0 +1,88 @@
+//! Everything a solve touches, allocated once by the caller.
+
+use core::mem::size_of;
+
+use super::rows::{PassScratch, Slots};
+use super::settings::{IterationRecord, MAX_HISTORY};
+use crate::constraints::{Workspace, MAX_VARIABLES};
+use crate::model::Model;
+use crate::qp::{QpProblem, QpWorkspace};
+use crate::trajectory::Trajectory;
+
+/// QP rows of [`DefaultSqpWorkspace`]: the keypoint rows (about 40 for 7
+/// keypoints) plus one per (family, segment, joint) group (at most
+/// `(4 + 4 + 1 + 4) M`, 78 for 6 segments), with room for 10 keypoints.
+pub const SQP_ROWS: usize = 192;
+
+/// The workspace for up to [`crate::params::MAX_KEYPOINTS`] keypoints.
+pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
+
+/// The SQP's memory for QPs of up to `M` rows (and
+/// [`MAX_VARIABLES`] columns): the QP data and its interior-point workspace,
+/// the constraint evaluator's scratch, two trajectories (iterate and trial),
+/// the row map and the iteration history. [`SqpWorkspace::BYTES`] is its
+/// exact size; nothing else is allocated during a solve (the stack holds a
+/// few kilobytes).
+///
+/// It is large (about 0.4 MB for `M` = 192): on a host, build it once with
+/// `Box::new(SqpWorkspace::new(&model))` and reuse it for every solve; warm
+/// starts need the same workspace.
+pub struct SqpWorkspace<const M: usize> {
+    pub(crate) qp: QpProblem<MAX_VARIABLES, M>,
+    pub(crate) qp_ws: QpWorkspace<MAX_VARIABLES, M>,
+    pub(crate) rows: Workspace,
+    pub(crate) traj: Option<Trajectory>,
+    pub(crate) trial: Option<Trajectory>,
+    pub(crate) slots: Slots,
+    pub(crate) scratch: PassScratch<M>,
+    pub(crate) history: heapless::Vec<IterationRecord, MAX_HISTORY>,
+    /// Penalty and trust radius at the end of the last solve (warm start).
+    pub(crate) last: Option<(f64, f64)>,
+}
+
+impl<const M: usize> SqpWorkspace<M> {
+    /// Exact size in bytes.
+    pub const BYTES: usize = size_of::<Self>();
+
+    /// A workspace for `model`.
+    pub fn new(model: &Model) -> Self {
+        Self {
+            qp: QpProblem::zeroed(),
+            qp_ws: QpWorkspace::new(),
+            rows: Workspace::new(model),
+            traj: None,
+            trial: None,
+            slots: Slots::new(),
+            scratch: PassScratch::new(),
+            history: heapless::Vec::new(),
+            last: None,
+        }
+    }
+
+    /// Per-iteration history of the last solve, oldest first.
+    pub fn history(&self) -> &[IterationRecord] {
+        &self.history
+    }
+
+    /// Forgets the warm start (QP point, penalty and radius).
+    pub fn clear_warm_start(&mut self) {
+        self.qp_ws.clear_warm_start();
+        self.last = None;
+    }
+
+    /// Whether a previous solve left a warm start.
+    pub fn has_warm_start(&self) -> bool {
+        self.last.is_some()
+    }
+}
+
+impl<const M: usize> core::fmt::Debug for SqpWorkspace<M> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("SqpWorkspace")
+            .field("bytes", &Self::BYTES)
+            .field("rows", &self.slots.len)
+            .field("history", &self.history.len())
+            .field("warm_start", &self.last.is_some())
+            .finish()
+    }
+}
