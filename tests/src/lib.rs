@@ -1,5 +1,6 @@
 //! Helpers shared by the integration tests in `tests/tests/`.
 pub mod alloc;
+pub mod plan;
 
 use std::path::PathBuf;
 use std::process::Command;

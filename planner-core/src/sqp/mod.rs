@@ -66,6 +66,6 @@ mod workspace;
 pub use settings::{
     Clock, IterationRecord, NoClock, SqpOutcome, SqpSettings, SqpStatus, MAX_HISTORY,
 };
-pub use shift::{shift_onto_terrain, ShiftError};
+pub use shift::{dug_profile, shift_onto_terrain, ShiftError, CUT_BIN, MAX_CUT_POINTS};
 pub use solve::solve;
 pub use workspace::{DefaultSqpWorkspace, SqpWorkspace, SQP_ROWS};

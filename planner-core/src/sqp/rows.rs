@@ -27,10 +27,16 @@ const GROUPED: [Family; 4] = [
 
 const NO_SLOT: u16 = u16::MAX;
 
-/// Geometric rows count as met at 1/50 of the checker's tolerance: the
-/// checker measures the cone and turn rows as angles, `row / (|d_i| |d_i+1|)`,
+/// QP rows per group: its worst states. One is not enough: where a limit is
+/// active over a stretch of a segment (pump flow, a velocity plateau), the
+/// state that is worst changes with the step and a single row lets the
+/// others overshoot, which collapses the trust region.
+pub(crate) const GROUP_ROWS: usize = 2;
+
+/// Cone and turn rows count as met at 1/50 of the checker's tolerance: the
+/// checker measures them as angles, e.g. `row / (|d_i| |d_i+1|)` for a turn,
 /// which is up to ~20 x the row value for the shortest segments.
-const GEOMETRY_STRICTNESS: f64 = 50.0;
+const ANGLE_STRICTNESS: f64 = 50.0;
 
 /// Where each row goes in the QP; built on the first pass of a solve.
 #[derive(Debug, Clone)]
@@ -167,11 +173,13 @@ impl Measure {
             .family
             .tolerance(if limit.is_finite() { limit } else { 1.0 });
         // The checker measures cones and turns as angles, which a short
-        // segment magnifies; geometric rows are held 50 x tighter.
-        let strictness = if row.family.is_dynamic() {
-            1.0
-        } else {
-            GEOMETRY_STRICTNESS
+        // segment magnifies: those rows are held 50 x tighter.
+        let strictness = match row.family {
+            Family::EntryHeading
+            | Family::LiftHeading
+            | Family::HeadingMonotonic
+            | Family::TranslationMonotonic => ANGLE_STRICTNESS,
+            _ => 1.0,
         };
         let norm = v * strictness / tol;
         if norm > self.max_normalized || norm.is_nan() {
@@ -316,7 +324,7 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
             }
         }
 
-        let slot = match kind(row, st) {
+        let (slot, grouped) = match kind(row, st) {
             Kind::Bound => return,
             Kind::Keypoint => {
                 let s = keypoint_ordinal;
@@ -327,7 +335,7 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
                     failure = Some(PassError::Structure);
                     return;
                 }
-                s
+                (s, false)
             }
             Kind::Group(code, seg, joint) => {
                 let cell = &mut slots.group[code][seg][joint];
@@ -339,28 +347,43 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
                     let next = slots.keypoint_rows.max(slots.len);
                     *cell = next as u16;
                 }
-                *cell as usize
+                (*cell as usize, true)
             }
         };
-        if slot >= M || slot >= slots.family.len() {
+        let width = if grouped { GROUP_ROWS } else { 1 };
+        if slot + width > M || slot + width > slots.family.len() {
             failure = Some(PassError::TooManyRows);
             return;
         }
         if assign {
-            slots.len = slots.len.max(slot + 1);
-            slots.family[slot] = row.family;
+            slots.len = slots.len.max(slot + width);
+            for f in &mut slots.family[slot..slot + width] {
+                *f = row.family;
+            }
         }
         m.record(row, &sc);
         let score = (row.value - sc.upper).max(sc.lower - row.value) / sc.scale;
         let score = if score.is_nan() { f64::INFINITY } else { score };
-        let grouped = slot >= slots.keypoint_rows;
-        if grouped && score <= scratch.score[slot] {
-            return;
-        }
-        if !grouped {
+        // A group keeps its GROUP_ROWS worst states, worst first.
+        let at = if grouped {
+            match (0..width).find(|&i| score > scratch.score[slot + i]) {
+                Some(i) => slot + i,
+                None => return,
+            }
+        } else {
             m.violation += dist(row.value, sc.lower, sc.upper) / sc.scale;
+            slot
+        };
+        for i in (at + 1..slot + width).rev() {
+            scratch.score[i] = scratch.score[i - 1];
+            if let Target::Qp { ref mut qp, .. } = target {
+                qp.rows[i] = qp.rows[i - 1];
+                qp.row_lower[i] = qp.row_lower[i - 1];
+                qp.row_upper[i] = qp.row_upper[i - 1];
+                qp.row_penalty[i] = qp.row_penalty[i - 1];
+            }
         }
-        scratch.score[slot] = score;
+        scratch.score[at] = score;
         if let Target::Qp {
             ref mut qp,
             penalty,
@@ -369,11 +392,11 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
         {
             let inv = 1.0 / sc.scale;
             for c in 0..n {
-                qp.rows[slot][c] = row.jacobian[c] * inv;
+                qp.rows[at][c] = row.jacobian[c] * inv;
             }
-            qp.row_lower[slot] = (sc.lower - row.value) * inv;
-            qp.row_upper[slot] = (sc.upper - row.value) * inv;
-            qp.row_penalty[slot] = penalty;
+            qp.row_lower[at] = (sc.lower - row.value) * inv;
+            qp.row_upper[at] = (sc.upper - row.value) * inv;
+            qp.row_penalty[at] = penalty;
         }
     })?;
     if let Some(e) = failure {

@@ -70,7 +70,7 @@ pub struct SqpSettings {
 impl Default for SqpSettings {
     fn default() -> Self {
         Self {
-            max_iterations: 40,
+            max_iterations: 60,
             max_trust_steps: 6,
             max_qp_iterations: 40,
             time_budget_us: None,

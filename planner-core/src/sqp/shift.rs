@@ -153,3 +153,65 @@ pub fn shift_onto_terrain<A: Surface + ?Sized, B: Surface + ?Sized>(
     }
     Ok(out)
 }
+
+/// Points of a dug profile ([`dug_profile`]).
+pub const MAX_CUT_POINTS: usize = 48;
+
+/// Width of the bins of [`dug_profile`] at least, m.
+pub const CUT_BIN: f64 = 0.05;
+
+/// The ground a plan leaves behind, as a cut for
+/// [`crate::terrain::Terrain::lower`]: the lowest tip height per bin of `r`
+/// over the dig segments (`k0` to `k4`) of `trajectory`, `r` increasing.
+/// Bins are [`CUT_BIN`] wide, or wider so that at most
+/// [`MAX_CUT_POINTS`] cover the cut.
+pub fn dug_profile(
+    model: &Model,
+    data: &mut Data,
+    trajectory: &crate::trajectory::Trajectory,
+) -> Result<heapless::Vec<[f64; 2], MAX_CUT_POINTS>, ShiftError> {
+    use crate::kinematics::{forward_kinematics_unchecked, plane_coordinates, tip_position};
+    let dig_segments = 4.min(trajectory.n_segments());
+    let q_per = trajectory.waypoints_per_segment();
+    let n = dig_segments * q_per + 1;
+    let tip = |data: &mut Data, i: usize| -> Result<[f64; 2], ShiftError> {
+        let st = trajectory.state(i).map_err(|_| ShiftError::NonFinite {
+            keypoint: i / q_per.max(1),
+        })?;
+        forward_kinematics_unchecked(model, data, &st.q);
+        let p = plane_coordinates(&tip_position(data));
+        if p.iter().all(|v| v.is_finite()) {
+            Ok(p)
+        } else {
+            Err(ShiftError::NonFinite {
+                keypoint: i / q_per.max(1),
+            })
+        }
+    };
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..n {
+        let p = tip(data, i)?;
+        lo = lo.min(p[0]);
+        hi = hi.max(p[0]);
+    }
+    let span = hi - lo;
+    let bins = ((span / CUT_BIN) as usize).clamp(1, MAX_CUT_POINTS - 1);
+    let width = span / bins as f64;
+    let mut z = [f64::INFINITY; MAX_CUT_POINTS];
+    for i in 0..n {
+        let p = tip(data, i)?;
+        let b = if width > 0.0 {
+            (((p[0] - lo) / width + 0.5) as usize).min(bins)
+        } else {
+            0
+        };
+        z[b] = z[b].min(p[1]);
+    }
+    let mut out = heapless::Vec::new();
+    for (b, zb) in z.iter().enumerate().take(bins + 1) {
+        if zb.is_finite() {
+            let _ = out.push([lo + b as f64 * width, *zb]);
+        }
+    }
+    Ok(out)
+}

@@ -11,6 +11,15 @@ use crate::qp::{self, QpSettings, WarmStart};
 use crate::terrain::Surface;
 use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
 
+/// Restoration steps tried when the merit has converged with rows still violated.
+const RESTORATION_STEPS: usize = 3;
+/// Penalty on the scaled rows in a restoration step (against a unit proximal term).
+const RESTORATION_PENALTY: f64 = 1e6;
+/// Largest restoration step per variable, rad or s.
+const RESTORATION_RADIUS: f64 = 0.01;
+/// Relative torque-cost increase a restoration step may cause.
+const RESTORATION_COST_SLACK: f64 = 1e-3;
+
 fn error_field(e: &ConstraintError) -> &'static str {
     match e {
         ConstraintError::TaskInfeasible { .. } => "task: volume_min",
@@ -366,9 +375,13 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             for c in 0..n {
                 let dc = d.get(c).copied().unwrap_or(0.0);
                 xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
-                if c < layout.interval(0) {
-                    step = step.max(libm::fabs(dc));
-                }
+                // The step in units of the radius (intervals have their own scale).
+                let unit = if c < layout.interval(0) {
+                    1.0
+                } else {
+                    settings.interval_trust_scale
+                };
+                step = step.max(libm::fabs(dc) / unit);
             }
             let (kt, tt) = layout.unpack(&xt[..n]);
             let trial_measure = match trial.update(&kt, &tt) {
@@ -420,6 +433,30 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         if !converged_here {
             continue;
         }
+        if !feasible(&measure) {
+            restore(
+                problem,
+                &layout,
+                &lo,
+                &hi,
+                &mut x,
+                traj,
+                trial,
+                rows,
+                slots,
+                scratch,
+                margin,
+                qp_data,
+                qp_ws,
+                &qp_settings,
+                &mut measure,
+                history,
+                run,
+                cost_scale,
+                penalty,
+                radius,
+            )?;
+        }
         if feasible(&measure) {
             break SqpStatus::Converged;
         }
@@ -430,8 +467,142 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         penalty *= settings.penalty_factor;
         radius = radius.max(settings.initial_trust_radius * 0.1);
     };
+    if status == SqpStatus::IterationLimit && !feasible(&measure) {
+        restore(
+            problem,
+            &layout,
+            &lo,
+            &hi,
+            &mut x,
+            traj,
+            trial,
+            rows,
+            slots,
+            scratch,
+            margin,
+            qp_data,
+            qp_ws,
+            &qp_settings,
+            &mut measure,
+            history,
+            run,
+            cost_scale,
+            penalty,
+            radius,
+        )?;
+    }
     *last = Some((penalty, radius));
     Ok((status, x, measure, penalty, radius))
+}
+
+/// Restoration: near a solution the rows are smooth but the cost (the
+/// soil's sign-like normal force) may not be, so project onto the
+/// linearised rows with a unit proximal term instead of the cost, at most
+/// [`RESTORATION_STEPS`] times, keeping a step only if it lowers the worst
+/// violation without raising the cost by more than
+/// [`RESTORATION_COST_SLACK`].
+#[allow(clippy::too_many_arguments)]
+fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
+    problem: &Problem<'_, S, E>,
+    layout: &VariableLayout,
+    lo: &[f64; MAX_VARIABLES],
+    hi: &[f64; MAX_VARIABLES],
+    x: &mut [f64; MAX_VARIABLES],
+    traj: &mut Trajectory,
+    trial: &mut Trajectory,
+    rows: &mut crate::constraints::Workspace,
+    slots: &mut super::rows::Slots,
+    scratch: &mut super::rows::PassScratch<M>,
+    margin: f64,
+    qp_data: &mut crate::qp::QpProblem<MAX_VARIABLES, M>,
+    qp_ws: &mut crate::qp::QpWorkspace<MAX_VARIABLES, M>,
+    qp_settings: &QpSettings,
+    measure: &mut Measure,
+    history: &mut heapless::Vec<IterationRecord, { super::settings::MAX_HISTORY }>,
+    run: &mut Run<'_, C>,
+    cost_scale: f64,
+    penalty: f64,
+    radius: f64,
+) -> Result<(), SqpStatus> {
+    let n = layout.len();
+    let feasible = |m: &Measure| m.max_normalized <= run.settings.feasibility_fraction;
+    // Restoration: near a solution the rows are smooth but the cost
+    // (the soil's sign-like normal force) may not be, so project onto
+    // the linearised rows with a proximal term instead of the cost.
+    for _ in 0..RESTORATION_STEPS {
+        if run.out_of_time() {
+            break;
+        }
+        pass(
+            problem,
+            traj,
+            rows,
+            slots,
+            scratch,
+            margin,
+            Target::Qp {
+                qp: qp_data,
+                cost_scale,
+                penalty: RESTORATION_PENALTY,
+            },
+        )
+        .map_err(pass_status)?;
+        for i in 0..n {
+            qp_data.gradient[i] = 0.0;
+            for j in 0..n {
+                qp_data.hessian[i][j] = if i == j { 1.0 } else { 0.0 };
+            }
+            qp_data.x_lower[i] = (lo[i] - x[i]).clamp(-RESTORATION_RADIUS, 0.0);
+            qp_data.x_upper[i] = (hi[i] - x[i]).clamp(0.0, RESTORATION_RADIUS);
+        }
+        run.qp_solves += 1;
+        let Ok(sol) = qp::solve(qp_data, qp_ws, qp_settings, WarmStart::Cold) else {
+            break;
+        };
+        run.qp_iterations += sol.iterations;
+        let d = qp_ws.x();
+        let mut xt = *x;
+        for c in 0..n {
+            xt[c] = (x[c] + d.get(c).copied().unwrap_or(0.0)).clamp(lo[c], hi[c]);
+        }
+        let (kt, tt) = layout.unpack(&xt[..n]);
+        let tm = match trial.update(&kt, &tt) {
+            Ok(()) => pass(
+                problem,
+                trial,
+                rows,
+                slots,
+                scratch,
+                margin,
+                Target::<MAX_VARIABLES, M>::Merit,
+            )
+            .ok(),
+            Err(_) => None,
+        };
+        let Some(tm) = tm.filter(|t| {
+            t.max_normalized < measure.max_normalized
+                && t.cost <= measure.cost * (1.0 + RESTORATION_COST_SLACK)
+        }) else {
+            break;
+        };
+        *x = xt;
+        core::mem::swap(traj, trial);
+        *measure = tm;
+        record(
+            history,
+            measure,
+            cost_scale,
+            penalty,
+            radius,
+            sol.iterations,
+            true,
+        );
+        if feasible(measure) {
+            break;
+        }
+    }
+
+    Ok(())
 }
 
 fn record<const H: usize>(
