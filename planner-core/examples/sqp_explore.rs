@@ -32,8 +32,18 @@ fn main() {
     let cfg = excavator_config::Config::load_default().unwrap();
     let sc = cfg.scenario(name).unwrap();
     let model = Model::new(&cfg.machine).unwrap();
-    let (soil, elements) =
-        bucket_soil(&cfg.machine, sc.params.soil, SoilSmoothing::default()).unwrap();
+    let (soil, elements) = bucket_soil(
+        &cfg.machine,
+        sc.params.soil,
+        SoilSmoothing {
+            eps_v: std::env::var("SQP_EPSV")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(1e-3),
+            ..SoilSmoothing::default()
+        },
+    )
+    .unwrap();
     let terrain = DefaultTerrain::new(&sc.params.terrain).unwrap();
     let linkage = Linkage::new(&cfg.machine.hydraulics);
     let width = std::env::var("SQP_SMOOTH")
@@ -60,6 +70,12 @@ fn main() {
     println!("workspace {} bytes", DefaultSqpWorkspace::BYTES);
     let mut set = SqpSettings::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("SQP_QN") {
+        set.quasi_newton = v > 0.0;
+    }
+    if let Some(v) = env("SQP_CONT") {
+        set.continuation_eps_v = (v > 0.0).then_some(v);
+    }
     if let Some(v) = env("SQP_R0") {
         set.initial_trust_radius = v;
     }

@@ -373,6 +373,21 @@ impl SoilModel {
         })
     }
 
+    /// The same soil with the velocity smoothing raised to `eps_v` (m/s) if
+    /// that is larger (a coarser model for a continuation start).
+    pub fn with_coarser_velocity_smoothing(&self, eps_v: f64) -> Self {
+        let mut m = *self;
+        if eps_v.is_finite() && eps_v > m.eps_v {
+            m.eps_v = eps_v;
+        }
+        m
+    }
+
+    /// Velocity smoothing `eps_v`, m/s.
+    pub fn eps_v(&self) -> f64 {
+        self.eps_v
+    }
+
     /// The soil coefficients.
     pub fn soil(&self) -> SoilParams {
         self.soil

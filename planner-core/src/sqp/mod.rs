@@ -57,6 +57,7 @@
 //! (row grouping, the QP's rows and the merit), `solve.rs` (the loop),
 //! `shift.rs` (warm-start shift), `workspace.rs` (memory).
 
+mod hessian;
 mod rows;
 mod settings;
 mod shift;

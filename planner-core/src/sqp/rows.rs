@@ -63,6 +63,11 @@ impl Slots {
     fn clear(&mut self) {
         *self = Self::new();
     }
+
+    /// Keypoint rows (the first slots).
+    pub fn keypoint_rows(&self) -> usize {
+        self.keypoint_rows
+    }
 }
 
 /// What a row is to the SQP.
@@ -111,6 +116,14 @@ fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
             lower: row.lower * shrink,
             upper: row.upper * shrink,
         }
+    } else if row.family == Family::JointLimits {
+        // Per-state (smooth-mode) joint limits: the spline may bulge between
+        // waypoints by about qdd h^2 / 8, which the 1 ms checker sees.
+        Scaled {
+            scale: 1.0,
+            lower: row.lower + JOINT_MARGIN,
+            upper: row.upper - JOINT_MARGIN,
+        }
     } else {
         Scaled {
             scale: 1.0,
@@ -119,6 +132,9 @@ fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
         }
     }
 }
+
+/// Margin on the joint ranges of the waypoints (smooth mode), rad.
+const JOINT_MARGIN: f64 = 2e-4;
 
 fn dist(v: f64, lo: f64, hi: f64) -> f64 {
     if v < lo {

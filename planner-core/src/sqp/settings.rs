@@ -8,7 +8,7 @@ use crate::params::{MAX_KEYPOINTS, NJ};
 use crate::trajectory::MAX_SEGMENTS;
 
 /// Iterations kept in the history (the newest are dropped beyond it).
-pub const MAX_HISTORY: usize = 64;
+pub const MAX_HISTORY: usize = 128;
 
 /// A monotonic clock in microseconds, for the optional time budget. The
 /// planner is `no_std`: the caller brings the clock.
@@ -65,12 +65,28 @@ pub struct SqpSettings {
     /// A row counts as met when its violation is below this fraction of the
     /// checker's tolerance (problem.md) for its family.
     pub feasibility_fraction: f64,
+    /// Cold solves first converge with the soil's velocity smoothing raised
+    /// to this (m/s), then refine at the problem's own smoothing. The normal
+    /// force is sign-like in `v . n` at the reference 1e-3 m/s, which keeps
+    /// Gauss-Newton models valid only in tiny trust regions far from the
+    /// optimum. `None`: no continuation.
+    pub continuation_eps_v: Option<f64>,
+    /// Converged (when every row is met) once the merit fell by less than
+    /// `stall_tolerance * (1 + merit)` over the last `stall_window` iterations:
+    /// at the reference soil smoothing, progress near an optimum is a slow
+    /// crawl of ever smaller gains.
+    pub stall_window: usize,
+    /// See [`Self::stall_window`].
+    pub stall_tolerance: f64,
+    /// Damped BFGS updates of the QP Hessian after the first (Gauss-Newton)
+    /// iteration; `false`: Gauss-Newton throughout.
+    pub quasi_newton: bool,
 }
 
 impl Default for SqpSettings {
     fn default() -> Self {
         Self {
-            max_iterations: 60,
+            max_iterations: 100,
             max_trust_steps: 6,
             max_qp_iterations: 40,
             time_budget_us: None,
@@ -85,6 +101,10 @@ impl Default for SqpSettings {
             improvement_tolerance: 1e-4,
             limit_margin: 3e-3,
             feasibility_fraction: 0.5,
+            continuation_eps_v: Some(1e-2),
+            stall_window: 3,
+            stall_tolerance: 1e-3,
+            quasi_newton: true,
         }
     }
 }
@@ -112,6 +132,12 @@ impl SqpSettings {
         }
         if !(self.limit_margin >= 0.0 && self.limit_margin < 0.5) {
             return Err("limit_margin (in [0, 0.5))");
+        }
+        if self
+            .continuation_eps_v
+            .is_some_and(|e| !(e.is_finite() && e > 0.0))
+        {
+            return Err("continuation_eps_v (positive)");
         }
         if self.min_trust_radius > self.max_trust_radius {
             return Err("min_trust_radius (<= max_trust_radius)");

@@ -11,10 +11,13 @@ use crate::qp::{self, QpSettings, WarmStart};
 use crate::terrain::Surface;
 use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
 
+/// Entries of the stall test's ring of merits (window + 1 at most).
+const MERIT_RING: usize = 8;
+
 /// Restoration steps tried when the merit has converged with rows still violated.
 const RESTORATION_STEPS: usize = 3;
 /// Penalty on the scaled rows in a restoration step (against a unit proximal term).
-const RESTORATION_PENALTY: f64 = 1e6;
+const RESTORATION_PENALTY: f64 = 1e2;
 /// Largest restoration step per variable, rad or s.
 const RESTORATION_RADIUS: f64 = 0.01;
 /// Relative torque-cost increase a restoration step may cause.
@@ -157,13 +160,51 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         warm_started: false,
         solve_time_us: 0,
     };
+    // Continuation (cold solves): converge on the coarser soil first.
+    let coarse = settings
+        .continuation_eps_v
+        .filter(|e| !warm && *e > problem.soil.eps_v())
+        .map(|e| problem.soil.with_coarser_velocity_smoothing(e));
+    let mut start_k: heapless::Vec<[f64; NJ], { crate::params::MAX_KEYPOINTS }> = keypoints
+        .iter()
+        .take(crate::params::MAX_KEYPOINTS)
+        .copied()
+        .collect();
+    let mut start_t: heapless::Vec<f64, { crate::trajectory::MAX_SEGMENTS }> = intervals
+        .iter()
+        .take(crate::trajectory::MAX_SEGMENTS)
+        .copied()
+        .collect();
+    let mut phase_warm = warm;
+    if let Some(soil) = coarse.as_ref() {
+        let coarse_problem = Problem { soil, ..*problem };
+        match solve_inner(
+            &coarse_problem,
+            mode,
+            waypoints_per_segment,
+            keypoints,
+            intervals,
+            false,
+            ws,
+            &mut run,
+        ) {
+            Ok((SqpStatus::TimeLimit, ..)) | Err(_) => {}
+            Ok((_, x, ..)) => {
+                let layout = VariableLayout::new(keypoints.len());
+                let (k, t) = layout.unpack(&x[..layout.len()]);
+                start_k = k;
+                start_t = t;
+                phase_warm = true;
+            }
+        }
+    }
     let status = match solve_inner(
         problem,
         mode,
         waypoints_per_segment,
-        keypoints,
-        intervals,
-        warm,
+        &start_k,
+        &start_t,
+        phase_warm,
         ws,
         &mut run,
     ) {
@@ -250,6 +291,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         scratch,
         history,
         last,
+        quasi,
     } = ws;
     let (Some(traj), Some(trial)) = (traj.as_mut(), trial.as_mut()) else {
         return Err(SqpStatus::InvalidInput("keypoints"));
@@ -276,13 +318,17 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     let (mut penalty, mut radius) = match (*last, warm) {
         (Some((p, r)), true) => (
             p.max(settings.initial_penalty),
-            r.clamp(settings.min_trust_radius * 100.0, settings.max_trust_radius),
+            r.clamp(
+                settings.initial_trust_radius * 0.1,
+                settings.max_trust_radius,
+            ),
         ),
         _ => (settings.initial_penalty, settings.initial_trust_radius),
     };
     if !warm {
         qp_ws.clear_warm_start();
     }
+    quasi.reset();
     let mut increases = 0usize;
     let qp_settings = QpSettings {
         max_iterations: settings.max_qp_iterations,
@@ -292,6 +338,10 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     };
     let feasible = |m: &Measure| m.max_normalized <= settings.feasibility_fraction;
     let mut first_qp = true;
+    // Merits of the last accepted iterates (stall test); a rejection or a
+    // penalty change restarts the window.
+    let mut merits = [0.0; MERIT_RING];
+    let mut accepted_count = 0usize;
 
     let status = 'outer: loop {
         if run.iterations >= settings.max_iterations {
@@ -317,6 +367,9 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         )
         .map_err(pass_status)?;
         measure = base;
+        if settings.quasi_newton {
+            quasi.apply(qp_data, &x, slots.keypoint_rows());
+        }
         let model_zero = penalty * base.violation;
         let mut accepted = false;
         let mut converged_here = false;
@@ -405,6 +458,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             let phi_t = tm.merit(cost_scale, penalty);
             let ratio = (phi - phi_t) / predicted;
             if ratio > settings.accept_ratio {
+                quasi.accepted(qp_ws.row_multipliers());
                 x = xt;
                 core::mem::swap(traj, trial);
                 measure = tm;
@@ -430,6 +484,20 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         record(
             history, &measure, cost_scale, penalty, radius, qp_its, accepted,
         );
+        if accepted {
+            merits[run.iterations % MERIT_RING] = measure.merit(cost_scale, penalty);
+            accepted_count += 1;
+            let w = settings.stall_window.min(MERIT_RING - 1);
+            if w > 0 && accepted_count > w && feasible(&measure) {
+                let now = merits[run.iterations % MERIT_RING];
+                let then = merits[(run.iterations + MERIT_RING - w) % MERIT_RING];
+                if then - now < settings.stall_tolerance * (1.0 + libm::fabs(now)) {
+                    break SqpStatus::Converged;
+                }
+            }
+        } else {
+            accepted_count = 0;
+        }
         if !converged_here {
             continue;
         }
@@ -464,6 +532,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             break SqpStatus::Infeasible(measure.worst.unwrap_or(Family::SweptVolume));
         }
         increases += 1;
+        accepted_count = 0;
         penalty *= settings.penalty_factor;
         radius = radius.max(settings.initial_trust_radius * 0.1);
     };
@@ -579,12 +648,23 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             .ok(),
             Err(_) => None,
         };
-        let Some(tm) = tm.filter(|t| {
-            t.max_normalized < measure.max_normalized
-                && t.cost <= measure.cost * (1.0 + RESTORATION_COST_SLACK)
-        }) else {
+        let Some(tm) = tm else {
             break;
         };
+        if !(tm.max_normalized < measure.max_normalized
+            && tm.cost <= measure.cost * (1.0 + RESTORATION_COST_SLACK))
+        {
+            record(
+                history,
+                &tm,
+                cost_scale,
+                penalty,
+                radius,
+                sol.iterations,
+                false,
+            );
+            break;
+        }
         *x = xt;
         core::mem::swap(traj, trial);
         *measure = tm;

@@ -2,6 +2,7 @@
 
 use core::mem::size_of;
 
+use super::hessian::QuasiNewton;
 use super::rows::{PassScratch, Slots};
 use super::settings::{IterationRecord, MAX_HISTORY};
 use crate::constraints::{Workspace, MAX_VARIABLES};
@@ -38,6 +39,8 @@ pub struct SqpWorkspace<const M: usize> {
     pub(crate) history: heapless::Vec<IterationRecord, MAX_HISTORY>,
     /// Penalty and trust radius at the end of the last solve (warm start).
     pub(crate) last: Option<(f64, f64)>,
+    /// Damped BFGS state.
+    pub(crate) quasi: QuasiNewton,
 }
 
 impl<const M: usize> SqpWorkspace<M> {
@@ -56,6 +59,7 @@ impl<const M: usize> SqpWorkspace<M> {
             scratch: PassScratch::new(),
             history: heapless::Vec::new(),
             last: None,
+            quasi: QuasiNewton::new(),
         }
     }
 
