@@ -6,7 +6,8 @@ use std::sync::OnceLock;
 use planner_core::checker::{check, CheckReport, CheckSettings};
 use planner_core::constraints::{Family, Problem, Settings};
 use planner_core::init::{
-    planar_ik, search, DefaultReachabilityMap, IkError, InitError, InitSettings, PlanarArm,
+    planar_ik, search, DefaultReachabilityMap, IkError, InitError, InitSettings, InitialTrajectory,
+    PlanarArm,
 };
 use planner_core::kinematics::{forward_kinematics, heading, plane_coordinates, tip_position};
 use planner_core::linkage::Linkage;
@@ -44,7 +45,7 @@ fn scenario(name: &str) -> ScenarioParams {
 }
 
 /// Runs the search on `sc` with the true terrain as the surface.
-fn run(sc: &ScenarioParams) -> Result<planner_core::init::InitialTrajectory, InitError> {
+fn run(sc: &ScenarioParams) -> Result<InitialTrajectory, InitError> {
     let m = model();
     let (soil, elements) = match bucket_soil(&m.params, sc.soil, SoilSmoothing::default()) {
         Ok(x) => x,
@@ -111,5 +112,378 @@ fn scenarios_give_feasible_initial_trajectories() {
             eprintln!("  tip {:?} heading {:.1}", p.tip, p.heading.to_degrees());
         }
         assert!(r.feasible(), "{name}");
+    }
+}
+
+/// Tip (r, z) and heading angle of `q` by the model's forward kinematics.
+fn fk(q: &[f64; 4]) -> ([f64; 2], f64) {
+    let m = model();
+    let mut data = Data::new(m);
+    forward_kinematics(m, &mut data, q).unwrap();
+    let tip = plane_coordinates(&tip_position(&data));
+    let d = heading(m, &data);
+    let (s, c) = q[0].sin_cos();
+    (tip, (d.z).atan2(d.x * c + d.y * s))
+}
+
+fn max_diff(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn ik_round_trips_the_scenario_keypoints() {
+    for name in SCENARIOS {
+        let sc = scenario(name);
+        let cfg = excavator_config::Config::load_default().unwrap();
+        let stated = cfg.scenario(name).unwrap().initial.stated.clone();
+        for (i, q) in sc.initial_keypoints.iter().enumerate() {
+            let (tip, h) = fk(q);
+            let back = planar_ik(model(), q[0], tip, h).unwrap();
+            assert!(max_diff(&back, q) < 1e-9, "{name} k{i}: {back:?} vs {q:?}");
+            // The scenario's stated tip and heading (rounded in the file).
+            if let Some(st) = &stated {
+                let hs = st.heading_deg[i].to_radians();
+                let qs = planar_ik(model(), q[0], st.tip[i], hs).unwrap();
+                assert!(max_diff(&qs, q) < 2e-3, "{name} k{i}: {qs:?} vs {q:?}");
+            }
+            // The heading may be given in any turn.
+            let q2 = planar_ik(model(), q[0], tip, h - std::f64::consts::TAU).unwrap();
+            assert!(max_diff(&q2, q) < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn ik_round_trips_random_poses_and_rejects_bad_ones() {
+    let m = model();
+    let mut rng = common::Rng(0x1d2c3b4a);
+    let mut n_ok = 0;
+    for _ in 0..2000 {
+        let mut q = rng.position(m);
+        q[0] = rng.uniform(-1.0, 1.0);
+        if PlanarArm::new(m).pose(&q).tip[0] < 0.05 {
+            continue; // behind the swing axis: (r, z) is another plane's
+        }
+        let (tip, h) = fk(&q);
+        let back = planar_ik(m, q[0], tip, h).unwrap();
+        assert!(max_diff(&back, &q) < 1e-9, "{back:?} vs {q:?}");
+        n_ok += 1;
+        // Random targets: a solution round-trips, else a typed error.
+        let t = [rng.uniform(-2.0, 14.0), rng.uniform(-9.0, 11.0)];
+        let hh = rng.uniform(-7.0, 7.0);
+        match planar_ik(m, 0.0, t, hh) {
+            Ok(q) => {
+                let (tip, h2) = fk(&q);
+                assert!((tip[0] - t[0]).abs() < 1e-9 && (tip[1] - t[1]).abs() < 1e-9);
+                assert!(planner_core::init::ik::PlanarArm::new(m).pose(&q).tip[0].is_finite());
+                let dh = (h2 - hh).rem_euclid(std::f64::consts::TAU);
+                assert!(!(1e-9..=std::f64::consts::TAU - 1e-9).contains(&dh));
+            }
+            Err(e) => assert!(matches!(
+                e,
+                IkError::OutOfReach | IkError::JointLimit { .. }
+            )),
+        }
+    }
+    assert!(n_ok > 1500, "{n_ok}");
+    let arm = PlanarArm::new(m);
+    // Far away, NaN, infinite.
+    assert_eq!(
+        planar_ik(m, 0.0, [50.0, 0.0], -2.0),
+        Err(IkError::OutOfReach)
+    );
+    assert_eq!(
+        planar_ik(m, 0.0, [f64::NAN, 0.0], -2.0),
+        Err(IkError::NonFinite)
+    );
+    assert_eq!(
+        planar_ik(m, 0.0, [7.0, 0.0], f64::INFINITY),
+        Err(IkError::NonFinite)
+    );
+    assert_eq!(
+        planar_ik(m, f64::NAN, [7.0, 0.0], -2.0),
+        Err(IkError::NonFinite)
+    );
+    // Swing out of range.
+    let ok = sc_q();
+    let (tip, h) = fk(&ok);
+    assert_eq!(
+        planar_ik(m, 4.0, tip, h),
+        Err(IkError::JointLimit { joint: 0 })
+    );
+    // Each arm joint beyond its stop (same branch, so the IK finds it).
+    for (j, x) in [(1usize, 1.2), (2, -0.3), (2, -2.9), (3, -2.6), (3, 0.7)] {
+        let mut q = ok;
+        q[j] = x;
+        let p = arm.pose(&q);
+        assert_eq!(
+            planar_ik(m, 0.0, p.tip, p.heading),
+            Err(IkError::JointLimit { joint: j }),
+            "joint {j} at {x}"
+        );
+    }
+}
+
+/// exp1's entry keypoint.
+fn sc_q() -> [f64; 4] {
+    [0.0, 0.35161, -1.45451, -0.14451]
+}
+
+#[test]
+fn map_marks_reachable_poses() {
+    let m = model();
+    let map = map();
+    assert_eq!(DefaultReachabilityMap::BYTES, 48 * 48 * 8);
+    assert!(std::mem::size_of::<DefaultReachabilityMap>() <= DefaultReachabilityMap::BYTES + 32);
+    let mut rng = common::Rng(77);
+    let (mut hit, n) = (0, 5000);
+    for _ in 0..n {
+        let q = rng.position(m);
+        let (tip, h) = fk(&q);
+        if map.reachable(tip[0], tip[1], h) {
+            hit += 1;
+        }
+        let range = map.heading_range(tip[0], tip[1]).expect("some heading");
+        assert!(range.hi > range.lo);
+    }
+    eprintln!("map: {hit} of {n} reachable poses marked");
+    assert!(hit as f64 >= 0.995 * n as f64, "{hit} of {n}");
+    // Over-approximation near the boundary only: random cells marked but
+    // unreachable at the cell's sample stay rare.
+    let (mut marked, mut false_pos) = (0, 0);
+    for _ in 0..20000 {
+        let (r, z, h) = (
+            rng.uniform(0.0, 11.0),
+            rng.uniform(-8.0, 10.0),
+            rng.uniform(-6.0, 1.0),
+        );
+        if map.reachable(r, z, h) {
+            marked += 1;
+            if planar_ik(m, 0.0, [r, z], h).is_err() {
+                false_pos += 1;
+            }
+        }
+    }
+    eprintln!("map: {false_pos} of {marked} marked random points unreachable");
+    assert!(marked > 1000 && (false_pos as f64) < 0.25 * marked as f64);
+    // Scenario entry: (7.37, 0) at -115 deg.
+    let range = map.heading_range(7.37, 0.0).unwrap();
+    eprintln!(
+        "heading range at (7.37, 0): {:.1} .. {:.1} deg",
+        range.lo.to_degrees(),
+        range.hi.to_degrees()
+    );
+    assert!(range.contains((-115.0f64).to_radians()));
+    assert!(map.reachable(7.37, 0.0, (-115.0f64).to_radians()));
+    // Garbage and far away.
+    assert!(!map.reachable(f64::NAN, 0.0, 0.0));
+    assert!(!map.reachable(7.0, 0.0, f64::NAN));
+    assert!(!map.reachable(40.0, 0.0, -2.0));
+    assert!(map.heading_range(40.0, 0.0).is_none());
+    assert!(map.heading_range(f64::NAN, 0.0).is_none());
+    let b = map.bounds();
+    assert!(
+        b[0] >= 0.0 && b[1] > 9.0 && b[2] < -6.0 && b[3] > 5.0,
+        "{b:?}"
+    );
+}
+
+fn expect_invalid(sc: &ScenarioParams) {
+    match run(sc) {
+        Err(InitError::InvalidInput { field }) => eprintln!("invalid: {field}"),
+        other => panic!("expected InvalidInput, got {other:?}"),
+    }
+}
+
+fn expect_unreachable(sc: &ScenarioParams, family: Family) {
+    assert_eq!(run(sc), Err(InitError::Unreachable { family }));
+}
+
+#[test]
+fn garbage_gives_typed_errors() {
+    let base = scenario("exp1_constraint_satisfaction");
+    let mut sc = base.clone();
+    sc.terrain[1][1] = f64::NAN;
+    expect_invalid(&sc);
+    let mut sc = base.clone();
+    sc.terrain.clear();
+    expect_invalid(&sc);
+    let mut sc = base.clone();
+    sc.terrain[1][0] = 2.0; // r not increasing
+    expect_invalid(&sc);
+    for f in [
+        |s: &mut ScenarioParams| s.task.volume_min = f64::NAN,
+        |s: &mut ScenarioParams| s.task.volume_max = f64::NAN,
+        |s: &mut ScenarioParams| s.task.volume_max = 0.5,
+        |s: &mut ScenarioParams| s.task.depth_min = f64::NAN,
+        |s: &mut ScenarioParams| s.task.depth_max = -1.0,
+        |s: &mut ScenarioParams| s.constraints.dig_zone_r = [f64::NAN, 8.0],
+        |s: &mut ScenarioParams| s.constraints.dig_zone_r = [8.0, 5.0],
+        |s: &mut ScenarioParams| s.constraints.entry_heading_tolerance = f64::NAN,
+        |s: &mut ScenarioParams| s.constraints.lift_heading_tolerance = 2.0,
+        |s: &mut ScenarioParams| s.timing.initial_interval = f64::NAN,
+        |s: &mut ScenarioParams| s.timing.initial_interval = 0.0,
+        |s: &mut ScenarioParams| {
+            s.constraints.lift_keypoints.clear();
+            s.constraints.lift_keypoints.push(3).unwrap();
+        },
+    ] {
+        let mut sc = base.clone();
+        f(&mut sc);
+        expect_invalid(&sc);
+    }
+    // Above the bucket's capacity (1.25 x 1 m^3).
+    let mut sc = base.clone();
+    sc.task.volume_min = 1.3;
+    sc.task.volume_max = 1.5;
+    expect_unreachable(&sc, Family::SweptVolume);
+    // Dig zone far out of reach.
+    let mut sc = base.clone();
+    sc.constraints.dig_zone_r = [20.0, 25.0];
+    expect_unreachable(&sc, Family::DigZone);
+    // Terrain far below the reach.
+    let mut sc = base.clone();
+    sc.terrain[0][1] = -12.0;
+    sc.terrain[1][1] = -12.0;
+    expect_unreachable(&sc, Family::OnSurface);
+    // A dig zone too short for any cut.
+    let mut sc = base.clone();
+    sc.constraints.dig_zone_r = [6.0, 6.3];
+    expect_unreachable(&sc, Family::DigZone);
+    // An interval outside its bounds.
+    let mut sc = base.clone();
+    sc.timing.initial_interval = 2.0;
+    expect_unreachable(&sc, Family::IntervalBounds);
+}
+
+/// A random piecewise-linear terrain: slopes up to `slope_deg`, steps up to
+/// `step` m (over 0.1 m), offset `offset`.
+fn random_terrain(rng: &mut common::Rng, slope_deg: f64, step: f64, offset: f64) -> Vec<[f64; 2]> {
+    let mut pts = vec![[3.0, offset]];
+    let mut r = 3.0;
+    let mut z = offset;
+    while r < 12.0 {
+        if rng.next_f64() < 0.25 {
+            let dz = rng.uniform(-step, step);
+            r += 0.1;
+            z += dz;
+        } else {
+            let len = rng.uniform(0.5, 3.0);
+            let s = rng.uniform(-slope_deg, slope_deg).to_radians().tan();
+            r += len;
+            z += s * len;
+        }
+        pts.push([r, z]);
+    }
+    pts
+}
+
+fn random_scenario(rng: &mut common::Rng) -> ScenarioParams {
+    let mut sc = scenario("exp3_soft_soil");
+    let offset = rng.uniform(-1.0, 1.0);
+    let pts = random_terrain(rng, 20.0, 0.5, offset);
+    sc.terrain.clear();
+    for p in pts {
+        sc.terrain.push(p).unwrap();
+    }
+    let vmin = rng.uniform(0.3, 1.1);
+    sc.task.volume_min = vmin;
+    sc.task.volume_max = vmin + rng.uniform(0.05, 0.3);
+    let z0 = rng.uniform(4.0, 7.5);
+    sc.constraints.dig_zone_r = [z0, z0 + rng.uniform(1.5, 4.0)];
+    sc
+}
+
+#[test]
+fn random_terrains_feasible_or_named() {
+    let mut rng = common::Rng(0x5eed);
+    let n = 150;
+    let mut ok = 0;
+    let mut why: std::collections::BTreeMap<&str, usize> = Default::default();
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        let sc = random_scenario(&mut rng);
+        match run(&sc) {
+            Ok(init) => {
+                let r = checker(&sc, &init.keypoints, &init.intervals);
+                assert!(r.feasible(), "{:?}", sc.terrain);
+                ok += 1;
+            }
+            Err(InitError::Unreachable { family }) => {
+                let zc = 0.5 * (sc.constraints.dig_zone_r[0] + sc.constraints.dig_zone_r[1]);
+                let t = DefaultTerrain::new(&sc.terrain).unwrap();
+                eprintln!(
+                    "  {:16} zone {:.2?} s(zc) {:+.2} slope {:+.2} v {:.2}..{:.2}",
+                    family.name(),
+                    sc.constraints.dig_zone_r,
+                    t.height(zc),
+                    t.slope(zc),
+                    sc.task.volume_min,
+                    sc.task.volume_max
+                );
+                *why.entry(family.name()).or_default() += 1
+            }
+            Err(e) => panic!("{e:?} for {:?}", sc.terrain),
+        }
+    }
+    eprintln!(
+        "random terrains: {ok} of {n} feasible in {:?}; unreachable: {why:?}",
+        t0.elapsed()
+    );
+    // Zones far out (r > 6.3 m) rarely fit a 1-s lift under the pump; the
+    // scenarios' zones start at 5.1-5.7 m.
+    assert!(ok * 4 > n, "{ok} of {n}");
+}
+
+mod props {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn never_panics(seed in any::<u64>(), slope in 0.0f64..20.0, step in 0.0f64..0.5,
+                        offset in -1.0f64..1.0, vmin in 0.2f64..1.2, width in 0.02f64..0.3,
+                        z0 in 3.0f64..9.0, zw in 0.5f64..5.0) {
+            let mut rng = common::Rng(seed | 1);
+            let mut sc = scenario("exp1_constraint_satisfaction");
+            sc.terrain.clear();
+            for p in random_terrain(&mut rng, slope, step, offset) {
+                sc.terrain.push(p).unwrap();
+            }
+            sc.task.volume_min = vmin;
+            sc.task.volume_max = vmin + width;
+            sc.constraints.dig_zone_r = [z0, z0 + zw];
+            match run(&sc) {
+                Ok(init) => {
+                    let r = checker(&sc, &init.keypoints, &init.intervals);
+                    prop_assert!(r.feasible());
+                }
+                Err(InitError::Unreachable { .. }) => {}
+                Err(e) => prop_assert!(false, "{e:?}"),
+            }
+        }
+
+        #[test]
+        fn garbage_never_panics(x in prop::num::f64::ANY, i in 0usize..8) {
+            let mut sc = scenario("slope_bank_15deg");
+            match i {
+                0 => sc.terrain[1][1] = x,
+                1 => sc.terrain[2][0] = x,
+                2 => sc.task.volume_min = x,
+                3 => sc.task.volume_max = x,
+                4 => sc.task.depth_max = x,
+                5 => sc.constraints.dig_zone_r[0] = x,
+                6 => sc.constraints.entry_heading_tolerance = x,
+                _ => sc.timing.initial_interval = x,
+            }
+            if let Ok(init) = run(&sc) {
+                let r = checker(&sc, &init.keypoints, &init.intervals);
+                prop_assert!(r.feasible());
+            }
+        }
     }
 }

@@ -133,11 +133,13 @@ const VOLUME_SHIFTS: [f64; 3] = [0.0, -0.2, 0.2];
 /// Entry heading: clockwise offset from -n as a fraction of the cone.
 const ENTRY_FRACTIONS: [f64; 3] = [0.67, 0.35, 0.85];
 /// Exit heading below the chord direction d -> a reversed, deg.
-const EXIT_ANGLES_DEG: [f64; 3] = [25.0, 15.0, 35.0];
+const EXIT_ANGLES_DEG: [f64; 4] = [25.0, 15.0, 35.0, 48.0];
 /// Heading at b, c, rotation as fractions of the turn from a to d.
 const HEADING_FRACTIONS: [f64; 3] = [0.26, 0.48, 0.73];
 /// Lift: tip r of k5 relative to d, m.
-const LIFT_R: [f64; 3] = [0.1, -0.1, 0.3];
+const LIFT_R: [f64; 6] = [0.1, -0.1, 0.3, -0.4, 0.6, -0.8];
+/// Lift: extra height of k5 above the lowest clear one, m.
+const LIFT_EXTRA: [f64; 2] = [0.0, 0.4];
 /// Lift: rise of k6 above k5, m.
 const LIFT_RISE: [f64; 3] = [0.45, 0.25, 0.7];
 /// Lift: heading turn from k5 to k6, rad.
@@ -214,7 +216,7 @@ impl<const NR: usize, const NZ: usize, const NH: usize> Ctx<'_, NR, NZ, NH> {
             let u = k as f64 / 4.0;
             let q: [f64; NJ] = core::array::from_fn(|j| a[j] + u * (b[j] - a[j]));
             let f = self.linkage.pump_flow(&q, &v).total;
-            if !(f <= self.s.pump_fraction * self.linkage.pump_flow_max) {
+            if f.is_nan() || f > self.s.pump_fraction * self.linkage.pump_flow_max {
                 return Err(Family::PumpFlow);
             }
         }
@@ -475,7 +477,8 @@ pub fn search<
                     }
                     let na = ctx.ter.normal(ra);
                     let pen = sub(p[1], p[0]);
-                    if !(pen[0] * na[0] + pen[1] * na[1] < -1e-3) {
+                    let into = pen[0] * na[0] + pen[1] * na[1];
+                    if into.is_nan() || into >= -1e-3 {
                         blocker.note(4, Family::PenetrationDirection);
                         continue;
                     }
@@ -556,9 +559,12 @@ pub fn search<
                                 if !(h5 < hd - 0.02 && h5 > hd - PI + 0.02) {
                                     continue;
                                 }
-                                for dr5 in LIFT_R {
+                                for (dr5, extra) in LIFT_EXTRA
+                                    .iter()
+                                    .flat_map(|e| LIFT_R.iter().map(move |r| (*r, *e)))
+                                {
                                     let r5 = rd + dr5;
-                                    let t5 = [r5, ctx.lift_height(r5, h5)];
+                                    let t5 = [r5, ctx.lift_height(r5, h5) + extra];
                                     let Some((q5, _)) = ctx.ik(t5, h5) else {
                                         continue;
                                     };
@@ -571,7 +577,7 @@ pub fn search<
                                     }
                                     for dh6 in LIFT_TURN {
                                         let h6 = (h5 - dh6).max(cone_lo);
-                                        if !(h6 < h5) {
+                                        if h6 >= h5 {
                                             continue;
                                         }
                                         for rise in LIFT_RISE {
@@ -628,7 +634,8 @@ pub fn search<
                             .iter()
                             .find(|(fam, frac)| {
                                 summary.get(*fam).worst.is_some_and(|w| {
-                                    !(w.margin >= (1.0 - frac) * libm::fabs(w.limit))
+                                    w.margin.is_nan()
+                                        || w.margin < (1.0 - frac) * libm::fabs(w.limit)
                                 })
                             })
                             .map(|(fam, _)| *fam);
