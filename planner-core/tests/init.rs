@@ -46,6 +46,10 @@ fn scenario(name: &str) -> ScenarioParams {
 
 /// Runs the search on `sc` with the true terrain as the surface.
 fn run(sc: &ScenarioParams) -> Result<InitialTrajectory, InitError> {
+    run_with(sc, &InitSettings::default())
+}
+
+fn run_with(sc: &ScenarioParams, settings: &InitSettings) -> Result<InitialTrajectory, InitError> {
     let m = model();
     let (soil, elements) = match bucket_soil(&m.params, sc.soil, SoilSmoothing::default()) {
         Ok(x) => x,
@@ -65,7 +69,7 @@ fn run(sc: &ScenarioParams) -> Result<InitialTrajectory, InitError> {
         linkage: &linkage,
         settings: Settings::default(),
     };
-    search(&problem, map(), &InitSettings::default())
+    search(&problem, map(), settings)
 }
 
 fn checker(sc: &ScenarioParams, k: &[[f64; 4]], t: &[f64]) -> CheckReport {
@@ -113,6 +117,33 @@ fn scenarios_give_feasible_initial_trajectories() {
         }
         assert!(r.feasible(), "{name}");
     }
+    // Another swing angle: the same cut in a turned plane.
+    let sc = scenario("slope_bank_15deg");
+    let settings = InitSettings {
+        swing: 0.4,
+        ..Default::default()
+    };
+    let init = run_with(&sc, &settings).unwrap();
+    assert!(init.keypoints.iter().all(|k| k[0] == 0.4));
+    assert!(checker(&sc, &init.keypoints, &init.intervals).feasible());
+}
+
+#[test]
+fn memory() {
+    use planner_core::constraints::Workspace;
+    use planner_core::trajectory::Trajectory;
+    let sizes = [
+        ("map", std::mem::size_of::<DefaultReachabilityMap>()),
+        ("constraints::Workspace", std::mem::size_of::<Workspace>()),
+        ("Trajectory", std::mem::size_of::<Trajectory>()),
+        ("Data", std::mem::size_of::<Data>()),
+        (
+            "InitialTrajectory",
+            std::mem::size_of::<InitialTrajectory>(),
+        ),
+    ];
+    eprintln!("sizes: {sizes:?}");
+    assert_eq!(sizes[0].1, DefaultReachabilityMap::BYTES + 32);
 }
 
 /// Tip (r, z) and heading angle of `q` by the model's forward kinematics.
@@ -235,7 +266,11 @@ fn sc_q() -> [f64; 4] {
 #[test]
 fn map_marks_reachable_poses() {
     let m = model();
+    let t0 = std::time::Instant::now();
+    let fresh = DefaultReachabilityMap::build(m);
+    eprintln!("map built in {:?}", t0.elapsed());
     let map = map();
+    assert_eq!(fresh.bounds(), map.bounds());
     assert_eq!(DefaultReachabilityMap::BYTES, 48 * 48 * 8);
     assert!(std::mem::size_of::<DefaultReachabilityMap>() <= DefaultReachabilityMap::BYTES + 32);
     let mut rng = common::Rng(77);

@@ -137,7 +137,7 @@ const EXIT_ANGLES_DEG: [f64; 4] = [25.0, 15.0, 35.0, 48.0];
 /// Heading at b, c, rotation as fractions of the turn from a to d.
 const HEADING_FRACTIONS: [f64; 3] = [0.26, 0.48, 0.73];
 /// Lift: tip r of k5 relative to d, m.
-const LIFT_R: [f64; 6] = [0.1, -0.1, 0.3, -0.4, 0.6, -0.8];
+const LIFT_R: [f64; 8] = [0.1, -0.1, 0.3, -0.4, 0.6, -0.8, -1.2, -1.6];
 /// Lift: extra height of k5 above the lowest clear one, m.
 const LIFT_EXTRA: [f64; 2] = [0.0, 0.4];
 /// Lift: rise of k6 above k5, m.
