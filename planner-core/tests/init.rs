@@ -116,6 +116,12 @@ fn scenarios_give_feasible_initial_trajectories() {
             eprintln!("  tip {:?} heading {:.1}", p.tip, p.heading.to_degrees());
         }
         assert!(r.feasible(), "{name}");
+        // Entry and exit on the surface to rounding; the volume mid-window.
+        let on = r.get(Family::OnSurface).worst.unwrap();
+        assert!(on.value.abs() < 1e-9, "{name}: {on:?}");
+        let v = r.get(Family::SweptVolume).worst.unwrap().value;
+        let mid = 0.5 * (sc.task.volume_min + sc.task.volume_max);
+        assert!((v - mid).abs() < 1e-9, "{name}: V {v}");
     }
     // Another swing angle: the same cut in a turned plane.
     let sc = scenario("slope_bank_15deg");
