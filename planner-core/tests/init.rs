@@ -445,9 +445,13 @@ fn random_terrains_feasible_or_named() {
     let mut ok = 0;
     let mut why: std::collections::BTreeMap<&str, usize> = Default::default();
     let t0 = std::time::Instant::now();
+    let mut slowest = std::time::Duration::ZERO;
     for _ in 0..n {
         let sc = random_scenario(&mut rng);
-        match run(&sc) {
+        let t1 = std::time::Instant::now();
+        let res = run(&sc);
+        slowest = slowest.max(t1.elapsed());
+        match res {
             Ok(init) => {
                 let r = checker(&sc, &init.keypoints, &init.intervals);
                 assert!(r.feasible(), "{:?}", sc.terrain);
@@ -471,7 +475,7 @@ fn random_terrains_feasible_or_named() {
         }
     }
     eprintln!(
-        "random terrains: {ok} of {n} feasible in {:?}; unreachable: {why:?}",
+        "random terrains: {ok} of {n} feasible in {:?} (slowest search {slowest:?}); unreachable: {why:?}",
         t0.elapsed()
     );
     // Zones far out (r > 6.3 m) rarely fit a 1-s lift under the pump; the

@@ -5,7 +5,7 @@
 //!   heading angle -> `[swing, boom, stick, bucket]`.
 //! * [`reach`]: [`ReachabilityMap`], a bit grid over `(r, z, heading)` built
 //!   once from the model, with the reachable heading range per `(r, z)`.
-//! * [`search`]: [`search()`], which places the seven keypoints (a, b, c,
+//! * [`mod@search`]: [`search()`], which places the seven keypoints (a, b, c,
 //!   rotation, d, two lift points) on the task's terrain and returns the
 //!   first candidate that meets every constraint family of problem.md with
 //!   the scenario's initial intervals.
