@@ -376,6 +376,30 @@ fn garbage_gives_typed_errors() {
         f(&mut sc);
         expect_invalid(&sc);
     }
+    // Bad settings.
+    for st in [
+        InitSettings {
+            swing: f64::NAN,
+            ..Default::default()
+        },
+        InitSettings {
+            waypoints_per_segment: 1000,
+            ..Default::default()
+        },
+        InitSettings {
+            pump_fraction: f64::NAN,
+            ..Default::default()
+        },
+        InitSettings {
+            depth_margin: -1.0,
+            ..Default::default()
+        },
+    ] {
+        assert!(matches!(
+            run_with(&base, &st),
+            Err(InitError::InvalidInput { .. })
+        ));
+    }
     // Above the bucket's capacity (1.25 x 1 m^3).
     let mut sc = base.clone();
     sc.task.volume_min = 1.3;

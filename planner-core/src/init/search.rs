@@ -63,8 +63,9 @@ impl core::error::Error for InitError {}
 pub struct InitSettings {
     /// Swing angle of the dig, rad.
     pub swing: f64,
-    /// Waypoints per segment `Q` for the dynamic checks; 0: the checker's
-    /// default `waypoints_for_step(initial_interval, 0.02)`. The result is
+    /// Waypoints per segment `Q` for the dynamic checks (at most
+    /// `MAX_WAYPOINTS_PER_SEGMENT`); 0: the checker's default
+    /// `waypoints_for_step(initial_interval, 0.02)`. The result is
     /// feasible for this `Q` (the junction accelerations depend on it).
     pub waypoints_per_segment: usize,
     /// Where in the volume window to aim first, 0 (min) .. 1 (max).
@@ -290,6 +291,9 @@ fn validate(
     ];
     if !s.swing.is_finite() || fractions.iter().any(|f| !(0.0..=1.0).contains(f)) {
         return bad("settings");
+    }
+    if s.waypoints_per_segment > crate::trajectory::MAX_WAYPOINTS_PER_SEGMENT {
+        return bad("settings.waypoints_per_segment");
     }
     let margins = [
         s.depth_margin,
