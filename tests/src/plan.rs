@@ -195,3 +195,28 @@ impl Fixture {
         deepest
     }
 }
+
+impl Fixture {
+    /// The status of a paper-mode solve from `k`, `t` (bad input allowed).
+    pub fn plan_from_status(
+        &self,
+        k: &[[f64; NJ]],
+        t: &[f64],
+        settings: &SqpSettings,
+        ws: &mut DefaultSqpWorkspace,
+    ) -> planner_core::sqp::SqpStatus {
+        let clock = Wall(Instant::now());
+        sqp::solve(
+            &self.problem(true),
+            InterpolationMode::Paper,
+            self.q,
+            k,
+            t,
+            false,
+            settings,
+            ws,
+            &clock,
+        )
+        .status
+    }
+}

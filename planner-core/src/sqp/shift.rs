@@ -97,6 +97,35 @@ fn place(
     None
 }
 
+/// Distance beyond the last disturbed ground at which a moved entry lands, m.
+const ENTRY_CLEARANCE: f64 = 0.05;
+
+/// Step of the search for undisturbed ground, m.
+const SCAN_STEP: f64 = 0.01;
+
+/// `r` itself if the ground around it was not touched, else the smallest
+/// `r' > r` with the new ground equal to the old one over
+/// `[r', r' + ENTRY_CLEARANCE]`, plus that clearance; `None` within 2 m.
+fn undisturbed_from<A: Surface + ?Sized, B: Surface + ?Sized>(
+    old: &A,
+    new: &B,
+    r: f64,
+) -> Option<f64> {
+    let same = |x: f64| {
+        let (a, sa) = old.height_slope(x);
+        let (b, sb) = new.height_slope(x);
+        libm::fabs(a - b) < 1e-9 && libm::fabs(sa - sb) < 1e-9
+    };
+    let clear = |x: f64| same(x) && same(x + 0.5 * ENTRY_CLEARANCE) && same(x + ENTRY_CLEARANCE);
+    if same(r - ENTRY_CLEARANCE) && clear(r) {
+        return Some(r);
+    }
+    (0..200)
+        .map(|i| r + i as f64 * SCAN_STEP)
+        .find(|&x| clear(x))
+        .map(|x| x + ENTRY_CLEARANCE)
+}
+
 /// Cramer's rule for a 3x3 system; `None` when singular.
 fn solve3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
     let det = |m: &[[f64; 3]; 3]| {
@@ -144,12 +173,20 @@ pub fn shift_onto_terrain<A: Surface + ?Sized, B: Surface + ?Sized>(
         if !dz.is_finite() {
             return Err(ShiftError::NonFinite { keypoint: m });
         }
-        if libm::fabs(dz) < 1e-9 {
+        let mut target = [r, z + dz];
+        if m == 0 {
+            // The entry sat on the edge of what was dug: there the new ground
+            // kinks and its normal (the axis of the entry cone) is undefined.
+            // Step outwards onto undisturbed ground.
+            let r_out =
+                undisturbed_from(old, new, r).ok_or(ShiftError::Unreachable { keypoint: m })?;
+            target = [r_out, z + new.height_slope(r_out).0 - old.height_slope(r).0];
+        }
+        if libm::fabs(target[0] - r) < 1e-12 && libm::fabs(target[1] - z) < 1e-9 {
             continue;
         }
         let h = [g.heading.r, g.heading.z];
-        out[m] =
-            place(model, data, q, [r, z + dz], h).ok_or(ShiftError::Unreachable { keypoint: m })?;
+        out[m] = place(model, data, q, target, h).ok_or(ShiftError::Unreachable { keypoint: m })?;
     }
     Ok(out)
 }

@@ -1,0 +1,241 @@
+//! The SQP from the reachability-map initial trajectory on every scenario,
+//! the warm-started replan after a cycle, and robustness to bad input.
+use excavator_tests::plan::Fixture;
+use planner_core::constraints::Family;
+use planner_core::init::{search, DefaultReachabilityMap, InitError, InitSettings};
+use planner_core::model::Data;
+use planner_core::sqp::{
+    dug_profile, shift_onto_terrain, DefaultSqpWorkspace, SqpSettings, SqpStatus,
+};
+use planner_core::trajectory::{InterpolationMode, Trajectory};
+use proptest::prelude::*;
+
+const SCENARIOS: [&str; 6] = [
+    "exp1_constraint_satisfaction",
+    "exp2_variable_time",
+    "exp3_soft_soil",
+    "exp3_hard_soil",
+    "slope_bank_15deg",
+    "trench_near_edge",
+];
+
+fn init(f: &Fixture, map: &DefaultReachabilityMap) -> Result<(Vec<[f64; 4]>, Vec<f64>), InitError> {
+    let settings = InitSettings {
+        waypoints_per_segment: f.q,
+        ..InitSettings::default()
+    };
+    search(&f.problem(true), map, &settings).map(|i| (i.keypoints.to_vec(), i.intervals.to_vec()))
+}
+
+#[test]
+fn every_scenario_plans_a_feasible_trajectory_from_the_search() {
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
+    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
+    for name in SCENARIOS {
+        let f = Fixture::new(name);
+        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
+        for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
+            let p = f.plan_from(mode, true, &k, &t, false, &SqpSettings::default(), &mut ws);
+            let violated: Vec<_> = p
+                .report
+                .violated()
+                .map(|(n, s)| (n, s.max_violation()))
+                .collect();
+            assert!(
+                matches!(
+                    p.outcome.status,
+                    SqpStatus::Converged | SqpStatus::IterationLimit
+                ),
+                "{name} {mode:?}: {}",
+                p.outcome.status
+            );
+            assert!(p.report.feasible(), "{name} {mode:?}: {violated:?}");
+            println!(
+                "{name} {mode:?}: {} J = {:.4e} in {} iterations, {} us",
+                p.outcome.status,
+                p.outcome.torque_cost,
+                p.outcome.iterations,
+                p.outcome.solve_time_us
+            );
+        }
+    }
+}
+
+#[test]
+fn warm_replan_after_a_cycle_needs_fewer_iterations_than_cold() {
+    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
+    for name in ["exp3_soft_soil", "exp1_constraint_satisfaction"] {
+        let mut f = Fixture::new(name);
+        let mode = InterpolationMode::Smooth;
+        let mut ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+        let (k, t) = init(&f, &map).expect("init");
+        let first = f.plan_from(mode, true, &k, &t, false, &SqpSettings::default(), &mut ws);
+        assert!(first.report.feasible(), "{name}: first cycle");
+
+        // The cycle digs: lower the terrain by the plan's tip path.
+        let traj = Trajectory::new(
+            mode,
+            f.q,
+            &first.outcome.keypoints,
+            &first.outcome.intervals,
+        )
+        .unwrap();
+        let mut data = Data::new(&f.model);
+        let cut = dug_profile(&f.model, &mut data, &traj).expect("cut");
+        let old = f.terrain;
+        let dug = f.terrain.lower(&cut).expect("lower");
+        assert!(dug > 0.1, "{name}: dug {dug} m^2");
+
+        let shifted = shift_onto_terrain(
+            &f.model,
+            &mut data,
+            &old,
+            &f.terrain,
+            &first.outcome.keypoints,
+        )
+        .expect("shift");
+        let warm = f.plan_from(
+            mode,
+            true,
+            &shifted,
+            &first.outcome.intervals,
+            true,
+            &SqpSettings::default(),
+            &mut ws,
+        );
+        let (kc, tc) = init(&f, &map).expect("init on the new terrain");
+        let mut cold_ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+        let cold = f.plan_from(
+            mode,
+            true,
+            &kc,
+            &tc,
+            false,
+            &SqpSettings::default(),
+            &mut cold_ws,
+        );
+        for (what, p) in [("warm", &warm), ("cold", &cold)] {
+            let violated: Vec<_> = p
+                .report
+                .violated()
+                .map(|(n, s)| (n, s.max_violation()))
+                .collect();
+            assert!(
+                p.report.feasible(),
+                "{name} {what}: {} {violated:?}",
+                p.outcome.status
+            );
+        }
+        assert!(
+            warm.outcome.warm_started,
+            "{name}: the QP did not start warm"
+        );
+        assert!(
+            warm.outcome.iterations < cold.outcome.iterations,
+            "{name}: warm {} iterations, cold {}",
+            warm.outcome.iterations,
+            cold.outcome.iterations
+        );
+        println!(
+            "{name}: dug {dug:.3} m^2; warm {} iterations {} us J {:.4e}; cold {} iterations {} us J {:.4e}",
+            warm.outcome.iterations,
+            warm.outcome.solve_time_us,
+            warm.outcome.torque_cost,
+            cold.outcome.iterations,
+            cold.outcome.solve_time_us,
+            cold.outcome.torque_cost
+        );
+    }
+}
+
+#[test]
+fn garbage_gets_a_named_status() {
+    let f = Fixture::new("exp1_constraint_satisfaction");
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+    let (k, t) = f.initial();
+    let s = SqpSettings::default();
+    let mut nan = k.clone();
+    nan[2][1] = f64::NAN;
+    let out = f.plan_from_status(&nan, &t, &s, &mut ws);
+    assert!(matches!(out, SqpStatus::InvalidInput(_)), "{out}");
+    let out = f.plan_from_status(&k, &t[..3], &s, &mut ws);
+    assert!(matches!(out, SqpStatus::InvalidInput(_)), "{out}");
+    let out = f.plan_from_status(&k[..3], &t[..2], &s, &mut ws);
+    assert!(matches!(out, SqpStatus::InvalidInput(_)), "{out}");
+    let bad = SqpSettings {
+        penalty_factor: 0.5,
+        ..s
+    };
+    let out = f.plan_from_status(&k, &t, &bad, &mut ws);
+    assert_eq!(out, SqpStatus::InvalidInput("penalty_factor (> 1)"));
+
+    // A volume window above what the bucket holds is rejected before solving.
+    let mut big = Fixture::new("exp1_constraint_satisfaction");
+    big.scenario.task.volume_min = 3.0 * big.model.bucket.capacity;
+    big.scenario.task.volume_max = 4.0 * big.model.bucket.capacity;
+    let out = big.plan_from_status(&k, &t, &s, &mut ws);
+    assert_eq!(out, SqpStatus::Infeasible(Family::SweptVolume));
+
+    // A dig zone out of reach: the search names it, and so does the SQP.
+    let mut far = Fixture::new("exp1_constraint_satisfaction");
+    far.scenario.constraints.dig_zone_r = [14.0, 15.0];
+    let map = DefaultReachabilityMap::build(&far.model);
+    match init(&far, &map) {
+        Err(InitError::Unreachable { family }) => assert_eq!(family, Family::DigZone),
+        other => panic!("unreachable dig zone: {other:?}"),
+    }
+    let out = far.plan_from_status(
+        &k,
+        &t,
+        &SqpSettings {
+            max_iterations: 30,
+            ..s
+        },
+        &mut ws,
+    );
+    assert!(
+        matches!(out, SqpStatus::Infeasible(_) | SqpStatus::IterationLimit),
+        "{out}"
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+
+    /// Random terrains, soils (0.3 x to 5 x the preset), volume windows: a
+    /// status within the caps, never a panic; a feasible plan whenever the
+    /// SQP says converged.
+    #[test]
+    fn random_tasks_end_within_the_caps(
+        slope in -0.25f64..0.25,
+        step in -0.4f64..0.4,
+        step_at in 5.0f64..8.0,
+        soil_scale in 0.3f64..5.0,
+        vmin in 0.4f64..1.0,
+        width in 0.1f64..0.4,
+    ) {
+        let mut f = Fixture::new("exp3_soft_soil");
+        let pts = [[3.0, 0.0], [step_at, (step_at - 3.0) * slope], [step_at + 0.3, (step_at - 3.0) * slope + step], [12.0, (step_at - 3.0) * slope + step + (8.7 - step_at) * slope]];
+        f.scenario.terrain = pts.iter().copied().collect();
+        f.terrain = planner_core::terrain::DefaultTerrain::new(&pts).unwrap();
+        f.scenario.soil.kp *= soil_scale;
+        f.scenario.soil.kv *= soil_scale;
+        f.soil = planner_core::soil::SoilModel::new(f.scenario.soil, planner_core::params::SoilSmoothing::default(), 9.81).unwrap();
+        f.scenario.task.volume_min = vmin;
+        f.scenario.task.volume_max = vmin + width;
+        let map = DefaultReachabilityMap::build(&f.model);
+        let settings = SqpSettings { max_iterations: 25, ..SqpSettings::default() };
+        let mut ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+        let (k, t) = match init(&f, &map) {
+            Ok(s) => s,
+            Err(InitError::Unreachable { .. }) => return Ok(()),
+            Err(e) => panic!("init: {e}"),
+        };
+        let p = f.plan_from(InterpolationMode::Smooth, true, &k, &t, false, &settings, &mut ws);
+        prop_assert!(p.outcome.iterations <= settings.max_iterations);
+        if p.outcome.status == SqpStatus::Converged {
+            let violated: Vec<_> = p.report.violated().map(|(n, s)| (n, s.max_violation())).collect();
+            prop_assert!(p.report.feasible(), "{:?}", violated);
+        }
+    }
+}
