@@ -48,6 +48,12 @@ impl QuasiNewton {
         }
     }
 
+    /// Whether a matrix exists (else the next [`Self::apply`] takes the
+    /// Gauss-Newton one from the QP).
+    pub fn has_matrix(&self) -> bool {
+        self.has_b
+    }
+
     /// Forgets everything (a new phase: the cost scale changes).
     pub fn reset(&mut self) {
         self.has_b = false;

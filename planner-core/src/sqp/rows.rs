@@ -133,6 +133,10 @@ fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
     }
 }
 
+/// A grouped row enters the QP when its worst state is within this
+/// fraction of its scale (the limit) of its bounds.
+const ACTIVE_BAND: f64 = 0.25;
+
 /// Margin on the joint ranges of the waypoints (smooth mode), rad.
 const JOINT_MARGIN: f64 = 2e-4;
 
@@ -211,6 +215,7 @@ impl Measure {
 }
 
 /// Scratch of one pass: the worst score per slot.
+#[derive(Clone)]
 pub(crate) struct PassScratch<const M: usize> {
     score: [f64; M],
 }
@@ -248,6 +253,9 @@ pub(crate) enum Target<'a, const N: usize, const M: usize> {
         qp: &'a mut QpProblem<N, M>,
         cost_scale: f64,
         penalty: f64,
+        /// Accumulate the Gauss-Newton Hessian (else it is left zero: the
+        /// quasi-Newton matrix or the restoration's replaces it).
+        gauss_newton: bool,
     },
 }
 
@@ -310,6 +318,7 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
                 if let Target::Qp {
                     ref mut qp,
                     cost_scale,
+                    gauss_newton,
                     ..
                 } = target
                 {
@@ -332,8 +341,10 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
                     for a in 0..k {
                         let ca = nz[a];
                         qp.gradient[ca] += 2.0 * cost_scale * r * dr[a];
-                        for b in 0..k {
-                            qp.hessian[ca][nz[b]] += 2.0 * cost_scale * dr[a] * dr[b];
+                        if gauss_newton {
+                            for b in 0..k {
+                                qp.hessian[ca][nz[b]] += 2.0 * cost_scale * dr[a] * dr[b];
+                            }
                         }
                     }
                 }
@@ -380,25 +391,20 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
         m.record(row, &sc);
         let score = (row.value - sc.upper).max(sc.lower - row.value) / sc.scale;
         let score = if score.is_nan() { f64::INFINITY } else { score };
-        // A group keeps its GROUP_ROWS worst states, worst first.
+        // A group keeps its GROUP_ROWS worst states (in no order): a worse
+        // state replaces the least bad one in place.
         let at = if grouped {
-            match (0..width).find(|&i| score > scratch.score[slot + i]) {
-                Some(i) => slot + i,
-                None => return,
+            let weakest = (slot..slot + width)
+                .min_by(|&a, &b| scratch.score[a].total_cmp(&scratch.score[b]))
+                .unwrap_or(slot);
+            if score <= scratch.score[weakest] {
+                return;
             }
+            weakest
         } else {
             m.violation += dist(row.value, sc.lower, sc.upper) / sc.scale;
             slot
         };
-        for i in (at + 1..slot + width).rev() {
-            scratch.score[i] = scratch.score[i - 1];
-            if let Target::Qp { ref mut qp, .. } = target {
-                qp.rows[i] = qp.rows[i - 1];
-                qp.row_lower[i] = qp.row_lower[i - 1];
-                qp.row_upper[i] = qp.row_upper[i - 1];
-                qp.row_penalty[i] = qp.row_penalty[i - 1];
-            }
-        }
         scratch.score[at] = score;
         if let Target::Qp {
             ref mut qp,
@@ -428,6 +434,16 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
     }
     if let Target::Qp { qp, .. } = target {
         qp.m = slots.len;
+        // Grouped rows far inside their bounds are left out of this QP (free
+        // rows cost nothing in its factorisation); the trust region and the
+        // merit test catch a step that would reach them.
+        for s in slots.keypoint_rows..slots.len.min(M) {
+            if scratch.score[s] < -ACTIVE_BAND {
+                qp.row_lower[s] = f64::NEG_INFINITY;
+                qp.row_upper[s] = f64::INFINITY;
+                qp.row_penalty[s] = 0.0;
+            }
+        }
     }
     Ok(m)
 }

@@ -6,7 +6,9 @@
 //! moves vertically by `s_new(r) - s_old(r)` at its own `r`, with the same `r`
 //! and the same heading. Entry and exit, which sat on the old surface beside
 //! the cut, stay on the new one; b and c sink by the depth that was dug
-//! there. The lift keypoints stay. The SQP then repairs what the move breaks
+//! there. The lift keypoints stay. A keypoint whose full move would leave the
+//! reach or the joint range moves half or a quarter of the way, or stays.
+//! The SQP then repairs what the move breaks
 //! (typically the volume window).
 
 use crate::constraints::keypoint_geometry;
@@ -30,11 +32,6 @@ pub enum ShiftError {
         /// Keypoint index.
         keypoint: usize,
     },
-    /// The moved pose is outside the reach or the joint range.
-    Unreachable {
-        /// Keypoint index.
-        keypoint: usize,
-    },
 }
 
 impl core::fmt::Display for ShiftError {
@@ -46,10 +43,6 @@ impl core::fmt::Display for ShiftError {
             ShiftError::NonFinite { keypoint } => write!(
                 f,
                 "shift: keypoint {keypoint} or the terrain under it is not finite"
-            ),
-            ShiftError::Unreachable { keypoint } => write!(
-                f,
-                "shift: keypoint {keypoint} moved out of reach or joint range"
             ),
         }
     }
@@ -178,15 +171,26 @@ pub fn shift_onto_terrain<A: Surface + ?Sized, B: Surface + ?Sized>(
             // The entry sat on the edge of what was dug: there the new ground
             // kinks and its normal (the axis of the entry cone) is undefined.
             // Step outwards onto undisturbed ground.
-            let r_out =
-                undisturbed_from(old, new, r).ok_or(ShiftError::Unreachable { keypoint: m })?;
-            target = [r_out, z + new.height_slope(r_out).0 - old.height_slope(r).0];
+            if let Some(r_out) = undisturbed_from(old, new, r) {
+                target = [r_out, z + new.height_slope(r_out).0 - old.height_slope(r).0];
+            }
         }
         if libm::fabs(target[0] - r) < 1e-12 && libm::fabs(target[1] - z) < 1e-9 {
             continue;
         }
         let h = [g.heading.r, g.heading.z];
-        out[m] = place(model, data, q, target, h).ok_or(ShiftError::Unreachable { keypoint: m })?;
+        // Best effort: where the full move leaves the reach or the joint
+        // range (a deep trench), move part of the way; the SQP repairs the rest.
+        for fraction in [1.0, 0.5, 0.25] {
+            let t = [
+                r + fraction * (target[0] - r),
+                z + fraction * (target[1] - z),
+            ];
+            if let Some(moved) = place(model, data, q, t, h) {
+                out[m] = moved;
+                break;
+            }
+        }
     }
     Ok(out)
 }

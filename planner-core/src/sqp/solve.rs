@@ -363,6 +363,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 qp: qp_data,
                 cost_scale,
                 penalty,
+                gauss_newton: !settings.quasi_newton || !quasi.has_matrix(),
             },
         )
         .map_err(pass_status)?;
@@ -613,6 +614,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 qp: qp_data,
                 cost_scale,
                 penalty: RESTORATION_PENALTY,
+                gauss_newton: false,
             },
         )
         .map_err(pass_status)?;

@@ -28,6 +28,7 @@ pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
 /// It is large (about 0.4 MB for `M` = 192): on a host, build it once with
 /// `Box::new(SqpWorkspace::new(&model))` and reuse it for every solve; warm
 /// starts need the same workspace.
+#[derive(Clone)]
 pub struct SqpWorkspace<const M: usize> {
     pub(crate) qp: QpProblem<MAX_VARIABLES, M>,
     pub(crate) qp_ws: QpWorkspace<MAX_VARIABLES, M>,

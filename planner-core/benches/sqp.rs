@@ -1,0 +1,143 @@
+//! Cold plans (reachability-map search, then the SQP to convergence) and
+//! warm replans (after the terrain was lowered by the cold plan's cut) for
+//! every scenario, in smooth mode (the onboard default) and paper mode,
+//! pump flow on. Medians and the slowest of N runs; the warm / cold ratio
+//! is measured in the same run.
+//!
+//! `cargo bench -p planner-core --bench sqp` (N = 100) or
+//! `SQP_BENCH_RUNS=10 cargo bench -p planner-core --bench sqp` for a quick look.
+use std::time::Instant;
+
+use planner_core::constraints::{Problem, Settings};
+use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
+use planner_core::linkage::Linkage;
+use planner_core::model::{Data, Model};
+use planner_core::params::SoilSmoothing;
+use planner_core::soil::bucket_soil;
+use planner_core::sqp::{
+    self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpSettings,
+};
+use planner_core::terrain::DefaultTerrain;
+use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
+
+const SCENARIOS: [&str; 6] = [
+    "exp1_constraint_satisfaction",
+    "exp2_variable_time",
+    "exp3_soft_soil",
+    "exp3_hard_soil",
+    "slope_bank_15deg",
+    "trench_near_edge",
+];
+
+fn stats(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(|a, b| a.total_cmp(b));
+    (v[v.len() / 2], v[v.len() - 1])
+}
+
+fn main() {
+    let runs: usize = std::env::var("SQP_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100);
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let linkage = Linkage::new(&cfg.machine.hydraulics);
+    let map = DefaultReachabilityMap::build(&model);
+    let mut data = Data::new(&model);
+    let settings = SqpSettings::default();
+    println!(
+        "SQP workspace {} bytes, reachability map {} bytes, {runs} runs each",
+        DefaultSqpWorkspace::BYTES,
+        DefaultReachabilityMap::BYTES
+    );
+    println!("| scenario | mode | cold median (ms) | cold max (ms) | cold its | warm median (ms) | warm max (ms) | warm its | warm / cold |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
+        for name in SCENARIOS {
+            let sc = cfg.scenario(name).unwrap().params;
+            let (soil, elements) =
+                bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
+            let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+            let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
+            let init_settings = InitSettings {
+                waypoints_per_segment: q,
+                ..InitSettings::default()
+            };
+            let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
+            let mut cold_t = Vec::new();
+            let mut cold_its = 0;
+            let mut plan = None;
+            for _ in 0..runs {
+                let t0 = Instant::now();
+                let p = problem_on(&model, &sc, &terrain, &soil, &elements, &linkage);
+                let start = search(&p, &map, &init_settings).unwrap();
+                let out = sqp::solve(
+                    &p,
+                    mode,
+                    q,
+                    &start.keypoints,
+                    &start.intervals,
+                    false,
+                    &settings,
+                    &mut ws,
+                    &NoClock,
+                );
+                cold_t.push(t0.elapsed().as_secs_f64() * 1e3);
+                cold_its = out.iterations;
+                plan = Some(out);
+            }
+            let plan = plan.unwrap();
+            let saved = ws.clone();
+            let traj = Trajectory::new(mode, q, &plan.keypoints, &plan.intervals).unwrap();
+            let cut = dug_profile(&model, &mut data, &traj).unwrap();
+            let mut lowered = terrain;
+            lowered.lower(&cut).unwrap();
+            let mut warm_t = Vec::new();
+            let mut warm_its = 0;
+            for _ in 0..runs {
+                ws.clone_from(&saved);
+                let t0 = Instant::now();
+                let k = shift_onto_terrain(&model, &mut data, &terrain, &lowered, &plan.keypoints)
+                    .unwrap();
+                let out = sqp::solve(
+                    &problem_on(&model, &sc, &lowered, &soil, &elements, &linkage),
+                    mode,
+                    q,
+                    &k,
+                    &plan.intervals,
+                    true,
+                    &settings,
+                    &mut ws,
+                    &NoClock,
+                );
+                warm_t.push(t0.elapsed().as_secs_f64() * 1e3);
+                warm_its = out.iterations;
+            }
+            let (cm, cx) = stats(cold_t);
+            let (wm, wx) = stats(warm_t);
+            println!("| {name} | {mode:?} | {cm:.1} | {cx:.1} | {cold_its} | {wm:.1} | {wx:.1} | {warm_its} | {:.2} |", wm / cm);
+        }
+    }
+}
+
+fn problem_on<'a>(
+    model: &'a Model,
+    sc: &'a planner_core::params::ScenarioParams,
+    terrain: &'a DefaultTerrain,
+    soil: &'a planner_core::soil::SoilModel,
+    elements: &'a planner_core::soil::DefaultBucketElements,
+    linkage: &'a Linkage,
+) -> Problem<'a, DefaultTerrain, 40> {
+    Problem {
+        model,
+        scenario: sc,
+        surface: terrain,
+        soil,
+        elements,
+        linkage,
+        settings: Settings {
+            pump_flow: true,
+            distinct_velocity_rows_only: true,
+        },
+    }
+}
