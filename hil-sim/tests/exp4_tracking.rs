@@ -1,10 +1,8 @@
-//! Exp IV of problem.md: a plan streamed at 100 Hz over the in-process bus
-//! in lock-step is tracked by the hydraulic plant.
-//!
-//! Until the SQP planner exists the plan is the scenario's INITIAL
-//! trajectory (exp3_soft_soil: 7 keypoints, 1 s intervals, smooth mode).
-//! To switch to the SQP's Exp I plan, replace [`planned_plan`] by the
-//! optimiser's keypoints, intervals and mode; the checks stay.
+//! Exp IV of problem.md: the SQP's Exp I plan (made with the pump-flow
+//! constraint on, smooth mode: the mode the machine executes), streamed at
+//! 100 Hz over the in-process bus in lock-step, is tracked by the hydraulic
+//! plant. Constraint 12's evidence streams the SQP's Exp II plan made with
+//! the pump constraint off.
 
 mod common;
 
@@ -13,13 +11,28 @@ use hil_sim::tracking::{track, TrackingReport, TrackingSpec};
 use planner_core::params::NJ;
 use planner_core::trajectory::InterpolationMode;
 
-/// The plan under test: (keypoints, intervals, mode).
-fn planned_plan(interval: f64) -> (Vec<[f64; NJ]>, Vec<f64>, InterpolationMode) {
-    let cfg = config();
-    let sc = scenario(&cfg, "exp3_soft_soil");
-    let kp = sc.params.initial_keypoints.to_vec();
-    let n = kp.len() - 1;
-    (kp, vec![interval; n], InterpolationMode::Smooth)
+/// The scenario the plans are made for (flat ground, soft soil).
+const SCENARIO: &str = "exp1_constraint_satisfaction";
+
+/// The SQP's plan for `scenario` in smooth mode from the scenario's initial
+/// trajectory: (keypoints, intervals, mode).
+fn sqp_plan(scenario: &str, pump_flow: bool) -> (Vec<[f64; NJ]>, Vec<f64>, InterpolationMode) {
+    let f = excavator_tests::plan::Fixture::new(scenario);
+    let p = f.plan(InterpolationMode::Smooth, pump_flow);
+    assert!(
+        p.report.feasible(),
+        "{scenario}: the plan passes the checker"
+    );
+    (
+        p.outcome.keypoints.to_vec(),
+        p.outcome.intervals.to_vec(),
+        InterpolationMode::Smooth,
+    )
+}
+
+/// The plan under test: Exp I, pump-flow constraint on.
+fn planned_plan() -> (Vec<[f64; NJ]>, Vec<f64>, InterpolationMode) {
+    sqp_plan(SCENARIO, true)
 }
 
 /// Streams `keypoints + intervals + mode` to a plant digging `plant_soil`,
@@ -32,7 +45,7 @@ fn run(
     planner_soil: &str,
 ) -> TrackingReport {
     let cfg = config();
-    let sc = scenario(&cfg, "exp3_soft_soil");
+    let sc = scenario(&cfg, SCENARIO);
     track(&TrackingSpec {
         machine: &cfg.machine,
         plant_soil: cfg.soils[plant_soil],
@@ -74,20 +87,19 @@ fn svg_path(name: &str) -> std::path::PathBuf {
     dir.join(name)
 }
 
-/// Exp IV with the planned plan (today: the initial trajectory), soft soil
-/// in plant and planner. Bound: 5 cm tip RMS, a tenth of the bucket's 0.5 m
+/// Exp IV with the SQP's Exp I plan, soft soil in plant and planner. Bound: 5 cm tip RMS, a tenth of the bucket's 0.5 m
 /// cutting-edge-to-heel scale and the order of the terrain model's own
 /// resolution; the figure is reported.
 #[test]
 fn exp4_planned_plan_is_tracked() {
-    let (kp, iv, mode) = planned_plan(1.0);
+    let (kp, iv, mode) = planned_plan();
     let r = run(&kp, &iv, mode, "soft", "soft");
     print("exp4 soft/soft", &r);
     let path = svg_path("exp4_fig7.svg");
     hil_sim::plot::fig7(
         &r,
         &path,
-        "Exp IV: planned vs simulated (exp3_soft_soil initial plan, soft soil)",
+        "Exp IV: planned vs simulated (SQP Exp I plan, pump constraint on, soft soil)",
     )
     .expect("svg");
     println!("figure: {}", path.display());
@@ -120,7 +132,7 @@ fn exp4_planned_plan_is_tracked() {
 /// Hard soil in the plant, soft in the planner: tracking degrades, stays safe.
 #[test]
 fn exp4_hard_plant_soft_planner_degrades_but_stays_safe() {
-    let (kp, iv, mode) = planned_plan(1.0);
+    let (kp, iv, mode) = planned_plan();
     let soft = run(&kp, &iv, mode, "soft", "soft");
     let r = run(&kp, &iv, mode, "hard", "soft");
     print("exp4 hard plant / soft planner", &r);
@@ -156,7 +168,7 @@ fn exp4_hard_plant_soft_planner_degrades_but_stays_safe() {
 /// more oil than the pump has; the plant falls behind.
 #[test]
 fn exp4_pump_violating_plan_lags() {
-    let (kp, _, mode) = planned_plan(1.0);
+    let (kp, _, mode) = planned_plan();
     let iv = vec![0.5; kp.len() - 1];
     let slow = run(&kp, &vec![1.0; kp.len() - 1], mode, "soft", "soft");
     let r = run(&kp, &iv, mode, "soft", "soft");
@@ -178,4 +190,40 @@ fn exp4_pump_violating_plan_lags() {
         slow.tip_rms
     );
     assert!(r.max_pressure <= 3.43e7);
+}
+
+/// Constraint 12 with the planner itself: the SQP's variable-time plan made
+/// with the pump constraint off asks for more oil than the pump delivers;
+/// the plan made with it on is tracked.
+#[test]
+fn exp4_plan_without_the_pump_constraint_lags() {
+    let (k_on, t_on, mode) = sqp_plan("exp2_variable_time", true);
+    let (k_off, t_off, _) = sqp_plan("exp2_variable_time", false);
+    let on = run(&k_on, &t_on, mode, "soft", "soft");
+    let off = run(&k_off, &t_off, mode, "soft", "soft");
+    print("exp4 Exp II plan, pump constraint on", &on);
+    print("exp4 Exp II plan, pump constraint off", &off);
+    hil_sim::plot::fig7(
+        &off,
+        &svg_path("exp4_fig7_pump_off_plan.svg"),
+        "Constraint 12: SQP plan made without the pump limit",
+    )
+    .expect("svg");
+    assert!(
+        off.pump_limited_fraction > on.pump_limited_fraction,
+        "the pump saturates more: {} vs {}",
+        off.pump_limited_fraction,
+        on.pump_limited_fraction
+    );
+    assert!(
+        off.tip_rms > on.tip_rms,
+        "tracking worse without the constraint: {} vs {}",
+        off.tip_rms,
+        on.tip_rms
+    );
+    assert!(
+        on.tip_rms <= 0.05,
+        "pump-feasible plan tracked: {}",
+        on.tip_rms
+    );
 }
