@@ -63,13 +63,28 @@ fn main() {
             distinct_velocity_rows_only: true,
         },
     };
-    let k = sc.params.initial_keypoints.clone();
+    let mut k = sc.params.initial_keypoints.clone();
+    if let Ok(path) = std::env::var("SQP_START") {
+        // {"keypoints": [[..4..] x 7], ...}: the first 28 numbers.
+        let text = std::fs::read_to_string(path).unwrap();
+        let body = &text[text.find("keypoints").unwrap()..];
+        let nums: Vec<f64> = body
+            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == 'e' || c == '+'))
+            .filter_map(|t| t.parse().ok())
+            .take(28)
+            .collect();
+        for (m, kp) in k.iter_mut().enumerate() {
+            kp.copy_from_slice(&nums[4 * m..4 * m + 4]);
+        }
+    }
     let t = vec![sc.params.timing.initial_interval; k.len() - 1];
     let q = waypoints_for_step(sc.params.timing.initial_interval, 0.02).unwrap();
     let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
     println!("workspace {} bytes", DefaultSqpWorkspace::BYTES);
     let mut set = SqpSettings::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("SQP_STALL") { set.stall_tolerance = v; }
+    if let Some(v) = env("SQP_ITS") { set.max_iterations = v as usize; }
     if let Some(v) = env("SQP_QN") {
         set.quasi_newton = v > 0.0;
     }
