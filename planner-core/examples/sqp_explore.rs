@@ -83,8 +83,12 @@ fn main() {
     println!("workspace {} bytes", DefaultSqpWorkspace::BYTES);
     let mut set = SqpSettings::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
-    if let Some(v) = env("SQP_STALL") { set.stall_tolerance = v; }
-    if let Some(v) = env("SQP_ITS") { set.max_iterations = v as usize; }
+    if let Some(v) = env("SQP_STALL") {
+        set.stall_tolerance = v;
+    }
+    if let Some(v) = env("SQP_ITS") {
+        set.max_iterations = v as usize;
+    }
     if let Some(v) = env("SQP_QN") {
         set.quasi_newton = v > 0.0;
     }

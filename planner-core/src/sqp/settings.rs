@@ -201,7 +201,8 @@ pub struct SqpOutcome {
     pub intervals: heapless::Vec<f64, MAX_SEGMENTS>,
     /// Torque cost `J` (problem.md), N^2 m^2 s; NaN for `InvalidInput`.
     pub torque_cost: f64,
-    /// Convexifications done.
+    /// Convexifications done, over both phases (the history also holds the
+    /// restoration steps, marked).
     pub iterations: usize,
     /// QP solves done (including rejected steps).
     pub qp_solves: usize,
@@ -240,4 +241,18 @@ pub struct IterationRecord {
     pub qp_iterations: usize,
     /// Whether a step was accepted.
     pub accepted: bool,
+    /// Which phase of the solve.
+    pub phase: Phase,
+    /// A restoration step (not counted in [`SqpOutcome::iterations`]).
+    pub restoration: bool,
+}
+
+/// The phase of a solve an [`IterationRecord`] belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Cold solves: on the soil with the coarser velocity smoothing
+    /// ([`SqpSettings::continuation_eps_v`]).
+    Continuation,
+    /// At the problem's own smoothing (every warm solve is only this).
+    Final,
 }

@@ -1,7 +1,7 @@
 //! The SQP loop: convexify, trust-region steps, penalty increases.
 
 use super::rows::{pass, Measure, PassError, Target};
-use super::settings::{Clock, IterationRecord, SqpOutcome, SqpSettings, SqpStatus};
+use super::settings::{Clock, IterationRecord, Phase, SqpOutcome, SqpSettings, SqpStatus};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{
     check_task, ConstraintError, Family, Problem, VariableLayout, MAX_VARIABLES,
@@ -87,6 +87,7 @@ fn variable_bounds<S: Surface + ?Sized, const E: usize>(
 }
 
 struct Run<'s, C: Clock> {
+    phase: Phase,
     settings: &'s SqpSettings,
     clock: &'s C,
     start_us: u64,
@@ -129,6 +130,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     let start_us = clock.now_us();
     ws.history.clear();
     let mut run = Run {
+        phase: Phase::Final,
         settings,
         clock,
         start_us,
@@ -178,6 +180,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     let mut phase_warm = warm;
     if let Some(soil) = coarse.as_ref() {
         let coarse_problem = Problem { soil, ..*problem };
+        run.phase = Phase::Continuation;
         match solve_inner(
             &coarse_problem,
             mode,
@@ -198,6 +201,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         }
     }
+    run.phase = Phase::Final;
     let status = match solve_inner(
         problem,
         mode,
@@ -226,7 +230,9 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     out.iterations = run.iterations;
     out.qp_solves = run.qp_solves;
     out.qp_iterations = run.qp_iterations;
-    out.warm_started = run.warm_started;
+    // The final phase of a cold solve starts from the continuation's QP
+    // point; only a caller's warm start counts.
+    out.warm_started = warm && run.warm_started;
     out.solve_time_us = clock.now_us().saturating_sub(start_us);
     out
 }
@@ -378,7 +384,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         for _ in 0..settings.max_trust_steps {
             if run.out_of_time() {
                 record(
-                    history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+                    history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase,
+                    false,
                 );
                 break 'outer SqpStatus::TimeLimit;
             }
@@ -483,7 +490,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         }
         record(
-            history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+            history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase, false,
         );
         if accepted {
             merits[run.iterations % MERIT_RING] = measure.merit(cost_scale, penalty);
@@ -664,6 +671,8 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 radius,
                 sol.iterations,
                 false,
+                run.phase,
+                true,
             );
             break;
         }
@@ -678,6 +687,8 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             radius,
             sol.iterations,
             true,
+            run.phase,
+            true,
         );
         if feasible(measure) {
             break;
@@ -687,6 +698,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn record<const H: usize>(
     history: &mut heapless::Vec<IterationRecord, H>,
     m: &Measure,
@@ -695,6 +707,8 @@ fn record<const H: usize>(
     radius: f64,
     qp_iterations: usize,
     accepted: bool,
+    phase: Phase,
+    restoration: bool,
 ) {
     let _ = history.push(IterationRecord {
         cost: m.cost,
@@ -704,5 +718,7 @@ fn record<const H: usize>(
         penalty,
         qp_iterations,
         accepted,
+        phase,
+        restoration,
     });
 }
