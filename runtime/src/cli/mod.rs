@@ -3,6 +3,8 @@
 mod check;
 mod inspect;
 mod ipc;
+mod plan;
+mod plot_plan;
 mod sim;
 
 use std::path::PathBuf;
@@ -31,6 +33,8 @@ pub enum Command {
     Sim(sim::SimArgs),
     /// Check a scenario's initial trajectory or a plan on a 1 ms grid: every constraint family's value, limit and margin, and the torque cost.
     Check(check::CheckArgs),
+    /// Plan a scenario with the SQP solver, check the plan on the 1 ms grid, and write its JSON report and figures (or an experiment's comparison figure).
+    Plan(plan::PlanArgs),
     /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
     IpcPublish(ipc::IpcPublishArgs),
 }
@@ -46,6 +50,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Inspect(cmd) => inspect::run(&config, cmd),
         Command::Sim(args) => sim::run(&config, args),
         Command::Check(args) => check::run(&config, args),
+        Command::Plan(args) => plan::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
     }
 }
