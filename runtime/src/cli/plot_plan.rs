@@ -27,6 +27,7 @@ const KEYPOINT: RGBColor = RGBColor(240, 140, 0);
 const WAYPOINT: RGBColor = RGBColor(0, 150, 60);
 const SWEPT: RGBColor = RGBColor(90, 140, 230);
 const GRAY: RGBColor = RGBColor(130, 130, 130);
+const HARD: RGBColor = RGBColor(0, 140, 70);
 
 /// `[lo, hi]` of the finite values, padded by 8 %.
 fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -64,6 +65,8 @@ struct Layer<'a> {
     detail: bool,
     /// Annotate each segment with its interval.
     intervals: bool,
+    /// Mark the deepest waypoint with its depth.
+    depth: bool,
 }
 
 /// The side view: terrain, dig zone, and the layers' tip paths, keypoints
@@ -233,6 +236,39 @@ fn draw_layer(chart: &mut Chart<'_, '_>, l: &Layer<'_>, span: f64) -> Result<(),
             .label("waypoints")
             .legend(|(x, y)| Circle::new((x + 9, y), 2, WAYPOINT.filled()));
     }
+    if l.depth {
+        let terrain = DefaultTerrain::new(&p.terrain).ok();
+        let deepest = terrain.as_ref().and_then(|t| {
+            let depth = |q: &[f64; 2]| t.height(q[0]) - q[1];
+            p.series
+                .tip
+                .iter()
+                .max_by(|a, b| depth(a).total_cmp(&depth(b)))
+                .map(|q| (t, q))
+        });
+        if let Some((terrain, deep)) = deepest {
+            let top = terrain.height(deep[0]);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(deep[0], top), (deep[0], deep[1])],
+                    4,
+                    3,
+                    color.stroke_width(2),
+                ))
+                .map_err(e)?;
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((deep[0], deep[1]))
+                        + TriangleMarker::new((0, 0), 6, color.filled())
+                        + Text::new(
+                            format!("{:.3} m", top - deep[1]),
+                            (6, 6),
+                            ("sans-serif", 14).into_font().color(&color),
+                        ),
+                ))
+                .map_err(e)?;
+        }
+    }
     let len = 0.12 * span;
     for (i, m) in p.marks.iter().enumerate() {
         chart
@@ -323,6 +359,7 @@ pub fn path(p: &PlanResult, out: &Path) -> Result<(), String> {
             label: format!("planned tip path (max depth {:.3} m)", p.max_depth),
             detail: true,
             intervals: false,
+            depth: false,
         }],
     )
     .map_err(|x| format!("{}: {x}", out.display()))?;
@@ -592,6 +629,7 @@ pub fn fig5(fixed: &PlanResult, variable: &PlanResult, out: &Path) -> Result<(),
                     label: format!("fixed time ({})", fixed.scenario),
                     detail: false,
                     intervals: false,
+                    depth: false,
                 },
                 Layer {
                     plan: variable,
@@ -599,6 +637,7 @@ pub fn fig5(fixed: &PlanResult, variable: &PlanResult, out: &Path) -> Result<(),
                     label: format!("variable time ({})", variable.scenario),
                     detail: false,
                     intervals: true,
+                    depth: false,
                 },
             ],
         )?;
@@ -674,13 +713,15 @@ pub fn fig6(soft: &PlanResult, hard: &PlanResult, out: &Path) -> Result<(), Stri
                     label: format!("soft soil ({}), max depth {:.3} m", soft.scenario, soft.max_depth),
                     detail: false,
                     intervals: false,
+                    depth: true,
                 },
                 Layer {
                     plan: hard,
-                    color: RED,
+                    color: HARD,
                     label: format!("hard soil ({}), max depth {:.3} m", hard.scenario, hard.max_depth),
                     detail: false,
                     intervals: false,
+                    depth: true,
                 },
             ],
         )?;
