@@ -11,6 +11,7 @@ use planner_core::checker::{check, CheckReport, CheckSettings};
 use planner_core::constraints::{
     keypoint_geometry, Family, Problem, Settings, DIG_KEYPOINTS, MIN_KEYPOINTS,
 };
+use planner_core::init::{self, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
 use planner_core::params::{JointLimits, SoilSmoothing, NJ};
@@ -187,6 +188,8 @@ pub struct PlanResult {
     pub pump_flow_max: f64,
     /// Soil smoothing of solver and checker.
     pub smoothing: SoilSmoothing,
+    /// Time of the initial-trajectory search, us (`--init search`).
+    pub init_time_us: Option<u64>,
 }
 
 impl PlanResult {
@@ -270,18 +273,26 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
         None => waypoints_for_step(interval, 0.02)
             .map_err(|e| format!("{}: initial_interval {interval} s: {e}", sc.name))?,
     };
-    let (k0, t0): (Vec<[f64; NJ]>, Vec<f64>) =
-        match o.init {
-            Init::Scenario => (
-                p.initial_keypoints.to_vec(),
-                vec![interval; p.initial_keypoints.len().saturating_sub(1)],
-            ),
-            Init::Search => return Err(
-                "--init search is not available yet: planner_core::init (the initial-trajectory \
-                 search) is not in this build; use --init scenario"
-                    .into(),
-            ),
-        };
+    let mut init_time_us = None;
+    let (k0, t0): (Vec<[f64; NJ]>, Vec<f64>) = match o.init {
+        Init::Scenario => (
+            p.initial_keypoints.to_vec(),
+            vec![interval; p.initial_keypoints.len().saturating_sub(1)],
+        ),
+        Init::Search => {
+            let t = Instant::now();
+            let map = Box::new(DefaultReachabilityMap::build(&model));
+            let settings = InitSettings {
+                swing: p.initial_keypoints.first().map_or(0.0, |k| k[0]),
+                waypoints_per_segment: q,
+                ..InitSettings::default()
+            };
+            let init = init::search(&problem, &*map, &settings)
+                .map_err(|e| format!("{}: --init search: {e}", sc.name))?;
+            init_time_us = Some(t.elapsed().as_micros() as u64);
+            (init.keypoints.to_vec(), init.intervals.to_vec())
+        }
+    };
     let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
     let clock = Wall(Instant::now());
     let outcome = sqp::solve(
@@ -366,6 +377,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
         limits: model.limits,
         pump_flow_max: linkage.pump_flow_max,
         smoothing,
+        init_time_us,
     })
 }
 
@@ -423,6 +435,7 @@ pub fn plan_json(r: &PlanResult) -> Value {
     out.insert("mode".into(), json!(mode_name(r.options.mode)));
     out.insert("pump_flow".into(), json!(r.options.pump_flow));
     out.insert("init".into(), json!(r.options.init.name()));
+    out.insert("init_time_us".into(), json!(r.init_time_us));
     out.insert("status".into(), json!(o.status.name()));
     out.insert("infeasible_family".into(), json!(family));
     out.insert("invalid_input_field".into(), json!(field));
@@ -554,7 +567,14 @@ pub fn summary(r: &PlanResult) -> String {
     );
     out += &line(
         "solve time",
-        format!("{:.1} ms", o.solve_time_us as f64 / 1e3),
+        match r.init_time_us {
+            Some(us) => format!(
+                "{:.1} ms (initial-trajectory search {:.1} ms)",
+                o.solve_time_us as f64 / 1e3,
+                us as f64 / 1e3
+            ),
+            None => format!("{:.1} ms", o.solve_time_us as f64 / 1e3),
+        },
     );
     if let Ok(rep) = &r.report {
         let v: Vec<String> = rep
