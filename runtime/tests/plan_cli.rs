@@ -99,7 +99,13 @@ fn exp1_paper_plan_is_feasible_and_its_json_passes_check() {
     assert!(v["iterations"].as_u64().unwrap() >= 1);
     assert!(v["qp_solves"].as_u64().unwrap() >= v["iterations"].as_u64().unwrap());
     let history = v["history"].as_array().unwrap();
-    assert_eq!(history.len() as u64, v["iterations"].as_u64().unwrap());
+    // One record per iteration, plus at most one per solver phase (soil continuation).
+    let its = v["iterations"].as_u64().unwrap() as usize;
+    assert!(
+        (its..=its + 2).contains(&history.len()),
+        "{} records, {its} iterations",
+        history.len()
+    );
     assert!(
         history[0]["max_violation"]["swept_volume"]
             .as_f64()
