@@ -167,6 +167,28 @@ fn one_iteration_is_an_iteration_limit_and_still_writes_the_json() {
 }
 
 #[test]
+fn an_expired_time_budget_is_a_time_limit_with_the_start_as_the_plan() {
+    let json = tmp("budget.json");
+    let (ok, stdout, stderr) = excavator(&[
+        "plan",
+        "--scenario",
+        "exp1_constraint_satisfaction",
+        "--time-budget-ms",
+        "0",
+        "--json",
+        json.to_str().unwrap(),
+        "--svg",
+        tmp("budget_svg").to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let v = read_json(&json);
+    assert_eq!(v["status"], "time_limit", "{stdout}");
+    assert_eq!(v["feasible"], false);
+    assert!(v["violations"]["swept_volume"].as_f64().unwrap() > 0.2);
+    assert_eq!(v["violated"][0], "swept_volume");
+}
+
+#[test]
 fn bad_input_is_a_clear_error_not_a_panic() {
     let cfg = excavator_config::Config::load_default().unwrap();
     let exp1 = cfg.dir.join("scenarios/exp1_constraint_satisfaction.toml");

@@ -695,8 +695,24 @@ fn compare(config: &Config, which: Compare, o: &PlanOptions, a: &PlanArgs) -> Re
     Ok(())
 }
 
-/// Runs `plan`.
+/// Stack of the planning thread: the SQP and checker workspaces are large
+/// fixed-size values (built on the stack before they are boxed in debug builds).
+const PLAN_STACK: usize = 64 << 20;
+
+/// Runs `plan` on a thread with a [`PLAN_STACK`] stack.
 pub fn run(config: &Config, a: PlanArgs) -> Result<(), String> {
+    std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .name("plan".into())
+            .stack_size(PLAN_STACK)
+            .spawn_scoped(s, || run_on_thread(config, a))
+            .map_err(|e| format!("cannot start the planning thread: {e}"))?
+            .join()
+            .map_err(|_| "the planning thread panicked".to_string())?
+    })
+}
+
+fn run_on_thread(config: &Config, a: PlanArgs) -> Result<(), String> {
     let o = options(&a)?;
     if let Some(which) = a.compare {
         return compare(config, which, &o, &a);
