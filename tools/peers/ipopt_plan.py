@@ -723,7 +723,9 @@ def check_replica(prob, keypoints, intervals, Q=None):
     for q, qd, qdd, w, kd in zip(qs, qds, qdds, ws, kinds):
         states.append((np.array(q).ravel(), np.array(qd).ravel(), np.array(qdd).ravel(),
                        float(w), f"state {kd}"))
-    in_range = [bool(np.all(s[0] >= m.q_min) and np.all(s[0] <= m.q_max)) for s in states]
+    RANGE_TOLERANCE = 1e-9  # model.rs check_position
+    in_range = [bool(np.all(s[0] >= m.q_min - RANGE_TOLERANCE) and np.all(s[0] <= m.q_max + RANGE_TOLERANCE))
+                for s in states]
     S = len(states)
     taus = np.array(tau_fn.map(S)(np.array([s[0] for s in states]).T,
                                   np.array([s[1] for s in states]).T,
@@ -776,7 +778,7 @@ def rust_check(scenario, plan_path=None, pump_flow=True, workdir=None):
 def rust_has_plan():
     if not have_excavator():
         return False
-    r = subprocess.run([EXCAVATOR, "plan", "--help"], capture_output=True, text=True)
+    r = subprocess.run([EXCAVATOR, "--config", CONFIG, "plan", "--help"], capture_output=True, text=True)
     return r.returncode == 0
 
 
@@ -799,10 +801,52 @@ def rust_plan(scenario, pump_flow, workdir):
 # Self-check
 
 
+def smooth_height_literal(pts, r, width):
+    """terrain.rs Terrain::smooth_height transcribed line by line (for the self-check of
+    the closed form used in Terrain.height_slope)."""
+    n = len(pts)
+    seg = lambda i: (pts[i + 1][1] - pts[i][1]) / (pts[i + 1][0] - pts[i][0])
+    k_ = sum(1 for p in pts if p[0] < r)
+    i = min(max(k_, 1), n - 1) - 1
+    for k in (i, i + 1):
+        w = width / 2
+        if k > 0:
+            w = min(w, 0.5 * (pts[k][0] - pts[k - 1][0]))
+        if k + 1 < n:
+            w = min(w, 0.5 * (pts[k + 1][0] - pts[k][0]))
+        rk = pts[k][0]
+        if abs(r - rk) < w:
+            ml = 0.0 if k == 0 else seg(k - 1)
+            mr = 0.0 if k + 1 == n else seg(k)
+            x = r - rk + w
+            return pts[k][1] + ml * (r - rk) + (mr - ml) * x * x / (4 * w), ml + (mr - ml) * x / (2 * w)
+    t = Terrain(pts)
+    return t.height_f(r), t.slope_f(r)
+
+
+def terrain_selfcheck(names):
+    worst = 0.0
+    for name in names:
+        pts = load_scenario(name)["terrain"]["points"]
+        for width in (0.0, 0.2, 0.5, 2.0):
+            t = Terrain(pts, width)
+            r = ca.SX.sym("r")
+            f = ca.Function("s", [r], list(t.height_slope(r)))
+            for rv in np.linspace(pts[0][0] - 1.5, pts[-1][0] + 1.5, 4001):
+                s_lit, ds_lit = smooth_height_literal(pts, rv, width) if width > 0 else (
+                    Terrain(pts).height_f(rv), Terrain(pts).slope_f(rv))
+                s_c, ds_c = (float(v) for v in f(rv))
+                worst = max(worst, abs(s_c - s_lit), abs(ds_c - ds_lit))
+    return worst
+
+
 def selfcheck(machine, soils, names, workdir):
+    tw = terrain_selfcheck(names)
+    print(f"terrain: closed form vs terrain.rs smooth_height/height/slope (W = 0, 0.2, 0.5, 2 m, "
+          f"4001 r per scenario): max |diff| {tw:.2e} {'ok' if tw < 1e-12 else 'MISMATCH'}")
     if not have_excavator():
         raise SystemExit(f"{EXCAVATOR} not found: build it with cargo build --release -p runtime")
-    ok = True
+    ok = tw < 1e-12
     results = []
     for name in names:
         sc = load_scenario(name)
@@ -890,7 +934,7 @@ def selfcheck(machine, soils, names, workdir):
 
 
 def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", tol=1e-8,
-          max_iter=3000, expand=False, workdir=None, verbose=False):
+          max_iter=3000, expand=True, workdir=None, verbose=False, mu_strategy="monotone"):
     sc = load_scenario(name)
     prob = Problem(machine, soils, sc, pump_flow=pump_flow, smoothing=smoothing)
     t0 = time.perf_counter()
@@ -902,7 +946,7 @@ def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", 
         "ipopt.print_level": 5 if verbose else 0,
         "print_time": False,
         "ipopt.sb": "yes",
-        "ipopt.mu_strategy": "adaptive",
+        "ipopt.mu_strategy": mu_strategy,
     }
     if hessian == "lbfgs":
         opts["ipopt.hessian_approximation"] = "limited-memory"
@@ -916,8 +960,12 @@ def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", 
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=gr["lbg"], ubg=gr["ubg"])
     t_solve = time.perf_counter() - t1
     st = solver.stats()
-    x = np.array(res["x"]).ravel()
-    gval = np.array(res["g"]).ravel()
+    x_raw = np.array(res["x"]).ravel()
+    # IPOPT relaxes bounds by bound_relax_factor (1e-8); the checker's joint range has a
+    # 1e-9 rad tolerance, so the solution is projected onto the bounds (moves <= ~1e-8).
+    x = np.clip(x_raw, lbx, ubx)
+    clip = float(np.max(np.abs(x - x_raw)))
+    gval = np.array(ca.Function("g", [gr["x"]], [gr["g"]])(x)).ravel()
     K, T = prob.unpack(ca.DM(x))
     keypoints = [list(map(float, np.array(k).ravel())) for k in K]
     intervals = [float(t) for t in T]
@@ -929,14 +977,17 @@ def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", 
         scenario=name, solver="casadi-ipopt", casadi_version=ca.__version__, mode="paper",
         waypoints_per_segment=prob.Q, pump_flow=pump_flow, terrain_smoothing=smoothing,
         soil_smoothing=dict(eps_v=EPS_V, eps_h=EPS_H, elements_per_plate=ELEMENTS_PER_PLATE),
-        hessian=hessian, tol=tol, intervals_fixed=prob.fixed,
+        hessian=hessian, tol=tol, intervals_fixed=prob.fixed, expand=expand,
+        mu_strategy=mu_strategy,
         status=st.get("return_status"), success=bool(st.get("success")),
         iterations=int(st.get("iter_count", -1)),
         torque_cost=J, total_time=float(sum(intervals)),
         max_constraint_violation=max(max(viol.values()), bound_viol),
         max_violation_by_family=viol,
         build_time_s=t_build, solve_time_s=t_solve,
-        ipopt_wall_s=float(st.get("t_wall_total", float("nan"))),
+        function_eval_wall_s=float(sum(v for k, v in st.items() if k.startswith("t_wall_nlp_"))),
+        function_eval_wall_by_kind={k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp_")},
+        projection_onto_bounds=clip,
         n_variables=prob.n_x(), n_constraints=int(gr["g"].numel()),
         keypoints=keypoints, intervals=intervals,
         initial_torque_cost=float(fJ(x0)),
@@ -977,11 +1028,22 @@ def compare(machine, soils, names, pumps, args, workdir):
     if not has_plan:
         print(f"NOTE: `{EXCAVATOR} plan` does not exist (yet): the table shows IPOPT only; "
               "rerun --compare once the planner command is on main.", file=sys.stderr)
+        print(f"NOTE: `{EXCAVATOR} plan` does not exist (yet): only the IPOPT columns are filled.")
+    reuse = {}
+    if args.ipopt_json:
+        with open(args.ipopt_json) as fh:
+            for r in json.load(fh):
+                r = r.get("ipopt", r)
+                reuse[(r["scenario"], r["pump_flow"])] = r
     rows = []
     for name in names:
         for pf in pumps:
-            r = solve(machine, soils, name, pump_flow=pf, smoothing=args.terrain_smoothing,
-                      hessian=args.hessian, tol=args.tol, expand=args.expand, workdir=workdir)
+            if (name, pf) in reuse:
+                r = reuse[(name, pf)]
+            else:
+                r = solve(machine, soils, name, pump_flow=pf, smoothing=args.terrain_smoothing,
+                          hessian=args.hessian, tol=args.tol, expand=args.expand, workdir=workdir,
+                          mu_strategy=args.mu_strategy)
             ours = rust_plan(name, pf, workdir) if has_plan else None
             if ours is not None and "error" not in ours and ours.get("keypoints"):
                 p = os.path.join(workdir, f"ours_{name}_{'on' if pf else 'off'}.json")
@@ -1025,9 +1087,11 @@ def main():
     ap.add_argument("--terrain-smoothing", type=float, default=0.0, help="blend width W of the solver's terrain, m (0: true piecewise-linear terrain)")
     ap.add_argument("--hessian", choices=("exact", "lbfgs"), default="exact")
     ap.add_argument("--tol", type=float, default=1e-8)
-    ap.add_argument("--expand", action="store_true", help="expand the MX graph to SX before solving")
+    ap.add_argument("--no-expand", dest="expand", action="store_false", help="keep the MX graph (mapped SX torque functions) instead of expanding it to SX: cheaper to build, ~5x slower per iteration")
+    ap.add_argument("--mu-strategy", choices=("monotone", "adaptive"), default="monotone")
     ap.add_argument("--verbose", action="store_true", help="IPOPT print_level 5")
     ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--ipopt-json", help="--compare: reuse the IPOPT results of an earlier --json run instead of solving again")
     ap.add_argument("--workdir", help="directory for plan/check JSON files (default: a temp dir)")
     args = ap.parse_args()
 
@@ -1058,7 +1122,7 @@ def main():
         for pf in pumps:
             r = solve(machine, soils, name, pump_flow=pf, smoothing=args.terrain_smoothing,
                       hessian=args.hessian, tol=args.tol, expand=args.expand, workdir=workdir,
-                      verbose=args.verbose)
+                      verbose=args.verbose, mu_strategy=args.mu_strategy)
             results.append(r)
             print(fmt_row(r), flush=True)
     if args.json:
