@@ -763,7 +763,9 @@ def have_excavator():
 
 
 def rust_check(scenario, plan_path=None, pump_flow=True, workdir=None):
-    out = os.path.join(workdir or tempfile.mkdtemp(), f"check_{scenario}_{os.getpid()}.json")
+    tag = os.path.splitext(os.path.basename(plan_path))[0] if plan_path else "initial"
+    out = os.path.join(workdir or tempfile.mkdtemp(),
+                       f"check_{scenario}_{tag}_{'on' if pump_flow else 'off'}.json")
     cmd = [EXCAVATOR, "--config", CONFIG, "check", "--scenario", scenario, "--json", out,
            "--pump-flow", "on" if pump_flow else "off"]
     if plan_path:
