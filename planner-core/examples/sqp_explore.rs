@@ -83,6 +83,11 @@ fn main() {
     println!("workspace {} bytes", DefaultSqpWorkspace::BYTES);
     let mut set = SqpSettings::default();
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Ok(v) = std::env::var("SQP_LEVELS") {
+        let l: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        set.continuation_eps_v = [0.0; 3];
+        set.continuation_eps_v[..l.len()].copy_from_slice(&l);
+    }
     if let Some(v) = env("SQP_STALL") {
         set.stall_tolerance = v;
     }
@@ -93,7 +98,7 @@ fn main() {
         set.quasi_newton = v > 0.0;
     }
     if let Some(v) = env("SQP_CONT") {
-        set.continuation_eps_v = (v > 0.0).then_some(v);
+        set.continuation_eps_v = [v, 0.0, 0.0];
     }
     if let Some(v) = env("SQP_R0") {
         set.initial_trust_radius = v;

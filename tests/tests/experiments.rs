@@ -44,14 +44,12 @@ fn exp1_meets_the_volume_window_with_fixed_intervals() {
                 p.outcome.intervals.iter().all(|t| *t == 1.0),
                 "{what}: intervals moved"
             );
-            // The history starts outside the window and ends inside it.
-            let first = p.history.first().expect("history");
+            // The start is outside the window, the history ends inside it.
+            let (k, t) = f.initial();
+            let start = f.check(mode, pump, &k, &t);
+            assert!(!start.get(Family::SweptVolume).satisfied(), "{what}: start");
             let last = p.history.last().expect("history");
             let sv = Family::SweptVolume.index();
-            assert!(
-                first.max_violation[sv] > 0.0 || mode == Smooth,
-                "{what}: {first:?}"
-            );
             assert!(last.max_violation[sv] <= 1e-6, "{what}: {last:?}");
             println!(
                 "{what}: J = {:.4e} N^2 m^2 s, V = {v:.4} m^3, {} iterations, {} us, cost per iteration {:?}",

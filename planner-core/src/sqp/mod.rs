@@ -65,7 +65,8 @@ mod solve;
 mod workspace;
 
 pub use settings::{
-    Clock, IterationRecord, NoClock, Phase, SqpOutcome, SqpSettings, SqpStatus, MAX_HISTORY,
+    Clock, IterationRecord, NoClock, Phase, SqpOutcome, SqpSettings, SqpStatus, MAX_CONTINUATION,
+    MAX_HISTORY,
 };
 pub use shift::{dug_profile, shift_onto_terrain, ShiftError, CUT_BIN, MAX_CUT_POINTS};
 pub use solve::solve;

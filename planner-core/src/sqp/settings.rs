@@ -7,8 +7,11 @@ use crate::constraints::{Family, N_FAMILIES};
 use crate::params::{MAX_KEYPOINTS, NJ};
 use crate::trajectory::MAX_SEGMENTS;
 
+/// Most continuation levels ([`SqpSettings::continuation_eps_v`]).
+pub const MAX_CONTINUATION: usize = 3;
+
 /// Iterations kept in the history (the newest are dropped beyond it).
-pub const MAX_HISTORY: usize = 128;
+pub const MAX_HISTORY: usize = 192;
 
 /// A monotonic clock in microseconds, for the optional time budget. The
 /// planner is `no_std`: the caller brings the clock.
@@ -66,11 +69,12 @@ pub struct SqpSettings {
     /// checker's tolerance (problem.md) for its family.
     pub feasibility_fraction: f64,
     /// Cold solves first converge with the soil's velocity smoothing raised
-    /// to this (m/s), then refine at the problem's own smoothing. The normal
-    /// force is sign-like in `v . n` at the reference 1e-3 m/s, which keeps
-    /// Gauss-Newton models valid only in tiny trust regions far from the
-    /// optimum. `None`: no continuation.
-    pub continuation_eps_v: Option<f64>,
+    /// to each of these in turn (m/s, coarsest first; entries not above the
+    /// problem's own smoothing are skipped), then refine at the problem's own
+    /// smoothing. The normal force is sign-like in `v . n` at the reference
+    /// 1e-3 m/s, which keeps the models valid only in tiny trust regions far
+    /// from the optimum. All zero: no continuation.
+    pub continuation_eps_v: [f64; MAX_CONTINUATION],
     /// Converged (when every row is met) once the merit fell by less than
     /// `stall_tolerance * (1 + merit)` over the last `stall_window` iterations:
     /// at the reference soil smoothing, progress near an optimum is a slow
@@ -86,7 +90,7 @@ pub struct SqpSettings {
 impl Default for SqpSettings {
     fn default() -> Self {
         Self {
-            max_iterations: 100,
+            max_iterations: 150,
             max_trust_steps: 6,
             max_qp_iterations: 40,
             time_budget_us: None,
@@ -101,7 +105,7 @@ impl Default for SqpSettings {
             improvement_tolerance: 1e-4,
             limit_margin: 3e-3,
             feasibility_fraction: 0.5,
-            continuation_eps_v: Some(1e-2),
+            continuation_eps_v: [1e-1, 1e-2, 0.0],
             stall_window: 3,
             stall_tolerance: 1e-3,
             quasi_newton: true,
@@ -135,9 +139,10 @@ impl SqpSettings {
         }
         if self
             .continuation_eps_v
-            .is_some_and(|e| !(e.is_finite() && e > 0.0))
+            .iter()
+            .any(|e| !(e.is_finite() && *e >= 0.0))
         {
-            return Err("continuation_eps_v (positive)");
+            return Err("continuation_eps_v (finite, >= 0)");
         }
         if self.min_trust_radius > self.max_trust_radius {
             return Err("min_trust_radius (<= max_trust_radius)");

@@ -162,11 +162,8 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         warm_started: false,
         solve_time_us: 0,
     };
-    // Continuation (cold solves): converge on the coarser soil first.
-    let coarse = settings
-        .continuation_eps_v
-        .filter(|e| !warm && *e > problem.soil.eps_v())
-        .map(|e| problem.soil.with_coarser_velocity_smoothing(e));
+    // Continuation (cold solves): converge on coarser soils first, coarsest
+    // first, each level starting from the previous one's plan.
     let mut start_k: heapless::Vec<[f64; NJ], { crate::params::MAX_KEYPOINTS }> = keypoints
         .iter()
         .take(crate::params::MAX_KEYPOINTS)
@@ -178,20 +175,30 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         .copied()
         .collect();
     let mut phase_warm = warm;
-    if let Some(soil) = coarse.as_ref() {
-        let coarse_problem = Problem { soil, ..*problem };
+    let levels = settings
+        .continuation_eps_v
+        .iter()
+        .copied()
+        .filter(|e| !warm && *e > problem.soil.eps_v());
+    for eps_v in levels {
+        let soil = problem.soil.with_coarser_velocity_smoothing(eps_v);
+        let coarse_problem = Problem {
+            soil: &soil,
+            ..*problem
+        };
         run.phase = Phase::Continuation;
+        let (k_in, t_in) = (start_k.clone(), start_t.clone());
         match solve_inner(
             &coarse_problem,
             mode,
             waypoints_per_segment,
-            keypoints,
-            intervals,
-            false,
+            &k_in,
+            &t_in,
+            phase_warm,
             ws,
             &mut run,
         ) {
-            Ok((SqpStatus::TimeLimit, ..)) | Err(_) => {}
+            Ok((SqpStatus::TimeLimit, ..)) | Err(_) => break,
             Ok((_, x, ..)) => {
                 let layout = VariableLayout::new(keypoints.len());
                 let (k, t) = layout.unpack(&x[..layout.len()]);
