@@ -1,7 +1,7 @@
 //! # excavator-config
 //!
 //! Host-side loader for the data in `config/`: `machine.toml`, `soils.toml`
-//! and `scenarios/*.toml`. It turns them into planner-core's plain parameter
+//! `runtime.toml` and `scenarios/*.toml`. It turns them into planner-core's plain parameter
 //! structs and rejects bad values with an error that names the file, the key,
 //! the value and the allowed range. Unknown keys are rejected too
 //! (`deny_unknown_fields`), so a misspelt setting never silently falls back
@@ -12,12 +12,17 @@
 
 mod check;
 mod machine;
+mod runtime;
 mod scenario;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use machine::{load_machine, parse_machine};
+pub use runtime::{
+    load_runtime, parse_runtime, CanInterface, CanSettings, CycleSettings, IpcSettings, PlanMode,
+    PlannerSettings, RuntimeConfig, StreamSettings, SupervisorSettings,
+};
 pub use scenario::{
     load_scenario, load_soils, parse_scenario, parse_soils, InitialClaim, Scenario, Soils,
     StatedValues,
@@ -149,6 +154,12 @@ impl Config {
             self.dir.join("scenarios").join(format!("{name}.toml"))
         };
         load_scenario(&path, &self.soils)
+    }
+
+    /// Loads `runtime.toml` (the onboard process's settings) from the same
+    /// directory, its dump pose checked against this machine.
+    pub fn runtime(&self) -> Result<RuntimeConfig, ConfigError> {
+        load_runtime(&self.dir.join("runtime.toml"), &self.machine)
     }
 
     /// Every scenario file in `scenarios/`, sorted by name.
