@@ -5,6 +5,9 @@
 
 mod cli;
 mod ipc;
+mod log;
+mod stream;
+mod supervisor;
 
 use std::process::ExitCode;
 

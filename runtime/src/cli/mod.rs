@@ -17,6 +17,10 @@ pub struct Cli {
     /// default: the repository's config/ or $EXCAVATOR_CONFIG.
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
+    /// Log level or `target=level` rules (off, error, warn, info, debug,
+    /// trace); default: $RUST_LOG, else info.
+    #[arg(long, global = true)]
+    pub log_level: Option<String>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -37,6 +41,7 @@ pub enum Command {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), String> {
+    crate::log::init(cli.log_level.as_deref())?;
     let dir = cli
         .config
         .clone()

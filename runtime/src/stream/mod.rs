@@ -1,0 +1,825 @@
+//! The streaming thread: every period (default 10 ms) it wakes at an
+//! absolute deadline, reads the CAN feedback, runs the watchdog and the
+//! supervisor, picks the setpoint (the running motion, a controlled stop,
+//! or the held pose), sends one E2E-protected setpoint per axis and
+//! publishes `excavator/state` (and `excavator/status` every N periods).
+//!
+//! Nothing on this path locks or allocates: motions arrive through the
+//! lock-free queues of [`handover`], statistics live in fixed storage, the
+//! iceoryx2 samples are loaned shared memory. (The in-process CAN bus
+//! itself uses a mutex; SocketCAN is a `write` syscall.)
+
+pub mod deadline;
+pub mod feedback;
+pub mod handover;
+pub mod jitter;
+pub mod motion;
+pub mod watchdog;
+
+use core::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::Arc;
+
+use can_io::{
+    Addresses, CanTransport, EmergencyStop, Inbound, Inbox, Message, MessageKind, Node, Rx,
+    SetpointMode, StopReason, Timestamp,
+};
+use excavator_config::SupervisorSettings;
+use hil_sim::actuator::Actuator;
+use hil_sim::stream::SetpointStreamer;
+use planner_core::kinematics::forward_kinematics;
+use planner_core::model::{Data, Model};
+use planner_core::params::{JointLimits, MachineParams, SoilParams, SoilSmoothing, NJ};
+use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
+use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
+
+use crate::ipc::{Ipc, Publisher, ServiceNames, StatePayload, StatusPayload};
+use crate::supervisor::{Outcome, State, Supervisor, Trigger};
+
+use deadline::{realtime_setup, Deadline, RealtimeStatus};
+use feedback::FeedbackView;
+use handover::{DigRecord, Event, PlannerStats, StreamEnd};
+use jitter::JitterStats;
+use motion::{Motion, SegmentKind, StopRamp};
+use watchdog::Watchdog;
+
+/// A motion must start within this distance of the current setpoint, rad.
+pub const START_TOLERANCE: f64 = 0.02;
+
+/// Settings of the streaming thread.
+#[derive(Debug, Clone)]
+pub struct StreamSetup {
+    /// Period, ns.
+    pub period_ns: u64,
+    /// Status publication every N periods.
+    pub status_every: u32,
+    /// SCHED_FIFO priority (0: none).
+    pub realtime_priority: u8,
+    /// mlockall.
+    pub lock_memory: bool,
+    /// Supervisor thresholds.
+    pub supervisor: SupervisorSettings,
+    /// Bus addresses.
+    pub addresses: Addresses,
+    /// The machine.
+    pub machine: MachineParams,
+    /// The planner's soil (feed-forward torque).
+    pub soil: SoilParams,
+    /// The machine's actuators (setpoint and feedback conversion).
+    pub actuators: [Actuator; NJ],
+    /// Joint ranges of the actuators.
+    pub ranges: [(f64, f64); NJ],
+    /// iceoryx2 service names (None: publish nothing).
+    pub ipc: Option<ServiceNames>,
+    /// Stop after this many periods (None: until the stop flag).
+    pub max_periods: Option<u64>,
+}
+
+/// State shared with the other threads, lock-free.
+#[derive(Debug, Default)]
+pub struct Shared {
+    /// Set to end the loop.
+    pub stop: AtomicBool,
+    /// Supervisor state code (`State::code`).
+    pub state: AtomicU8,
+    /// The current setpoint pose (f64 bits), valid once `pose_valid`.
+    pub pose: [AtomicU64; NJ],
+    /// Whether `pose` holds a pose.
+    pub pose_valid: AtomicBool,
+    /// Planner timings for the status service.
+    pub planner: PlannerStats,
+}
+
+impl Shared {
+    /// The current setpoint pose, if known.
+    pub fn pose(&self) -> Option<[f64; NJ]> {
+        self.pose_valid
+            .load(Ordering::Acquire)
+            .then(|| core::array::from_fn(|j| f64::from_bits(self.pose[j].load(Ordering::Relaxed))))
+    }
+
+    fn set_pose(&self, q: &[f64; NJ]) {
+        for j in 0..NJ {
+            self.pose[j].store(q[j].to_bits(), Ordering::Relaxed);
+        }
+        self.pose_valid.store(true, Ordering::Release);
+    }
+}
+
+/// What a finished run measured.
+#[derive(Debug, Clone)]
+pub struct StreamReport {
+    /// Periods run.
+    pub periods: u64,
+    /// Deadline misses.
+    pub deadline_misses: u64,
+    /// Period error p50, p99, max, us.
+    pub period_error_us: [f64; 3],
+    /// Wake-up to the last setpoint frame handed to the transport: p50, p99, max, us.
+    pub write_latency_us: [f64; 3],
+    /// Setpoint frames sent.
+    pub setpoints_sent: u64,
+    /// Frames the transport refused.
+    pub send_errors: u64,
+    /// State at the end.
+    pub final_state: State,
+    /// Supervisor transitions.
+    pub transitions: u64,
+    /// Events the cycle thread did not take in time (queue full).
+    pub events_dropped: u64,
+    /// What the real-time set-up obtained.
+    pub realtime: RealtimeStatus,
+}
+
+/// Why the loop could not start.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StreamError {
+    /// Model or soil set-up.
+    Setup(String),
+    /// iceoryx2.
+    Ipc(String),
+}
+
+impl core::fmt::Display for StreamError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            StreamError::Setup(e) => write!(f, "streaming set-up: {e}"),
+            StreamError::Ipc(e) => write!(f, "streaming IPC: {e}"),
+        }
+    }
+}
+
+struct Dynamics {
+    model: Model,
+    data: Data,
+    soil: SoilModel,
+    elements: DefaultBucketElements,
+}
+
+impl Dynamics {
+    fn tip(&mut self, q: &[f64; NJ]) -> Option<[f64; 3]> {
+        forward_kinematics(&self.model, &mut self.data, q).ok()?;
+        let p = self.data.tip.translation;
+        Some([p.x, p.y, p.z])
+    }
+
+    fn torque(
+        &mut self,
+        m: Option<&Motion>,
+        q: &[f64; NJ],
+        qd: &[f64; NJ],
+        qdd: &[f64; NJ],
+    ) -> [f64; NJ] {
+        let Some(m) = m else {
+            return [0.0; NJ];
+        };
+        let ctx = SoilContext {
+            soil: &self.soil,
+            surface: &m.terrain,
+            elements: &self.elements,
+        };
+        rnea_with_soil(&self.model, &mut self.data, &ctx, q, qd, qdd)
+            .map(|(t, _)| t)
+            .unwrap_or([0.0; NJ])
+    }
+}
+
+struct Running {
+    motion: Motion,
+    segment: usize,
+    segment_start_s: f64,
+}
+
+struct Ports {
+    _ipc: Ipc,
+    state: Publisher<StatePayload>,
+    status: Publisher<StatusPayload>,
+}
+
+/// The streaming loop (see the module doc).
+pub struct Streamer<'q, T: CanTransport> {
+    setup: StreamSetup,
+    limits: [JointLimits; NJ],
+    out: SetpointStreamer<T>,
+    inbox: Inbox,
+    fb: FeedbackView,
+    seen: [bool; 8],
+    sup: Supervisor,
+    watchdog: Watchdog,
+    dyn_: Dynamics,
+    ends: StreamEnd<'q>,
+    shared: Arc<Shared>,
+    jitter: JitterStats,
+    latency: JitterStats,
+    sp_q: [f64; NJ],
+    sp_qd: [f64; NJ],
+    sp_qdd: [f64; NJ],
+    sp_tau: [f64; NJ],
+    have_pose: bool,
+    running: Option<Running>,
+    last_terrain: Option<Motion>,
+    dig: Option<DigRecord>,
+    ramp: Option<StopRamp>,
+    local_estop: bool,
+    estop_counter: u8,
+    time_s: f64,
+    state_seq: u64,
+    status_seq: u64,
+    setpoints_sent: u64,
+    send_errors: u64,
+    events_dropped: u64,
+    tracking_error: Option<f64>,
+}
+
+impl<T: CanTransport> core::fmt::Debug for Streamer<'_, T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Streamer")
+            .field("state", &self.sup.state())
+            .field("time_s", &self.time_s)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'q, T: CanTransport> Streamer<'q, T> {
+    /// A streaming loop on `transport`.
+    pub fn new(
+        setup: StreamSetup,
+        transport: T,
+        ends: StreamEnd<'q>,
+        shared: Arc<Shared>,
+    ) -> Result<Self, StreamError> {
+        let model = Model::new(&setup.machine).map_err(|e| StreamError::Setup(format!("{e:?}")))?;
+        let (soil, elements) = bucket_soil(&setup.machine, setup.soil, SoilSmoothing::default())
+            .map_err(|e| StreamError::Setup(e.to_string()))?;
+        let now = transport.now();
+        let timeout_us = (setup.supervisor.feedback_timeout * 1e6) as u64;
+        let inbox = Inbox::for_node(Node::Runtime, setup.addresses, timeout_us, now);
+        Ok(Self {
+            limits: setup.machine.limits(),
+            out: SetpointStreamer::new(transport, setup.actuators, setup.addresses),
+            inbox,
+            fb: FeedbackView::new(setup.actuators, setup.ranges),
+            seen: [false; 8],
+            sup: Supervisor::new(),
+            watchdog: Watchdog::new(setup.supervisor.clone(), now.0),
+            dyn_: Dynamics {
+                data: Data::new(&model),
+                model,
+                soil,
+                elements,
+            },
+            ends,
+            shared,
+            jitter: JitterStats::new(setup.period_ns),
+            latency: JitterStats::new(0),
+            sp_q: [0.0; NJ],
+            sp_qd: [0.0; NJ],
+            sp_qdd: [0.0; NJ],
+            sp_tau: [0.0; NJ],
+            have_pose: false,
+            running: None,
+            last_terrain: None,
+            dig: None,
+            ramp: None,
+            local_estop: false,
+            estop_counter: 0,
+            time_s: 0.0,
+            state_seq: 0,
+            status_seq: 0,
+            setpoints_sent: 0,
+            send_errors: 0,
+            events_dropped: 0,
+            tracking_error: None,
+            setup,
+        })
+    }
+
+    /// Runs until the stop flag or `max_periods`; real-time set-up first.
+    pub fn run(mut self) -> Result<StreamReport, StreamError> {
+        let rt = realtime_setup(self.setup.realtime_priority, self.setup.lock_memory);
+        let ports = match &self.setup.ipc {
+            Some(names) => {
+                let ipc =
+                    Ipc::with_names(names.clone()).map_err(|e| StreamError::Ipc(e.to_string()))?;
+                let state = ipc
+                    .state_publisher()
+                    .map_err(|e| StreamError::Ipc(e.to_string()))?;
+                let status = ipc
+                    .status_publisher()
+                    .map_err(|e| StreamError::Ipc(e.to_string()))?;
+                Some(Ports {
+                    _ipc: ipc,
+                    state,
+                    status,
+                })
+            }
+            None => None,
+        };
+        let mut deadline = Deadline::new(self.setup.period_ns);
+        let dt = self.setup.period_ns as f64 * 1e-9;
+        loop {
+            let wake = deadline.wait();
+            self.jitter.record(wake.woke_ns, wake.missed);
+            if let Some(d) = self.dig.as_mut() {
+                d.deadline_misses += u64::from(wake.missed);
+            }
+            self.time_s = (wake.woke_ns - deadline.start_ns()) as f64 * 1e-9;
+            self.period(dt);
+            let written = deadline::now_ns();
+            self.latency
+                .add_error_us(written.saturating_sub(wake.woke_ns) as f64 * 1e-3);
+            if let Some(p) = &ports {
+                self.publish(p, wake.period);
+            }
+            let done = self.shared.stop.load(Ordering::Acquire)
+                || self.setup.max_periods.is_some_and(|n| wake.period >= n);
+            if done {
+                break;
+            }
+        }
+        if let Some(p) = &ports {
+            self.publish_status(p);
+        }
+        Ok(StreamReport {
+            periods: self.jitter.periods() + 1,
+            deadline_misses: self.jitter.misses(),
+            period_error_us: [
+                self.jitter.quantile_us(0.5),
+                self.jitter.quantile_us(0.99),
+                self.jitter.max_us(),
+            ],
+            write_latency_us: [
+                self.latency.quantile_us(0.5),
+                self.latency.quantile_us(0.99),
+                self.latency.max_us(),
+            ],
+            setpoints_sent: self.setpoints_sent,
+            send_errors: self.send_errors,
+            final_state: self.sup.state(),
+            transitions: self.sup.transitions(),
+            events_dropped: self.events_dropped,
+            realtime: rt,
+        })
+    }
+
+    fn emit(&mut self, e: Event) {
+        if self.ends.events.enqueue(e).is_err() {
+            self.events_dropped += 1;
+        }
+    }
+
+    fn trigger(&mut self, t: Trigger) {
+        let out = self.sup.handle(t, self.time_s);
+        let e = match out {
+            Outcome::Changed(tr) => Event::Transition(tr),
+            Outcome::Noted => Event::Noted {
+                time_s: self.time_s,
+                trigger: t,
+                refused: false,
+            },
+            Outcome::Refused => Event::Noted {
+                time_s: self.time_s,
+                trigger: t,
+                refused: true,
+            },
+        };
+        if let (Outcome::Changed(tr), Trigger::EmergencyStop { sender: 0xFF }) = (out, t) {
+            self.local_estop = tr.to == State::EStop;
+        }
+        if let Outcome::Changed(tr) = out {
+            if tr.to == State::Init {
+                let now = self.out_now();
+                self.watchdog.restart(now.0);
+                self.local_estop = false;
+            }
+        }
+        // Noted fault triggers repeat every period while the condition lasts; report only changes.
+        if matches!(e, Event::Transition(_))
+            || !matches!(
+                t,
+                Trigger::FeedbackTimeout { .. }
+                    | Trigger::E2eErrors { .. }
+                    | Trigger::ValveFault { .. }
+                    | Trigger::TrackingError { .. }
+                    | Trigger::StartupTimeout { .. }
+                    | Trigger::SelfTestPassed
+            )
+        {
+            self.emit(e);
+        }
+    }
+
+    fn out_now(&mut self) -> Timestamp {
+        self.out.transport_mut().now()
+    }
+
+    fn receive(&mut self) {
+        self.seen = [false; 8];
+        loop {
+            let r = match self.out.transport_mut().try_recv() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(_) => break,
+            };
+            let frame = match r.rx {
+                Rx::Frame(f) => f,
+                Rx::Bus(can_io::BusEvent::BusOff) => {
+                    self.trigger(Trigger::BusOff);
+                    continue;
+                }
+                Rx::Bus(_) => continue,
+            };
+            match self.inbox.receive(&frame, r.at) {
+                Ok(Inbound::Message { message, e2e }) => {
+                    if let Some(st) = e2e {
+                        self.count_stream(message_stream(&message), st);
+                    }
+                    match message {
+                        Message::AxisFeedback(fb) => self.fb.axis_feedback(&fb, r.at),
+                        Message::ValveFeedback(vf) => self.fb.valve_feedback(&vf),
+                        Message::EmergencyStop(EmergencyStop { sender, active, .. })
+                            if sender != Node::Runtime =>
+                        {
+                            let addr = self.setup.addresses.of(sender);
+                            if active {
+                                self.trigger(Trigger::EmergencyStop { sender: addr });
+                            } else {
+                                self.trigger(Trigger::EStopReleased);
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                Ok(Inbound::Discarded { instance, e2e }) => {
+                    let row = instance_row(instance.kind, instance.node);
+                    self.count_stream(row, e2e);
+                }
+                Err(_) => {} // counted by the inbox
+            }
+        }
+        let now = self.out_now();
+        for s in self.inbox.end_cycle(now).into_iter().flatten() {
+            let row = instance_row(s.instance.kind, s.instance.node);
+            if row.is_some_and(|r| !self.seen[r]) {
+                self.count_stream(row, s.status);
+            }
+        }
+    }
+
+    fn count_stream(&mut self, row: Option<usize>, st: can_io::E2eStatus) {
+        let Some(r) = row else { return };
+        self.seen[r] = true;
+        let s = can_io::StreamStatus {
+            instance: can_io::Instance {
+                kind: if r < 4 {
+                    MessageKind::AxisFeedback
+                } else {
+                    MessageKind::ValveFeedback
+                },
+                node: Node::Ecu(AXES[r % 4]),
+            },
+            status: st,
+        };
+        if self.fb.count_e2e(&s) {
+            let now = self.out_now().0;
+            self.watchdog.add_e2e_errors(now, 1);
+        }
+    }
+
+    /// One period's work (see the module doc); `dt` = the period, s.
+    pub fn period(&mut self, dt: f64) {
+        while let Some(t) = self.ends.control.dequeue() {
+            if t == (Trigger::EmergencyStop { sender: 0xFF }) {
+                self.local_estop = true;
+            }
+            self.trigger(t);
+        }
+        self.receive();
+        // Tracking: the previous setpoint against the feedback now.
+        let following = self.sup.state() == State::Active && self.running.is_some();
+        self.tracking_error = None;
+        let fb_q = self.fb.q();
+        if self.fb.all_reported() && self.have_pose {
+            let fb_tip = self.dyn_.tip(&fb_q);
+            if following {
+                let sp = self.dyn_.tip(&self.sp_q);
+                if let (Some(a), Some(b)) = (sp, fb_tip) {
+                    let e = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2))
+                        .sqrt();
+                    self.tracking_error = Some(e);
+                    if let Some(d) = self.dig.as_mut() {
+                        d.record(b[0].hypot(b[1]), b[2], e);
+                    }
+                }
+            }
+        }
+        let now = self.out_now().0;
+        let (triggers, fault) =
+            self.watchdog
+                .check(self.sup.state(), &self.fb, now, self.tracking_error);
+        self.sup.set_fault_active(fault);
+        let before = self.sup.state();
+        for t in triggers {
+            self.trigger(t);
+        }
+        if before == State::Init && self.sup.state() == State::Ready {
+            self.sp_q = fb_q;
+            self.sp_qd = [0.0; NJ];
+            self.sp_qdd = [0.0; NJ];
+            self.have_pose = true;
+        }
+        self.advance(dt);
+        if self.have_pose {
+            self.send();
+            self.shared.set_pose(&self.sp_q);
+        }
+        self.shared
+            .state
+            .store(self.sup.state().code(), Ordering::Release);
+    }
+
+    /// Motion logic for the supervisor's current state.
+    fn advance(&mut self, dt: f64) {
+        let state = self.sup.state();
+        if state.stopping() {
+            if let Some(r) = self.running.take() {
+                self.dig = None;
+                self.emit(Event::MotionAborted {
+                    motion: r.motion.id,
+                    cycle: r.motion.cycle,
+                    time_s: self.time_s,
+                });
+                self.last_terrain = Some(r.motion);
+            }
+            while let Some(m) = self.ends.motions.dequeue() {
+                self.emit(Event::MotionAborted {
+                    motion: m.id,
+                    cycle: m.cycle,
+                    time_s: self.time_s,
+                });
+            }
+            if state == State::EStop {
+                self.ramp = None;
+                self.sp_qd = [0.0; NJ];
+                self.sp_qdd = [0.0; NJ];
+                return;
+            }
+            let ramp = self.ramp.get_or_insert(StopRamp::new(
+                self.sp_q,
+                self.sp_qd,
+                self.setup.supervisor.stop_deceleration,
+            ));
+            self.sp_qdd = ramp.step(dt, &self.limits);
+            self.sp_q = ramp.q;
+            self.sp_qd = ramp.qd;
+            return;
+        }
+        self.ramp = None;
+        if state == State::Ready && self.running.is_none() {
+            if let Some(m) = self.ends.motions.dequeue() {
+                self.start_motion(m);
+            }
+        }
+        if self.sup.state() != State::Active {
+            self.sp_qd = [0.0; NJ];
+            self.sp_qdd = [0.0; NJ];
+            return;
+        }
+        let t = self.time_s;
+        loop {
+            let Some(r) = self.running.as_mut() else {
+                break;
+            };
+            let seg = &r.motion.segments[r.segment];
+            let local = t - r.segment_start_s;
+            let total = seg.trajectory.total_time();
+            if local < total {
+                if let Ok((q, qd, qdd)) = seg.trajectory.sample(local.max(0.0)) {
+                    self.sp_q = q;
+                    self.sp_qd = qd;
+                    self.sp_qdd = qdd;
+                }
+                break;
+            }
+            // Segment over: end exactly on its last keypoint, then the next.
+            if let Ok((q, _, _)) = seg.trajectory.sample(total) {
+                self.sp_q = q;
+            }
+            self.sp_qd = [0.0; NJ];
+            self.sp_qdd = [0.0; NJ];
+            let kind = seg.kind;
+            let end_s = r.segment_start_s + total;
+            if kind == SegmentKind::Dig {
+                if let Some(mut d) = self.dig.take() {
+                    d.end_s = end_s;
+                    self.emit(Event::DigDone(d));
+                }
+            }
+            let r = self.running.as_mut().unwrap_or_else(|| unreachable!());
+            r.segment += 1;
+            r.segment_start_s = end_s;
+            if r.segment < r.motion.segments.len() {
+                let (id, cycle, index) = (r.motion.id, r.motion.cycle, r.segment);
+                let kind = r.motion.segments[index].kind;
+                self.segment_started(id, cycle, index, kind, end_s);
+                continue;
+            }
+            let done = self.running.take().unwrap_or_else(|| unreachable!());
+            self.emit(Event::MotionDone {
+                motion: done.motion.id,
+                cycle: done.motion.cycle,
+                time_s: end_s,
+            });
+            self.last_terrain = Some(done.motion);
+            match self.ends.motions.dequeue() {
+                Some(m) => {
+                    if !self.continue_with(m, end_s) {
+                        break;
+                    }
+                }
+                None => {
+                    self.trigger(Trigger::MotionFinished);
+                    break;
+                }
+            }
+        }
+    }
+
+    fn starts_here(&self, m: &Motion) -> bool {
+        m.start()
+            .is_some_and(|s| (0..NJ).all(|j| (s[j] - self.sp_q[j]).abs() <= START_TOLERANCE))
+    }
+
+    fn start_motion(&mut self, m: Motion) {
+        if !self.starts_here(&m) {
+            self.reject(m);
+            return;
+        }
+        self.trigger(Trigger::Start);
+        if self.sup.state() == State::Active {
+            self.begin(m, self.time_s);
+        }
+    }
+
+    fn continue_with(&mut self, m: Motion, at: f64) -> bool {
+        if !self.starts_here(&m) {
+            self.reject(m);
+            self.trigger(Trigger::MotionFinished);
+            return false;
+        }
+        self.begin(m, at);
+        true
+    }
+
+    fn reject(&mut self, m: Motion) {
+        self.emit(Event::MotionAborted {
+            motion: m.id,
+            cycle: m.cycle,
+            time_s: self.time_s,
+        });
+        self.trigger(Trigger::PlanRejected {
+            cycle: m.cycle,
+            family: "start pose",
+            fallback: false,
+        });
+    }
+
+    fn begin(&mut self, m: Motion, at: f64) {
+        let (id, cycle) = (m.id, m.cycle);
+        let kind = m.segments.first().map(|s| s.kind);
+        self.running = Some(Running {
+            motion: m,
+            segment: 0,
+            segment_start_s: at,
+        });
+        if let Some(kind) = kind {
+            self.segment_started(id, cycle, 0, kind, at);
+        }
+    }
+
+    fn segment_started(&mut self, id: u64, cycle: u32, index: usize, kind: SegmentKind, at: f64) {
+        if kind == SegmentKind::Dig {
+            self.dig = Some(DigRecord::new(id, cycle, at));
+        }
+        self.emit(Event::SegmentStarted {
+            motion: id,
+            cycle,
+            index,
+            kind,
+            time_s: at,
+        });
+    }
+
+    fn send(&mut self) {
+        let terrain = self
+            .running
+            .as_ref()
+            .map(|r| &r.motion)
+            .or(self.last_terrain.as_ref());
+        self.sp_tau = self
+            .dyn_
+            .torque(terrain, &self.sp_q, &self.sp_qd, &self.sp_qdd);
+        let mode = match self.sup.state() {
+            State::EStop | State::Init => SetpointMode::Hold,
+            _ => SetpointMode::Track,
+        };
+        let mut sps = self.out.setpoints(&self.sp_q, &self.sp_qd, &self.sp_tau);
+        for sp in sps.iter_mut() {
+            sp.mode = mode;
+            if mode == SetpointMode::Hold {
+                sp.velocity = 0.0;
+            }
+            match self.out.send_message(&Message::Setpoint(*sp)) {
+                Ok(()) => self.setpoints_sent += 1,
+                Err(_) => self.send_errors += 1,
+            }
+        }
+        if self.local_estop {
+            self.estop_counter = self.estop_counter.wrapping_add(1);
+            let m = Message::EmergencyStop(EmergencyStop {
+                sender: Node::Runtime,
+                active: true,
+                reason: StopReason::Operator,
+                counter: self.estop_counter,
+            });
+            if self.out.send_message(&m).is_err() {
+                self.send_errors += 1;
+            }
+        }
+    }
+
+    fn publish(&mut self, p: &Ports, period: u64) {
+        self.state_seq += 1;
+        let now = self.out_now();
+        let (_, age) = self.fb.oldest(now);
+        let s = StatePayload {
+            sequence: self.state_seq,
+            time_s: self.time_s,
+            supervisor_state: self.sup.state().code(),
+            _pad0: [0; 7],
+            setpoint_q: self.sp_q,
+            setpoint_qd: self.sp_qd,
+            setpoint_tau: self.sp_tau,
+            feedback_q: self.fb.q(),
+            feedback_qd: self.fb.qd(),
+            feedback_age_us: age,
+            tracking_error: self.tracking_error.unwrap_or(0.0),
+        };
+        // A full subscriber buffer or a dead subscriber must not stop the loop.
+        let _ = p.state.publish(&s);
+        if period % u64::from(self.setup.status_every) == 0 {
+            self.publish_status(p);
+        }
+    }
+
+    fn publish_status(&mut self, p: &Ports) {
+        self.status_seq += 1;
+        let (cold_plans, cold) = self.shared.planner.get(false);
+        let (warm_plans, warm) = self.shared.planner.get(true);
+        let s = StatusPayload {
+            sequence: self.status_seq,
+            cold_plans,
+            warm_plans,
+            cold_plan_time_us: cold,
+            warm_plan_time_us: warm,
+            e2e: self.fb.e2e,
+            deadline_misses: self.jitter.misses(),
+            periods: self.jitter.periods(),
+            jitter_histogram: self.jitter.histogram(),
+            period_error_p50_us: self.jitter.quantile_us(0.5),
+            period_error_p99_us: self.jitter.quantile_us(0.99),
+            period_error_max_us: self.jitter.max_us(),
+        };
+        let _ = p.status.publish(&s);
+    }
+
+    /// Current supervisor state.
+    pub fn state(&self) -> State {
+        self.sup.state()
+    }
+}
+
+const AXES: [can_io::Axis; NJ] = [
+    can_io::Axis::Swing,
+    can_io::Axis::Boom,
+    can_io::Axis::Stick,
+    can_io::Axis::Bucket,
+];
+
+fn instance_row(kind: MessageKind, node: Node) -> Option<usize> {
+    match (kind, node) {
+        (MessageKind::AxisFeedback, Node::Ecu(a)) => Some(a as usize),
+        (MessageKind::ValveFeedback, Node::Ecu(a)) => Some(4 + a as usize),
+        _ => None,
+    }
+}
+
+fn message_stream(m: &Message) -> Option<usize> {
+    match m {
+        Message::AxisFeedback(f) => Some(f.axis as usize),
+        Message::ValveFeedback(f) => Some(4 + f.axis as usize),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests;

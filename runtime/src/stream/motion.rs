@@ -1,0 +1,359 @@
+//! What the streaming thread executes: a [`Motion`] is a short sequence of
+//! trajectory segments (return to the entry, dig, settle, move to the dump
+//! pose, dwell), each a planner-core [`Trajectory`] sampled at the
+//! streaming rate, plus the terrain the dig was planned on (for the
+//! feed-forward torque). Fixed size, `Copy`-free but plain data: it moves
+//! through the lock-free hand-over queue by value, no heap.
+//!
+//! Also here: joint-space transfer moves within the velocity limits, and the
+//! controlled stop ([`StopRamp`]) that decelerates every joint within its
+//! limit and then holds.
+
+use planner_core::params::{JointLimits, NJ};
+use planner_core::terrain::DefaultTerrain;
+use planner_core::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
+
+/// Most segments per motion.
+pub const MAX_SEGMENTS: usize = 6;
+
+/// What a segment is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SegmentKind {
+    /// Joint-space move to the dig's entry pose.
+    ToEntry,
+    /// The planned dig of a cycle.
+    Dig,
+    /// Standing still after the dig.
+    Settle,
+    /// Joint-space move to the dump pose.
+    ToDump,
+    /// Standing at the dump pose.
+    Dwell,
+}
+
+impl SegmentKind {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SegmentKind::ToEntry => "to-entry",
+            SegmentKind::Dig => "dig",
+            SegmentKind::Settle => "settle",
+            SegmentKind::ToDump => "to-dump",
+            SegmentKind::Dwell => "dwell",
+        }
+    }
+}
+
+/// One segment.
+#[derive(Debug, Clone)]
+pub struct Segment {
+    /// Purpose.
+    pub kind: SegmentKind,
+    /// The path in time.
+    pub trajectory: Trajectory,
+}
+
+/// A sequence of segments for one dig cycle.
+#[derive(Debug, Clone)]
+pub struct Motion {
+    /// Identifier (increasing).
+    pub id: u64,
+    /// Dig cycle.
+    pub cycle: u32,
+    /// Segments in order.
+    pub segments: heapless::Vec<Segment, MAX_SEGMENTS>,
+    /// Terrain the dig was planned on.
+    pub terrain: DefaultTerrain,
+}
+
+impl Motion {
+    /// Total duration, s.
+    pub fn duration(&self) -> f64 {
+        self.segments
+            .iter()
+            .map(|s| s.trajectory.total_time())
+            .sum()
+    }
+
+    /// First pose, rad.
+    pub fn start(&self) -> Option<[f64; NJ]> {
+        self.segments.first().map(|s| s.trajectory.keypoints()[0])
+    }
+
+    /// Last pose, rad.
+    pub fn end(&self) -> Option<[f64; NJ]> {
+        self.segments
+            .last()
+            .and_then(|s| s.trajectory.keypoints().last().copied())
+    }
+}
+
+/// Why a motion could not be built.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MotionError {
+    /// A trajectory was refused.
+    Trajectory(TrajectoryError),
+    /// More than [`MAX_SEGMENTS`] segments.
+    TooManySegments,
+    /// A segment does not start where the previous one ended.
+    Discontinuous {
+        /// Index of the segment.
+        segment: usize,
+        /// Largest joint gap, rad.
+        gap: f64,
+    },
+    /// A pose outside the joint range.
+    OutOfRange {
+        /// Joint.
+        joint: usize,
+        /// Value, rad.
+        value: f64,
+    },
+}
+
+impl core::fmt::Display for MotionError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            MotionError::Trajectory(e) => write!(f, "trajectory: {e}"),
+            MotionError::TooManySegments => write!(f, "more than {MAX_SEGMENTS} segments"),
+            MotionError::Discontinuous { segment, gap } => {
+                write!(
+                    f,
+                    "segment {segment} starts {gap:.4} rad from the previous end"
+                )
+            }
+            MotionError::OutOfRange { joint, value } => {
+                write!(f, "joint {joint} pose {value} rad is outside its range")
+            }
+        }
+    }
+}
+
+/// Duration of a clamped cubic move (zero end velocities) from `a` to `b`
+/// whose peak speed `1.5 |dq| / T` stays within `fraction` of every joint's
+/// limit; at least 0.2 s.
+pub fn move_duration(
+    a: &[f64; NJ],
+    b: &[f64; NJ],
+    limits: &[JointLimits; NJ],
+    fraction: f64,
+) -> f64 {
+    let mut t: f64 = 0.2;
+    for j in 0..NJ {
+        let v = fraction * limits[j].velocity_max;
+        if v > 0.0 {
+            t = t.max(1.5 * (b[j] - a[j]).abs() / v);
+        }
+    }
+    t
+}
+
+/// A joint-space move `a -> b` within `fraction` of the velocity limits.
+pub fn joint_move(
+    a: &[f64; NJ],
+    b: &[f64; NJ],
+    limits: &[JointLimits; NJ],
+    fraction: f64,
+) -> Result<Trajectory, MotionError> {
+    for (j, l) in limits.iter().enumerate() {
+        for v in [a[j], b[j]] {
+            if !(v >= l.q_min - 1e-9 && v <= l.q_max + 1e-9) {
+                return Err(MotionError::OutOfRange { joint: j, value: v });
+            }
+        }
+    }
+    let t = move_duration(a, b, limits, fraction);
+    Trajectory::new(InterpolationMode::Smooth, 8, &[*a, *b], &[t]).map_err(MotionError::Trajectory)
+}
+
+/// Standing still at `q` for `seconds`.
+pub fn dwell(q: &[f64; NJ], seconds: f64) -> Result<Trajectory, MotionError> {
+    Trajectory::new(
+        InterpolationMode::Smooth,
+        1,
+        &[*q, *q],
+        &[seconds.max(1e-3)],
+    )
+    .map_err(MotionError::Trajectory)
+}
+
+/// Builds a motion, checking continuity (1 mrad) between segments.
+pub fn motion(
+    id: u64,
+    cycle: u32,
+    terrain: DefaultTerrain,
+    segments: impl IntoIterator<Item = Segment>,
+) -> Result<Motion, MotionError> {
+    let mut v: heapless::Vec<Segment, MAX_SEGMENTS> = heapless::Vec::new();
+    for s in segments {
+        if let Some(prev) = v.last() {
+            let end = prev.trajectory.keypoints()[prev.trajectory.n_keypoints() - 1];
+            let start = s.trajectory.keypoints()[0];
+            let gap = (0..NJ)
+                .map(|j| (end[j] - start[j]).abs())
+                .fold(0.0, f64::max);
+            if gap > 1e-3 {
+                return Err(MotionError::Discontinuous {
+                    segment: v.len(),
+                    gap,
+                });
+            }
+        }
+        v.push(s).map_err(|_| MotionError::TooManySegments)?;
+    }
+    Ok(Motion {
+        id,
+        cycle,
+        segments: v,
+        terrain,
+    })
+}
+
+/// Controlled stop: from the current setpoint `(q, qd)` every joint
+/// decelerates at its rate until it stands, then holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopRamp {
+    /// Setpoint position, rad.
+    pub q: [f64; NJ],
+    /// Setpoint velocity, rad/s.
+    pub qd: [f64; NJ],
+    decel: [f64; NJ],
+}
+
+impl StopRamp {
+    /// Starts at `(q, qd)` with decelerations `decel` (rad/s^2).
+    pub fn new(q: [f64; NJ], qd: [f64; NJ], decel: [f64; NJ]) -> Self {
+        Self { q, qd, decel }
+    }
+
+    /// Advances by `dt`; returns the deceleration used per joint.
+    pub fn step(&mut self, dt: f64, limits: &[JointLimits; NJ]) -> [f64; NJ] {
+        let mut a = [0.0; NJ];
+        for j in 0..NJ {
+            let v0 = self.qd[j];
+            let dv = (self.decel[j] * dt).min(v0.abs());
+            let v1 = v0 - dv * v0.signum();
+            a[j] = (v1 - v0) / dt;
+            self.q[j] = (self.q[j] + 0.5 * (v0 + v1) * dt).clamp(limits[j].q_min, limits[j].q_max);
+            self.qd[j] = v1;
+        }
+        a
+    }
+
+    /// Every joint stands.
+    pub fn stopped(&self) -> bool {
+        self.qd.iter().all(|v| *v == 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use excavator_config::Config;
+
+    fn limits() -> [JointLimits; NJ] {
+        Config::load_default().unwrap().machine.limits()
+    }
+
+    #[test]
+    fn joint_move_stays_within_the_velocity_fraction() {
+        let l = limits();
+        let a = [0.0, 0.3, -1.4, -2.3];
+        let b = [1.2, 0.45, -1.2, -2.2];
+        let tr = joint_move(&a, &b, &l, 0.4).unwrap();
+        let n = 2000;
+        for i in 0..=n {
+            let t = tr.total_time() * i as f64 / n as f64;
+            let (_, qd, _) = tr.sample(t).unwrap();
+            for j in 0..NJ {
+                assert!(
+                    qd[j].abs() <= 0.4 * l[j].velocity_max * (1.0 + 1e-9),
+                    "joint {j} at {t}: {}",
+                    qd[j]
+                );
+            }
+        }
+        let (q_end, qd_end, _) = tr.sample(tr.total_time()).unwrap();
+        assert_eq!(q_end, b);
+        assert_eq!(qd_end, [0.0; NJ]);
+        assert!(matches!(
+            joint_move(&a, &[9.0, 0.0, -1.0, 0.0], &l, 0.4),
+            Err(MotionError::OutOfRange { joint: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn motion_segments_must_connect() {
+        let l = limits();
+        let a = [0.0, 0.3, -1.4, -2.3];
+        let b = [0.5, 0.3, -1.4, -2.3];
+        let terrain = DefaultTerrain::new(&[[3.0, 0.0], [12.0, 0.0]]).unwrap();
+        let ok = motion(
+            1,
+            0,
+            terrain.clone(),
+            [
+                Segment {
+                    kind: SegmentKind::ToDump,
+                    trajectory: joint_move(&a, &b, &l, 0.5).unwrap(),
+                },
+                Segment {
+                    kind: SegmentKind::Dwell,
+                    trajectory: dwell(&b, 0.5).unwrap(),
+                },
+            ],
+        )
+        .unwrap();
+        assert!((ok.duration() - (move_duration(&a, &b, &l, 0.5) + 0.5)).abs() < 1e-12);
+        let bad = motion(
+            2,
+            0,
+            terrain,
+            [
+                Segment {
+                    kind: SegmentKind::ToDump,
+                    trajectory: joint_move(&a, &b, &l, 0.5).unwrap(),
+                },
+                Segment {
+                    kind: SegmentKind::Dwell,
+                    trajectory: dwell(&a, 0.5).unwrap(),
+                },
+            ],
+        );
+        assert!(matches!(
+            bad,
+            Err(MotionError::Discontinuous { segment: 1, .. })
+        ));
+    }
+
+    #[test]
+    fn controlled_stop_decelerates_within_limits_then_holds() {
+        let l = limits();
+        let mut r = StopRamp::new([0.0, 0.3, -1.4, -2.0], [0.3, -0.5, 0.0, 0.785], [1.0; NJ]);
+        let dt = 0.01;
+        let mut steps = 0;
+        let mut prev = r.qd;
+        while !r.stopped() {
+            let a = r.step(dt, &l);
+            for j in 0..NJ {
+                assert!(a[j].abs() <= 1.0 + 1e-9);
+                assert!(r.qd[j].abs() <= prev[j].abs() + 1e-12, "speed grew");
+                assert!(r.qd[j].abs() <= l[j].velocity_max);
+            }
+            prev = r.qd;
+            steps += 1;
+            assert!(steps < 1000);
+        }
+        // 0.785 rad/s at 1 rad/s^2: 0.785 s.
+        assert!((steps as f64 * dt - 0.79).abs() < 0.011, "{steps}");
+        let q = r.q;
+        r.step(dt, &l);
+        assert_eq!(r.q, q, "holds once stopped");
+        // Bucket moved v^2 / 2a = 0.308 rad.
+        assert!(
+            (q[3] - (-2.0 + 0.785f64.powi(2) / 2.0)).abs() < 0.01,
+            "{}",
+            q[3]
+        );
+    }
+}

@@ -1,0 +1,719 @@
+//! The streaming loop on an in-process bus against scripted valve
+//! controllers (fake ECUs that echo the setpoints as feedback, or go silent,
+//! corrupt, report fault bits, freeze, or send an e-stop).
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use can_io::transport::inproc::{BusConfig, BusNode, Faults, InProcessBus, NodeId};
+use can_io::{
+    decode, encode, Addresses, Axis, AxisFeedback, AxisStatus, CanTransport, E2eSender,
+    EmergencyStop, Message, Node, Rx, SetpointMode, StopReason, ValveFaults, ValveFeedback,
+};
+use excavator_config::Config;
+use hil_sim::{Plant, PlantSettings};
+use planner_core::params::NJ;
+
+use super::handover::{CycleEnd, Event, Handover};
+use super::motion::{dwell, joint_move, motion, Motion, Segment, SegmentKind};
+use super::{Shared, StreamReport, StreamSetup, Streamer};
+use crate::supervisor::{State, Trigger};
+
+const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
+
+/// How the fake ECUs behave (changed by the test while the loop runs).
+#[derive(Debug, Clone, Default)]
+struct Script {
+    /// Axis that sends nothing.
+    silent: Option<usize>,
+    /// Report this position for every axis instead of echoing the setpoint.
+    frozen: bool,
+    /// Valve fault bits on the stick.
+    valve_faults: u8,
+    /// Send an active e-stop from the boom ECU.
+    estop: bool,
+}
+
+/// Everything the fake ECUs received.
+#[derive(Debug, Default)]
+struct Seen {
+    /// Per axis: (bus time us, counter, mode, position, velocity).
+    setpoints: [Vec<(u64, u8, SetpointMode, f32, f32)>; NJ],
+}
+
+struct Fake {
+    node: BusNode,
+    addrs: Addresses,
+    pos: [f32; NJ],
+    tx: [E2eSender; 2 * NJ],
+    script: Arc<Mutex<Script>>,
+    seen: Arc<Mutex<Seen>>,
+}
+
+impl Fake {
+    fn run(mut self, until: Instant, stop: &std::sync::atomic::AtomicBool) {
+        let mut k: u64 = 0;
+        let mut next = Instant::now();
+        let mut estop_counter = 0u8;
+        while Instant::now() < until && !stop.load(Ordering::Acquire) {
+            while let Ok(Some(r)) = self.node.try_recv() {
+                if let Rx::Frame(f) = r.rx {
+                    if let Ok(Message::Setpoint(sp)) = decode(&f, &self.addrs) {
+                        let j = sp.axis as usize;
+                        let sc = self.script.lock().unwrap().clone();
+                        if !sc.frozen {
+                            self.pos[j] = sp.position;
+                        }
+                        self.seen.lock().unwrap().setpoints[j].push((
+                            r.at.0,
+                            sp.counter,
+                            sp.mode,
+                            sp.position,
+                            sp.velocity,
+                        ));
+                    }
+                }
+            }
+            let sc = self.script.lock().unwrap().clone();
+            for j in 0..NJ {
+                if sc.silent == Some(j) {
+                    continue;
+                }
+                let fb = Message::AxisFeedback(AxisFeedback {
+                    axis: AXES[j],
+                    counter: self.tx[j].next_counter(),
+                    mode: SetpointMode::Track,
+                    position: self.pos[j],
+                    velocity: 0.0,
+                    status: AxisStatus::EMPTY,
+                });
+                let _ = self.node.send(&encode(&fb, &self.addrs).unwrap());
+                if k % 2 == 0 {
+                    let vf = Message::ValveFeedback(ValveFeedback {
+                        axis: AXES[j],
+                        counter: self.tx[NJ + j].next_counter(),
+                        pressure_a: 5e6,
+                        pressure_b: 5e6,
+                        spool: 0.0,
+                        faults: if j == 2 {
+                            ValveFaults::from_bits(sc.valve_faults)
+                        } else {
+                            ValveFaults::EMPTY
+                        },
+                    });
+                    let _ = self.node.send(&encode(&vf, &self.addrs).unwrap());
+                }
+            }
+            if sc.estop {
+                estop_counter = estop_counter.wrapping_add(1);
+                let m = Message::EmergencyStop(EmergencyStop {
+                    sender: Node::Ecu(Axis::Boom),
+                    active: true,
+                    reason: StopReason::Operator,
+                    counter: estop_counter,
+                });
+                let _ = self.node.send(&encode(&m, &self.addrs).unwrap());
+            }
+            k += 1;
+            next += Duration::from_millis(10);
+            if let Some(d) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+    }
+}
+
+struct Env {
+    setup: StreamSetup,
+    q0: [f64; NJ],
+    pos0: [f32; NJ],
+}
+
+fn env() -> Env {
+    let cfg = Config::load_default().unwrap();
+    let rt = cfg.runtime().unwrap();
+    let sc = cfg.scenario("exp3_soft_soil").unwrap();
+    let q0 = sc.params.initial_keypoints[0];
+    let plant = Plant::new(
+        &cfg.machine,
+        sc.params.soil,
+        &sc.params.terrain,
+        q0,
+        PlantSettings::default(),
+    )
+    .unwrap();
+    let acts = *plant.actuators();
+    let pos0 = core::array::from_fn(|j| {
+        if j == 0 {
+            q0[0] as f32
+        } else {
+            acts[j].displacement(q0[j]).s as f32
+        }
+    });
+    Env {
+        setup: StreamSetup {
+            period_ns: 10_000_000,
+            status_every: 10,
+            realtime_priority: 0,
+            lock_memory: false,
+            supervisor: rt.supervisor.clone(),
+            addresses: Addresses::DEFAULT,
+            machine: cfg.machine,
+            soil: sc.params.soil,
+            actuators: acts,
+            ranges: *plant.ranges(),
+            ipc: None,
+            max_periods: None,
+        },
+        q0,
+        pos0,
+    }
+}
+
+/// What a test's driver gets.
+struct Ctx<'c, 'q> {
+    cycle: &'c mut CycleEnd<'q>,
+    shared: &'c Shared,
+    script: &'c Mutex<Script>,
+    bus: &'c InProcessBus,
+    runtime: NodeId,
+    ecus: NodeId,
+    log: &'c mut Vec<Event>,
+}
+
+struct Outcome<R> {
+    report: StreamReport,
+    seen: Seen,
+    events: Vec<Event>,
+    result: R,
+}
+
+/// Runs the loop and the fake ECUs; `drive` gets the cycle end, the shared
+/// state, the script and the bus, and returns when the test is done.
+fn run_loop<R>(env: &Env, drive: impl FnOnce(Ctx<'_, '_>) -> R) -> Outcome<R> {
+    let bus = InProcessBus::new(BusConfig::default());
+    let mut rt_node = bus.connect("runtime");
+    let fake_node = bus.connect("ecus");
+    let (runtime, ecus) = (rt_node.id(), fake_node.id());
+    let shared = Arc::new(Shared::default());
+    let script = Arc::new(Mutex::new(Script::default()));
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let fake_stop = std::sync::atomic::AtomicBool::new(false);
+    let mut handover = Handover::new();
+    let (mut cycle, stream) = handover.split();
+    // The loop borrows the node: frames still in arbitration when it ends
+    // are delivered (a dropped node's pending frames are discarded).
+    let streamer =
+        Streamer::new(env.setup.clone(), &mut rt_node, stream, Arc::clone(&shared)).unwrap();
+    let fake = Fake {
+        node: fake_node,
+        addrs: Addresses::DEFAULT,
+        pos: env.pos0,
+        tx: Default::default(),
+        script: Arc::clone(&script),
+        seen: Arc::clone(&seen),
+    };
+    let mut events = Vec::new();
+    let (report, result) = std::thread::scope(|s| {
+        let h = s.spawn(|| streamer.run().unwrap());
+        let f = s.spawn(|| fake.run(Instant::now() + Duration::from_secs(60), &fake_stop));
+        // A failing assertion in `drive` must still stop the threads.
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            drive(Ctx {
+                cycle: &mut cycle,
+                shared: &shared,
+                script: &script,
+                bus: &bus,
+                runtime,
+                ecus,
+                log: &mut events,
+            })
+        }));
+        shared.stop.store(true, Ordering::Release);
+        let report = h.join();
+        // Let the fake ECUs read the last frames.
+        std::thread::sleep(Duration::from_millis(50));
+        fake_stop.store(true, Ordering::Release);
+        let result = result.unwrap_or_else(|p| std::panic::resume_unwind(p));
+        let report = report.unwrap();
+        f.join().unwrap();
+        (report, result)
+    });
+    while let Some(e) = cycle.events.dequeue() {
+        events.push(e);
+    }
+    let seen = std::mem::take(&mut *seen.lock().unwrap());
+    Outcome {
+        report,
+        seen,
+        events,
+        result,
+    }
+}
+
+/// Drains events into `log` until `pred` matches one or `timeout` passes.
+fn wait_event(
+    cycle: &mut CycleEnd<'_>,
+    log: &mut Vec<Event>,
+    timeout: Duration,
+    pred: impl Fn(&Event) -> bool,
+) -> Option<Event> {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        while let Some(e) = cycle.events.dequeue() {
+            log.push(e);
+            if pred(&e) {
+                return Some(e);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    None
+}
+
+fn wait_state(shared: &Shared, s: State, timeout: Duration) -> bool {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        if shared.state.load(Ordering::Acquire) == s.code() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    false
+}
+
+fn transitions(events: &[Event]) -> Vec<(State, State)> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Transition(t) => Some((t.from, t.to)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn simple_motion(
+    env: &Env,
+    id: u64,
+    from: [f64; NJ],
+    to: [f64; NJ],
+    terrain: &[[f64; 2]],
+) -> Motion {
+    let limits = env.setup.machine.limits();
+    let t = planner_core::terrain::DefaultTerrain::new(terrain).unwrap();
+    motion(
+        id,
+        id as u32,
+        t,
+        [
+            Segment {
+                kind: SegmentKind::ToDump,
+                trajectory: joint_move(&from, &to, &limits, 0.5).unwrap(),
+            },
+            Segment {
+                kind: SegmentKind::Dwell,
+                trajectory: dwell(&to, 0.05).unwrap(),
+            },
+        ],
+    )
+    .unwrap()
+}
+
+const FLAT: [[f64; 2]; 2] = [[3.0, 0.0], [12.0, 0.0]];
+
+#[test]
+fn streams_one_setpoint_per_axis_per_period_with_monotonic_alive_counters() {
+    let mut e = env();
+    e.setup.max_periods = Some(60);
+    let out = run_loop(&e, |c| {
+        // The loop stops itself after 60 periods.
+        while c.shared.state.load(Ordering::Acquire) == State::Init.code() {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        std::thread::sleep(Duration::from_millis(800));
+    });
+    let r = &out.report;
+    assert_eq!(r.periods, 60);
+    assert_eq!(r.send_errors, 0);
+    assert_eq!(r.final_state, State::Ready);
+    // Setpoints start with the period of the self test, then one per period.
+    let per_axis = r.setpoints_sent / NJ as u64;
+    assert_eq!(r.setpoints_sent % NJ as u64, 0);
+    assert!(
+        per_axis >= 50,
+        "streaming started late: {per_axis} of 60 periods"
+    );
+    std::thread::sleep(Duration::from_millis(20));
+    for j in 0..NJ {
+        let s = &out.seen.setpoints[j];
+        assert_eq!(s.len() as u64, per_axis, "axis {j}");
+        for w in s.windows(2) {
+            assert_eq!(
+                w[1].1,
+                (w[0].1 + 1) % 16,
+                "axis {j}: alive counter {} -> {}",
+                w[0].1,
+                w[1].1
+            );
+            assert!(w[1].0 >= w[0].0, "receive times not monotonic");
+        }
+        // Holding the measured pose: position = the reported feedback.
+        assert!(s
+            .iter()
+            .all(|x| (x.3 - e.pos0[j]).abs() < 1e-3 && x.2 == SetpointMode::Track));
+    }
+    assert_eq!(
+        transitions(&out.events),
+        vec![(State::Init, State::Ready)],
+        "{:?}",
+        out.events
+    );
+}
+
+#[test]
+fn plans_handed_over_while_a_replan_runs_execute_in_order_without_gaps() {
+    let e = env();
+    let a = e.q0;
+    let mut b = a;
+    b[0] += 0.15;
+    b[3] += 0.1;
+    let n_motions = 6u64;
+    let out = run_loop(&e, |c| {
+        let (cycle, shared, log) = (c.cycle, c.shared, c.log);
+        assert!(wait_state(shared, State::Ready, Duration::from_secs(2)));
+        // The "replan": the checker on the scenario's initial plan (a test
+        // workload of planner size) runs between hand-overs, concurrently
+        // with the streaming of the previous motion.
+        let cfg = Config::load_default().unwrap();
+        let sc = cfg.scenario("exp3_soft_soil").unwrap();
+        let model = planner_core::model::Model::new(&cfg.machine).unwrap();
+        let mut data = planner_core::model::Data::new(&model);
+        let kp = sc.params.initial_keypoints.clone();
+        let iv = vec![1.0; kp.len() - 1];
+        let settings = planner_core::checker::CheckSettings::new(
+            planner_core::trajectory::InterpolationMode::Paper,
+            50,
+        );
+        let mut checks = 0;
+        for id in 1..=n_motions {
+            let (from, to) = if id % 2 == 1 { (a, b) } else { (b, a) };
+            while cycle
+                .motions
+                .enqueue(simple_motion(&e, id, from, to, &FLAT))
+                .is_err()
+            {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            // Replan k+1 while motion k streams.
+            let r =
+                planner_core::checker::check(&model, &mut data, &sc.params, &kp, &iv, &settings)
+                    .unwrap();
+            assert!(r.feasible());
+            checks += 1;
+            // Hand the next one over only when this one has started.
+            assert!(
+                wait_event(cycle, log, Duration::from_secs(5), |ev| matches!(ev, Event::SegmentStarted { motion, index: 0, .. } if *motion == id)).is_some(),
+                "motion {id} never started"
+            );
+        }
+        assert!(wait_event(
+            cycle,
+            log,
+            Duration::from_secs(10),
+            |ev| matches!(ev, Event::MotionDone { motion, .. } if *motion == n_motions)
+        )
+        .is_some());
+        assert!(wait_state(shared, State::Ready, Duration::from_secs(1)));
+        checks
+    });
+    assert_eq!(out.result, n_motions as usize);
+    let done: Vec<u64> = out
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::MotionDone { motion, .. } => Some(*motion),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(done, (1..=n_motions).collect::<Vec<_>>());
+    assert!(!out
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::MotionAborted { .. })));
+    // Seamless: each motion starts in the period its predecessor ended (or
+    // the machine waited at rest, Active -> Ready -> Active); setpoints never jump.
+    // Swing: the commanded rate stays within half its limit, and each step
+    // is what that rate covers in the time between the frames.
+    let s = &out.seen.setpoints[0];
+    let v_max = 0.5 * 0.785;
+    assert!(s.iter().all(|x| f64::from(x.4.abs()) <= v_max * 1.001));
+    for w in s.windows(2) {
+        let dt = (w[1].0 - w[0].0).max(10_000) as f64 * 1e-6;
+        let step = f64::from((w[1].3 - w[0].3).abs());
+        assert!(
+            step <= v_max * dt * 1.2 + 1e-5,
+            "swing jumps {step} rad in {dt} s"
+        );
+    }
+    for j in 1..NJ {
+        let s = &out.seen.setpoints[j];
+        let max_step = s
+            .windows(2)
+            .map(|w| (w[1].3 - w[0].3).abs())
+            .fold(0.0, f32::max);
+        assert!(max_step <= 0.02, "axis {j}: setpoint step {max_step} m");
+    }
+    let tr = transitions(&out.events);
+    assert_eq!(tr.first(), Some(&(State::Init, State::Ready)));
+    assert!(
+        tr.iter().all(|t| matches!(
+            t,
+            (State::Init, State::Ready)
+                | (State::Ready, State::Active)
+                | (State::Active, State::Ready)
+        )),
+        "{tr:?}"
+    );
+}
+
+/// Starts a long motion, applies `fault` once it runs, and returns the
+/// outcome; the loop must reach `expect`.
+fn fault_during_motion(expect: State, fault: impl FnOnce(&mut Ctx<'_, '_>)) -> Outcome<()> {
+    let e = env();
+    let a = e.q0;
+    let mut b = a;
+    b[0] += 1.0;
+    let m = simple_motion(&e, 1, a, b, &FLAT);
+    run_loop(&e, move |mut c| {
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        assert!(c.cycle.motions.enqueue(m).is_ok());
+        assert!(wait_state(c.shared, State::Active, Duration::from_secs(1)));
+        std::thread::sleep(Duration::from_millis(1500));
+        fault(&mut c);
+        if !wait_state(c.shared, expect, Duration::from_secs(2)) {
+            while let Some(e) = c.cycle.events.dequeue() {
+                c.log.push(e);
+            }
+            panic!("state {} not reached; events {:?}", expect.name(), c.log);
+        }
+        // Let the controlled stop finish.
+        std::thread::sleep(Duration::from_millis(700));
+    })
+}
+
+fn assert_controlled_stop(out: &Outcome<()>, decel: f64) {
+    // Swing setpoint velocity: it was moving, then decreases monotonically to 0
+    // at no more than the configured deceleration (per 10 ms period).
+    let s = &out.seen.setpoints[0];
+    let moving = s
+        .iter()
+        .position(|x| x.4.abs() > 0.05)
+        .expect("never moved");
+    let peak = s[moving..].iter().map(|x| x.4.abs()).fold(0.0, f32::max);
+    let last = s.last().unwrap();
+    assert_eq!(last.4, 0.0, "not stopped at the end");
+    let after_peak = s.iter().rposition(|x| x.4.abs() >= peak * 0.999).unwrap();
+    for w in s[after_peak..].windows(2) {
+        let dv = (w[0].4.abs() - w[1].4.abs()) as f64;
+        assert!(
+            dv >= -1e-4,
+            "speed grew while stopping: {} -> {}",
+            w[0].4,
+            w[1].4
+        );
+        assert!(
+            dv <= decel * 0.01 * 1.05 + 1e-4,
+            "decelerated faster than {decel}: {dv}"
+        );
+    }
+    assert!(out
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::MotionAborted { motion: 1, .. })));
+}
+
+fn reason_of(out: &Outcome<()>, to: State) -> Trigger {
+    out.events
+        .iter()
+        .find_map(|e| match e {
+            Event::Transition(t) if t.to == to => Some(t.reason),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no transition to {}: {:?}", to.name(), out.events))
+}
+
+#[test]
+fn feedback_timeout_faults_with_a_controlled_stop() {
+    let out = fault_during_motion(State::Fault, |c| c.script.lock().unwrap().silent = Some(2));
+    assert!(matches!(
+        reason_of(&out, State::Fault),
+        Trigger::FeedbackTimeout {
+            axis: Axis::Stick,
+            ..
+        }
+    ));
+    assert_controlled_stop(&out, 1.0);
+}
+
+#[test]
+fn e2e_errors_over_the_threshold_fault() {
+    let out = fault_during_motion(State::Fault, |c| {
+        // Corrupt every frame the ECUs send: CRC errors on every stream.
+        c.bus.set_faults(
+            c.ecus,
+            Faults {
+                corrupt_rate: 1.0,
+                ..Faults::default()
+            },
+        );
+    });
+    assert!(matches!(
+        reason_of(&out, State::Fault),
+        Trigger::E2eErrors { .. } | Trigger::FeedbackTimeout { .. }
+    ));
+    let first_fault = out.events.iter().find_map(|e| match e {
+        Event::Transition(t) if t.to == State::Fault => Some(t.reason),
+        _ => None,
+    });
+    // CRC errors arrive every period, the timeout only after 50 ms: E2E wins.
+    assert!(
+        matches!(
+            first_fault,
+            Some(Trigger::E2eErrors {
+                count: 5..,
+                limit: 5
+            })
+        ),
+        "{first_fault:?}"
+    );
+    assert_controlled_stop(&out, 1.0);
+}
+
+#[test]
+fn bus_off_faults() {
+    let out = fault_during_motion(State::Fault, |c| c.bus.set_bus_off(c.runtime, true));
+    assert_eq!(reason_of(&out, State::Fault), Trigger::BusOff);
+    assert!(out
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::MotionAborted { motion: 1, .. })));
+}
+
+#[test]
+fn valve_fault_bits_fault() {
+    let out = fault_during_motion(State::Fault, |c| {
+        c.script.lock().unwrap().valve_faults = ValveFaults::SPOOL.bits()
+    });
+    assert!(
+        matches!(reason_of(&out, State::Fault), Trigger::ValveFault { axis: Axis::Stick, bits } if bits & ValveFaults::SPOOL.bits() != 0)
+    );
+    assert_controlled_stop(&out, 1.0);
+}
+
+#[test]
+fn tracking_error_holds() {
+    let out = fault_during_motion(State::Hold, |c| c.script.lock().unwrap().frozen = true);
+    assert!(matches!(
+        reason_of(&out, State::Hold),
+        Trigger::TrackingError { .. }
+    ));
+    assert_controlled_stop(&out, 1.0);
+}
+
+#[test]
+fn emergency_stop_frame_stops_at_once_in_hold_mode() {
+    let out = fault_during_motion(State::EStop, |c| c.script.lock().unwrap().estop = true);
+    assert!(matches!(
+        reason_of(&out, State::EStop),
+        Trigger::EmergencyStop { sender: 0x22 }
+    ));
+    let s = &out.seen.setpoints[1];
+    assert_eq!(s.last().unwrap().2, SetpointMode::Hold);
+    assert!(out
+        .events
+        .iter()
+        .any(|e| matches!(e, Event::MotionAborted { motion: 1, .. })));
+}
+
+#[test]
+fn planner_failure_and_rejected_plan_without_fallback_hold() {
+    for t in [
+        Trigger::PlannerFailure {
+            cycle: 2,
+            reason: "infeasible",
+            fallback: false,
+        },
+        Trigger::PlanRejected {
+            cycle: 2,
+            family: "torque",
+            fallback: false,
+        },
+    ] {
+        let out = fault_during_motion(State::Hold, |c| assert!(c.cycle.control.enqueue(t).is_ok()));
+        assert_eq!(reason_of(&out, State::Hold), t);
+        assert_controlled_stop(&out, 1.0);
+    }
+}
+
+#[test]
+fn operator_stop_then_resume_then_new_motion() {
+    let e = env();
+    let a = e.q0;
+    let mut b = a;
+    b[0] += 1.0;
+    let m = simple_motion(&e, 1, a, b, &FLAT);
+    let m2_of = |here| simple_motion(&e, 2, here, a, &FLAT);
+    let out = run_loop(&e, |c| {
+        let (cycle, shared) = (c.cycle, c.shared);
+        assert!(wait_state(shared, State::Ready, Duration::from_secs(2)));
+        assert!(cycle.motions.enqueue(m).is_ok());
+        assert!(wait_state(shared, State::Active, Duration::from_secs(1)));
+        std::thread::sleep(Duration::from_millis(500));
+        assert!(cycle.control.enqueue(Trigger::OperatorStop).is_ok());
+        assert!(wait_state(shared, State::Hold, Duration::from_secs(1)));
+        std::thread::sleep(Duration::from_millis(800));
+        assert!(cycle.control.enqueue(Trigger::Resume).is_ok());
+        assert!(wait_state(shared, State::Ready, Duration::from_secs(1)));
+        // A new motion from where the stop left the machine.
+        let here = shared.pose().unwrap();
+        let m2 = m2_of(here);
+        assert!(cycle.motions.enqueue(m2).is_ok());
+        assert!(wait_state(shared, State::Active, Duration::from_secs(1)));
+        assert!(wait_state(shared, State::Ready, Duration::from_secs(8)));
+    });
+    assert_eq!(
+        transitions(&out.events),
+        vec![
+            (State::Init, State::Ready),
+            (State::Ready, State::Active),
+            (State::Active, State::Hold),
+            (State::Hold, State::Ready),
+            (State::Ready, State::Active),
+            (State::Active, State::Ready),
+        ]
+    );
+}
+
+#[test]
+fn a_motion_that_does_not_start_at_the_current_pose_is_rejected() {
+    let e = env();
+    let mut far = e.q0;
+    far[0] += 0.5;
+    let mut farther = far;
+    farther[0] += 0.2;
+    let m = simple_motion(&e, 7, far, farther, &FLAT);
+    let out = run_loop(&e, move |c| {
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        assert!(c.cycle.motions.enqueue(m).is_ok());
+        assert!(wait_state(c.shared, State::Hold, Duration::from_secs(1)));
+    });
+    assert!(matches!(
+        reason_of(&out, State::Hold),
+        Trigger::PlanRejected {
+            family: "start pose",
+            fallback: false,
+            ..
+        }
+    ));
+}

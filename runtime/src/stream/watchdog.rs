@@ -1,0 +1,311 @@
+//! Thresholds that turn measurements into supervisor triggers, once per
+//! streaming period: feedback age, E2E errors in a sliding window,
+//! tracking error that persists, valve fault bits, and the start-up check.
+//! Fixed storage; no allocation.
+
+use can_io::{Axis, AxisStatus};
+use excavator_config::SupervisorSettings;
+use planner_core::params::NJ;
+
+use crate::stream::feedback::FeedbackView;
+use crate::supervisor::{State, Trigger};
+
+/// Buckets of the E2E window.
+const WINDOW_BUCKETS: usize = 10;
+
+const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
+
+/// At most this many triggers per period.
+pub type Triggers = heapless::Vec<Trigger, 8>;
+
+/// The watchdog's thresholds and running state.
+#[derive(Debug, Clone)]
+pub struct Watchdog {
+    cfg: SupervisorSettings,
+    bucket_us: u64,
+    buckets: [u32; WINDOW_BUCKETS],
+    bucket_index: u64,
+    tracking_since_us: Option<u64>,
+    started_us: u64,
+}
+
+impl Watchdog {
+    /// A watchdog starting at `now_us` (bus time).
+    pub fn new(cfg: SupervisorSettings, now_us: u64) -> Self {
+        let bucket_us = ((cfg.e2e_window * 1e6) as u64 / WINDOW_BUCKETS as u64).max(1);
+        Self {
+            cfg,
+            bucket_us,
+            buckets: [0; WINDOW_BUCKETS],
+            bucket_index: now_us / bucket_us,
+            tracking_since_us: None,
+            started_us: now_us,
+        }
+    }
+
+    /// Restarts the start-up timer (after a reset to Init).
+    pub fn restart(&mut self, now_us: u64) {
+        self.started_us = now_us;
+        self.tracking_since_us = None;
+    }
+
+    /// E2E errors in the window ending at `now_us`.
+    pub fn e2e_errors(&mut self, now_us: u64) -> u32 {
+        self.roll(now_us);
+        self.buckets.iter().sum()
+    }
+
+    fn roll(&mut self, now_us: u64) {
+        let idx = now_us / self.bucket_us;
+        let steps = idx.saturating_sub(self.bucket_index);
+        for k in 0..steps.min(WINDOW_BUCKETS as u64) {
+            let b = ((self.bucket_index + 1 + k) % WINDOW_BUCKETS as u64) as usize;
+            self.buckets[b] = 0;
+        }
+        self.bucket_index = self.bucket_index.max(idx);
+    }
+
+    /// Adds `n` E2E errors at `now_us`.
+    pub fn add_e2e_errors(&mut self, now_us: u64, n: u32) {
+        self.roll(now_us);
+        let b = (self.bucket_index % WINDOW_BUCKETS as u64) as usize;
+        self.buckets[b] = self.buckets[b].saturating_add(n);
+    }
+
+    /// The period's checks in `state`; `tracking_error` (m) is None when no
+    /// motion is followed. Also returns whether a fault condition is
+    /// present now (for the supervisor's recovery rules).
+    pub fn check(
+        &mut self,
+        state: State,
+        fb: &FeedbackView,
+        now_us: u64,
+        tracking_error: Option<f64>,
+    ) -> (Triggers, bool) {
+        let mut out = Triggers::new();
+        let mut fault = false;
+        let timeout_us = (self.cfg.feedback_timeout * 1e6) as u64;
+        let (axis, age) = fb.oldest(can_io::Timestamp(now_us));
+        if state == State::Init {
+            let elapsed = now_us.saturating_sub(self.started_us);
+            if fb.all_reported() && age <= timeout_us {
+                // Self test below, after the fault bits.
+            } else if elapsed > (self.cfg.startup_timeout * 1e6) as u64 {
+                fault = true;
+                let _ = out.push(Trigger::StartupTimeout { axis: AXES[axis] });
+            }
+        } else if age > timeout_us {
+            fault = true;
+            let _ = out.push(Trigger::FeedbackTimeout {
+                axis: AXES[axis],
+                age_s: if age == u64::MAX {
+                    f64::INFINITY
+                } else {
+                    age as f64 * 1e-6
+                },
+            });
+        }
+        let errors = self.e2e_errors(now_us);
+        if errors >= self.cfg.e2e_error_limit {
+            fault = true;
+            let _ = out.push(Trigger::E2eErrors {
+                count: errors,
+                limit: self.cfg.e2e_error_limit,
+            });
+        }
+        for (j, a) in fb.axes.iter().enumerate() {
+            let axis_bit = if a.status.contains(AxisStatus::VALVE_FAULT) {
+                AxisStatus::VALVE_FAULT.bits()
+            } else {
+                0
+            };
+            if a.valve_faults != 0 || axis_bit != 0 {
+                fault = true;
+                let _ = out.push(Trigger::ValveFault {
+                    axis: AXES[j],
+                    bits: a.valve_faults | axis_bit,
+                });
+                break;
+            }
+        }
+        if state == State::Init && !fault && fb.all_reported() && age <= timeout_us {
+            let _ = out.push(Trigger::SelfTestPassed);
+        }
+        match tracking_error {
+            Some(e) if e > self.cfg.tracking_error_limit => {
+                let since = *self.tracking_since_us.get_or_insert(now_us);
+                if now_us - since >= (self.cfg.tracking_error_persist * 1e6) as u64 {
+                    let _ = out.push(Trigger::TrackingError {
+                        error_m: e,
+                        limit_m: self.cfg.tracking_error_limit,
+                    });
+                }
+            }
+            _ => self.tracking_since_us = None,
+        }
+        (out, fault)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_io::{AxisFeedback, SetpointMode, Timestamp, ValveFaults, ValveFeedback};
+    use excavator_config::Config;
+    use hil_sim::{Plant, PlantSettings};
+
+    fn settings() -> SupervisorSettings {
+        Config::load_default()
+            .unwrap()
+            .runtime()
+            .unwrap()
+            .supervisor
+    }
+
+    fn view() -> FeedbackView {
+        let cfg = Config::load_default().unwrap();
+        let sc = cfg.scenario("exp3_soft_soil").unwrap();
+        let p = Plant::new(
+            &cfg.machine,
+            sc.params.soil,
+            &sc.params.terrain,
+            sc.params.initial_keypoints[0],
+            PlantSettings::default(),
+        )
+        .unwrap();
+        FeedbackView::new(*p.actuators(), *p.ranges())
+    }
+
+    fn report(v: &mut FeedbackView, at_us: u64, status: AxisStatus) {
+        for axis in AXES {
+            let fb = AxisFeedback {
+                axis,
+                counter: 0,
+                mode: SetpointMode::Hold,
+                position: if axis == Axis::Swing { 0.0 } else { 0.8 },
+                velocity: 0.0,
+                status,
+            };
+            v.axis_feedback(&fb, Timestamp(at_us));
+        }
+    }
+
+    fn has(t: &Triggers, f: impl Fn(&Trigger) -> bool) -> bool {
+        t.iter().any(f)
+    }
+
+    #[test]
+    fn self_test_needs_every_axis_and_times_out() {
+        let mut w = Watchdog::new(settings(), 0);
+        let mut v = view();
+        let (t, _) = w.check(State::Init, &v, 10_000, None);
+        assert!(t.is_empty());
+        let (t, f) = w.check(State::Init, &v, 2_100_000, None);
+        assert!(
+            f && has(&t, |t| matches!(t, Trigger::StartupTimeout { .. })),
+            "{t:?}"
+        );
+        report(&mut v, 2_100_000, AxisStatus::EMPTY);
+        let (t, f) = w.check(State::Init, &v, 2_110_000, None);
+        assert!(!f);
+        assert_eq!(t.as_slice(), &[Trigger::SelfTestPassed]);
+    }
+
+    #[test]
+    fn feedback_timeout_after_the_limit() {
+        let mut w = Watchdog::new(settings(), 0);
+        let mut v = view();
+        report(&mut v, 1_000_000, AxisStatus::EMPTY);
+        let (t, f) = w.check(State::Active, &v, 1_049_000, None);
+        assert!(!f && t.is_empty(), "{t:?}");
+        let (t, f) = w.check(State::Active, &v, 1_051_000, None);
+        assert!(f);
+        assert!(
+            has(
+                &t,
+                |t| matches!(t, Trigger::FeedbackTimeout { age_s, .. } if (*age_s - 0.051).abs() < 1e-9)
+            ),
+            "{t:?}"
+        );
+    }
+
+    #[test]
+    fn e2e_errors_over_the_window_limit() {
+        let mut w = Watchdog::new(settings(), 0);
+        let mut v = view();
+        report(&mut v, 0, AxisStatus::EMPTY);
+        w.add_e2e_errors(0, 4);
+        let (t, _) = w.check(State::Active, &v, 10_000, None);
+        assert!(t.is_empty(), "4 < 5: {t:?}");
+        w.add_e2e_errors(20_000, 1);
+        report(&mut v, 20_000, AxisStatus::EMPTY);
+        let (t, f) = w.check(State::Active, &v, 30_000, None);
+        assert!(
+            f && has(&t, |t| matches!(
+                t,
+                Trigger::E2eErrors { count: 5, limit: 5 }
+            )),
+            "{t:?}"
+        );
+        // One window later the errors have aged out.
+        report(&mut v, 1_200_000, AxisStatus::EMPTY);
+        assert_eq!(w.e2e_errors(1_200_000), 0);
+    }
+
+    #[test]
+    fn tracking_error_must_persist() {
+        let mut w = Watchdog::new(settings(), 0);
+        let mut v = view();
+        for k in 0..=12u64 {
+            let now = k * 10_000;
+            report(&mut v, now, AxisStatus::EMPTY);
+            let (t, _) = w.check(State::Active, &v, now, Some(0.3));
+            let fired = has(&t, |t| matches!(t, Trigger::TrackingError { .. }));
+            assert_eq!(fired, now >= 100_000, "at {now} us: {t:?}");
+        }
+        // Back below the limit: the timer restarts.
+        let (_, _) = w.check(State::Active, &v, 130_000, Some(0.1));
+        let (t, _) = w.check(State::Active, &v, 140_000, Some(0.3));
+        assert!(t.is_empty(), "{t:?}");
+    }
+
+    #[test]
+    fn valve_fault_bits_fault() {
+        let mut w = Watchdog::new(settings(), 0);
+        let mut v = view();
+        report(&mut v, 0, AxisStatus::EMPTY);
+        v.valve_feedback(&ValveFeedback {
+            axis: Axis::Stick,
+            counter: 0,
+            pressure_a: 1e5,
+            pressure_b: 1e5,
+            spool: 0.0,
+            faults: ValveFaults::SPOOL,
+        });
+        let (t, f) = w.check(State::Active, &v, 1_000, None);
+        assert!(f);
+        assert!(
+            has(&t, |t| matches!(
+                t,
+                Trigger::ValveFault {
+                    axis: Axis::Stick,
+                    ..
+                }
+            )),
+            "{t:?}"
+        );
+        let mut v = view();
+        report(&mut v, 0, AxisStatus::VALVE_FAULT);
+        let (t, _) = w.check(State::Ready, &v, 1_000, None);
+        assert!(
+            has(&t, |t| matches!(
+                t,
+                Trigger::ValveFault {
+                    axis: Axis::Swing,
+                    ..
+                }
+            )),
+            "{t:?}"
+        );
+    }
+}
