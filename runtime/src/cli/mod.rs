@@ -3,6 +3,7 @@
 mod check;
 mod inspect;
 mod ipc;
+mod monitor;
 mod sim;
 
 use std::path::PathBuf;
@@ -37,6 +38,8 @@ pub enum Command {
     Check(check::CheckArgs),
     /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
     IpcPublish(ipc::IpcPublishArgs),
+    /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
+    Monitor(monitor::MonitorArgs),
 }
 
 /// Runs a parsed command line.
@@ -52,6 +55,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Sim(args) => sim::run(&config, args),
         Command::Check(args) => check::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
+        Command::Monitor(args) => monitor::run(&config, args),
     }
 }
 
