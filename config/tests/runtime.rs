@@ -46,7 +46,7 @@ fn shipped_runtime_toml_loads() {
     assert_eq!(rt.can.ecu_addresses, [0x21, 0x22, 0x23, 0x24]);
     assert_eq!(rt.stream.rate_hz, 100.0);
     assert_eq!(rt.stream.period_ns(), 10_000_000);
-    assert_eq!(rt.supervisor.feedback_timeout, 0.05);
+    assert_eq!(rt.supervisor.feedback_timeout, 0.1);
     assert_eq!(rt.planner.mode, PlanMode::Smooth);
     assert_eq!(rt.ipc.state_service, "excavator/state");
 }

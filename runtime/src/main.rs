@@ -4,8 +4,13 @@
 //! the config loader. Start with `excavator --help`.
 
 mod cli;
+mod cycle;
 mod ipc;
 mod log;
+mod onboard;
+mod plan_payload;
+mod planner;
+mod plant_thread;
 mod stream;
 mod supervisor;
 

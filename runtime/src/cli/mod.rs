@@ -4,6 +4,7 @@ mod check;
 mod inspect;
 mod ipc;
 mod monitor;
+mod run;
 mod sim;
 
 use std::path::PathBuf;
@@ -38,6 +39,8 @@ pub enum Command {
     Check(check::CheckArgs),
     /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
     IpcPublish(ipc::IpcPublishArgs),
+    /// The onboard dig-cycle loop on a CAN interface (inproc: with the simulated machine in this process).
+    Run(run::RunArgs),
     /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
     Monitor(monitor::MonitorArgs),
 }
@@ -56,6 +59,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Check(args) => check::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
         Command::Monitor(args) => monitor::run(&config, args),
+        Command::Run(args) => run::run(&config, args),
     }
 }
 

@@ -87,6 +87,8 @@ pub struct Shared {
     pub pose_valid: AtomicBool,
     /// Planner timings for the status service.
     pub planner: PlannerStats,
+    /// Monotonic time (ns) at which the loop's clock (`time_s`) starts.
+    pub start_ns: AtomicU64,
 }
 
 impl Shared {
@@ -315,6 +317,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             None => None,
         };
         let mut deadline = Deadline::new(self.setup.period_ns);
+        self.shared
+            .start_ns
+            .store(deadline.start_ns(), Ordering::Release);
         let dt = self.setup.period_ns as f64 * 1e-9;
         loop {
             let wake = deadline.wait();
@@ -609,6 +614,15 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             let kind = seg.kind;
             let end_s = r.segment_start_s + total;
             if kind == SegmentKind::Dig {
+                // The plant (or a real machine's logger) closes its work cycle.
+                let cycle = r.motion.cycle;
+                if self
+                    .out
+                    .cycle_marker(can_io::CycleEvent::End, cycle, total)
+                    .is_err()
+                {
+                    self.send_errors += 1;
+                }
                 if let Some(mut d) = self.dig.take() {
                     d.end_s = end_s;
                     self.emit(Event::DigDone(d));
@@ -699,6 +713,13 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     fn segment_started(&mut self, id: u64, cycle: u32, index: usize, kind: SegmentKind, at: f64) {
         if kind == SegmentKind::Dig {
             self.dig = Some(DigRecord::new(id, cycle, at));
+            if self
+                .out
+                .cycle_marker(can_io::CycleEvent::Start, cycle, 0.0)
+                .is_err()
+            {
+                self.send_errors += 1;
+            }
         }
         self.emit(Event::SegmentStarted {
             motion: id,

@@ -1,0 +1,224 @@
+//! `excavator run --can vcan0|can0|inproc`: the onboard dig-cycle loop.
+//!
+//! On a SocketCAN interface it drives whatever valve controllers answer
+//! there (e.g. `excavator sim --can vcan0` in another process). With
+//! `inproc` the hil-sim plant and its four ECUs run in this process on the
+//! in-process bus. Plans, state and status are published on iceoryx2 (the
+//! names in runtime.toml); Ctrl-C makes a controlled stop and ends.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use can_io::transport::inproc::{BusConfig, InProcessBus};
+use clap::Args;
+use excavator_config::{CanInterface, Config, RuntimeConfig, Scenario};
+use hil_sim::{Plant, PlantSettings};
+use serde_json::{json, Value};
+
+use crate::onboard::{run_session, SessionResult};
+use crate::plant_thread::{record_bus, run_plant, PlantRun};
+
+/// `excavator run` arguments.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// CAN interface: `inproc` (plant simulated in this process), `vcan0`, `can0`, ...
+    /// (default: runtime.toml's can.interface).
+    #[arg(long)]
+    can: Option<String>,
+    /// Dig cycles (default: until Ctrl-C).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    cycles: Option<u32>,
+    /// Write a JSON summary to this file.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+    /// Do not publish on iceoryx2.
+    #[arg(long)]
+    no_ipc: bool,
+}
+
+/// A session on the in-process bus with the simulated machine, and what the
+/// plant recorded; `can_log`: candump of the whole bus.
+pub fn inproc_session(
+    config: &Config,
+    rt: &RuntimeConfig,
+    scenario: &Scenario,
+    cycles: u32,
+    publish: bool,
+    can_log: Option<&std::path::Path>,
+    progress: &mut dyn FnMut(&str),
+) -> Result<(SessionResult, PlantRun, Option<u64>), String> {
+    let bus = InProcessBus::new(BusConfig {
+        bitrate: rt.can.bitrate,
+        ..BusConfig::default()
+    });
+    let log_file = match can_log {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("--can-log {}: {e}", p.display()))?,
+        )),
+        None => None,
+    };
+    let q0 = scenario.params.initial_keypoints[0];
+    let plant = Plant::new(
+        &config.machine,
+        scenario.params.soil,
+        &scenario.params.terrain,
+        q0,
+        PlantSettings::default(),
+    )
+    .map_err(|e| e.to_string())?;
+    let stop_plant = AtomicBool::new(false);
+    let stop_log = AtomicBool::new(false);
+    let runtime_node = bus.connect("runtime");
+    std::thread::scope(|s| {
+        let recorder = log_file.map(|f| {
+            let bus = bus.clone();
+            let stop = &stop_log;
+            s.spawn(move || record_bus(&bus, f, stop))
+        });
+        let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant));
+        let session = run_session(
+            config,
+            rt,
+            scenario,
+            runtime_node,
+            cycles,
+            publish,
+            progress,
+        );
+        stop_plant.store(true, Ordering::Release);
+        let plant = plant
+            .join()
+            .map_err(|_| "plant thread panicked".to_string())?;
+        stop_log.store(true, Ordering::Release);
+        let lines = match recorder {
+            Some(h) => Some(
+                h.join()
+                    .map_err(|_| "candump thread panicked".to_string())??,
+            ),
+            None => None,
+        };
+        Ok((session?, plant?, lines))
+    })
+}
+
+/// The loop's per-cycle summary as JSON rows (shared with `demo`).
+pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
+    r.cycles
+        .cycles
+        .iter()
+        .map(|c| {
+            let p = c.plan.as_ref();
+            json!({
+                "cycle": c.cycle,
+                "warm": p.map(|p| p.warm),
+                "status": p.map(|p| p.status.to_string()),
+                "feasible": p.map(|p| p.feasible),
+                "fallback_to_cycle": c.fallback,
+                "failure": c.failure,
+                "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
+                "iterations": p.map(|p| p.iterations),
+                "torque_cost": p.map(|p| p.torque_cost),
+                "swept_volume_m3": p.map(|p| p.swept_volume),
+                "area_dug_runtime_m2": c.area_dug,
+                "feedback_tracking_rms_m": c.dig.map(|d| d.tracking_rms()),
+                "feedback_tracking_max_m": c.dig.map(|d| d.tracking_max),
+                "deadline_misses": c.dig.map(|d| d.deadline_misses),
+                "supervisor_events": c.events,
+            })
+        })
+        .collect()
+}
+
+/// The streaming figures as JSON.
+pub fn stream_json(r: &SessionResult) -> Value {
+    let s = &r.stream;
+    json!({
+        "periods": s.periods,
+        "deadline_misses": s.deadline_misses,
+        "period_error_us": {"p50": s.period_error_us[0], "p99": s.period_error_us[1], "max": s.period_error_us[2]},
+        "setpoint_write_latency_us": {"p50": s.write_latency_us[0], "p99": s.write_latency_us[1], "max": s.write_latency_us[2]},
+        "setpoints_sent": s.setpoints_sent,
+        "send_errors": s.send_errors,
+        "final_state": s.final_state.name(),
+        "transitions": s.transitions,
+        "sched_fifo": s.realtime.fifo_priority,
+        "memory_locked": s.realtime.memory_locked,
+    })
+}
+
+/// Runs `run`.
+pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
+    let mut rt = config.runtime().map_err(|e| e.to_string())?;
+    if let Some(c) = &a.can {
+        rt.can.interface =
+            CanInterface::parse(c).map_err(|allowed| format!("--can {c:?}: allowed {allowed}"))?;
+    }
+    let scenario = config
+        .scenario(&rt.planner.scenario)
+        .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;
+    let cycles = a.cycles.unwrap_or(u32::MAX);
+    let mut progress = |s: &str| log::info!(target: "runtime::cycle", "{s}");
+    log::info!(
+        "excavator run: {} at {} Hz, scenario {}, {} cycles",
+        rt.can.interface,
+        rt.stream.rate_hz,
+        scenario.name,
+        a.cycles.map_or("unlimited".to_string(), |c| c.to_string())
+    );
+    let (session, plant) = match &rt.can.interface {
+        CanInterface::InProcess => {
+            let (s, p, _) = inproc_session(
+                config,
+                &rt,
+                &scenario,
+                cycles,
+                !a.no_ipc,
+                None,
+                &mut progress,
+            )?;
+            (s, Some(p))
+        }
+        CanInterface::SocketCan(iface) => {
+            let t = open_socketcan(iface)?;
+            (
+                run_session(config, &rt, &scenario, t, cycles, !a.no_ipc, &mut progress)?,
+                None,
+            )
+        }
+    };
+    let rows = cycle_rows(&session);
+    for r in &rows {
+        println!("{r}");
+    }
+    let summary = json!({
+        "can": rt.can.interface.to_string(),
+        "rate_hz": rt.stream.rate_hz,
+        "scenario": scenario.name,
+        "cycles": rows,
+        "stream": stream_json(&session),
+        "stopped": session.cycles.stopped,
+        "plant_volumes_dug_m3": plant.as_ref().map(|p| p.cycles.iter().map(|c| c.volume).collect::<Vec<_>>()),
+        "plant_late_ticks": plant.as_ref().map(|p| p.late_ticks),
+    });
+    if let Some(p) = &a.json {
+        let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+        std::fs::write(p, text).map_err(|e| format!("--json {}: {e}", p.display()))?;
+    }
+    super::print_json(&summary["stream"])?;
+    match &session.cycles.stopped {
+        Some(why) if !why.starts_with("termination signal") => Err(format!("stopped: {why}")),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(target_os = "linux")]
+fn open_socketcan(iface: &str) -> Result<can_io::transport::socketcan::SocketCanTransport, String> {
+    can_io::transport::socketcan::SocketCanTransport::open(iface)
+        .map_err(|e| format!("--can {iface}: {e:?}"))
+}
+
+#[cfg(not(target_os = "linux"))]
+fn open_socketcan(iface: &str) -> Result<can_io::transport::inproc::BusNode, String> {
+    Err(format!(
+        "--can {iface}: SocketCAN needs Linux; use --can inproc"
+    ))
+}

@@ -1,0 +1,503 @@
+//! The dig-cycle loop, on the cycle (planner) thread: plan cycle k (cold
+//! the first time, warm-started after), hand the motion over (move to the
+//! entry, dig, settle, move to the dump pose, dwell), wait for the dig to
+//! end, lower the runtime's terrain copy with the executed tip path, and
+//! replan cycle k+1 while the machine settles, dumps and waits; the next
+//! motion starts at the dump pose with the move to the new entry.
+//!
+//! Plans the checker rejects and planner failures go to the supervisor; the
+//! last valid plan is executed again if there is one, else the supervisor
+//! holds and the loop ends. A supervisor stop (hold, fault, e-stop) or a
+//! termination signal ends the loop too (after a controlled stop).
+
+use std::time::{Duration, Instant};
+
+use excavator_config::CycleSettings;
+use planner_core::params::{JointLimits, NJ};
+use planner_core::terrain::DefaultTerrain;
+use planner_core::trajectory::Trajectory;
+
+use crate::planner::{CyclePlan, CyclePlanner};
+use crate::stream::handover::{CycleEnd, DigRecord, Event};
+use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
+use crate::stream::Shared;
+use crate::supervisor::{State, Transition, Trigger};
+
+/// Settings of the loop.
+#[derive(Debug, Clone)]
+pub struct LoopSettings {
+    /// Cycles to dig (u32::MAX: until stopped).
+    pub cycles: u32,
+    /// Poses and times of the cycle.
+    pub cycle: CycleSettings,
+    /// Joint limits (transfer moves).
+    pub limits: [JointLimits; NJ],
+    /// Bucket width, m (volume from the dug area).
+    pub bucket_width: f64,
+    /// How long to wait for the supervisor to become ready.
+    pub ready_timeout: Duration,
+}
+
+/// One cycle as the loop saw it.
+#[derive(Debug, Clone)]
+pub struct CycleRecord {
+    /// Cycle.
+    pub cycle: u32,
+    /// The plan the planner returned (None: it failed).
+    pub plan: Option<CyclePlan>,
+    /// The plan executed instead (the last valid one), if `plan` was not usable.
+    pub fallback: Option<u32>,
+    /// Why the planner failed, if it did.
+    pub failure: Option<String>,
+    /// Motion id streamed.
+    pub motion: Option<u64>,
+    /// What the streaming thread measured during the dig.
+    pub dig: Option<DigRecord>,
+    /// Area the runtime's terrain copy lost, m^2.
+    pub area_dug: f64,
+    /// Supervisor events during the cycle (transitions, noted triggers).
+    pub events: Vec<String>,
+}
+
+/// The loop's result.
+#[derive(Debug, Clone)]
+pub struct LoopReport {
+    /// Per cycle.
+    pub cycles: Vec<CycleRecord>,
+    /// Every supervisor transition.
+    pub transitions: Vec<Transition>,
+    /// Why the loop ended early (None: all cycles done).
+    pub stopped: Option<String>,
+    /// The runtime's terrain at the end.
+    pub terrain: DefaultTerrain,
+}
+
+/// How the loop sleeps: returns false when a termination signal arrived.
+pub type Waiter<'a> = &'a dyn Fn(Duration) -> bool;
+
+enum Stop {
+    Supervisor(State),
+    Signal,
+    Timeout(&'static str),
+}
+
+/// The loop (see the module doc).
+pub struct CycleLoop<'a, 'q> {
+    end: &'a mut CycleEnd<'q>,
+    shared: &'a Shared,
+    settings: LoopSettings,
+    wait: Waiter<'a>,
+    publish: &'a mut dyn FnMut(&CyclePlan),
+    progress: &'a mut dyn FnMut(&str),
+    report: LoopReport,
+    next_motion: u64,
+    digs: Vec<DigRecord>,
+    done: Vec<u64>,
+}
+
+impl core::fmt::Debug for CycleLoop<'_, '_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("CycleLoop")
+            .field("cycles", &self.report.cycles.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a, 'q> CycleLoop<'a, 'q> {
+    /// A loop on the cycle thread's ends of the hand-over.
+    pub fn new(
+        end: &'a mut CycleEnd<'q>,
+        shared: &'a Shared,
+        settings: LoopSettings,
+        terrain: DefaultTerrain,
+        wait: Waiter<'a>,
+        publish: &'a mut dyn FnMut(&CyclePlan),
+        progress: &'a mut dyn FnMut(&str),
+    ) -> Self {
+        Self {
+            end,
+            shared,
+            settings,
+            wait,
+            publish,
+            progress,
+            report: LoopReport {
+                cycles: Vec::new(),
+                transitions: Vec::new(),
+                stopped: None,
+                terrain,
+            },
+            next_motion: 1,
+            digs: Vec::new(),
+            done: Vec::new(),
+        }
+    }
+
+    fn note(&mut self, text: String) {
+        if let Some(c) = self.report.cycles.last_mut() {
+            c.events.push(text);
+        }
+    }
+
+    /// Takes every pending event: logs it and keeps what the loop needs.
+    fn pump(&mut self) {
+        while let Some(e) = self.end.events.dequeue() {
+            match e {
+                Event::Transition(t) => {
+                    if t.to.stopping() {
+                        log::warn!(target: "runtime::supervisor", "{t}");
+                    } else {
+                        log::info!(target: "runtime::supervisor", "{t}");
+                    }
+                    self.report.transitions.push(t);
+                    self.note(format!("{:.2} s {t}", t.time_s));
+                }
+                Event::Noted {
+                    time_s,
+                    trigger,
+                    refused,
+                } => {
+                    let verb = if refused { "refused" } else { "noted" };
+                    log::warn!(target: "runtime::supervisor", "{verb}: {trigger}");
+                    self.note(format!("{time_s:.2} s {verb}: {trigger}"));
+                }
+                Event::SegmentStarted {
+                    cycle,
+                    kind,
+                    time_s,
+                    ..
+                } => {
+                    log::debug!(target: "runtime::cycle", "cycle {cycle}: {} at {time_s:.2} s", kind.name());
+                    (self.progress)(&format!("cycle {cycle}: {}", kind.name()));
+                }
+                Event::DigDone(d) => {
+                    log::info!(
+                        target: "runtime::cycle",
+                        "cycle {}: dig done at {:.2} s, tip error RMS {:.1} mm (feedback), {} deadline misses",
+                        d.cycle,
+                        d.end_s,
+                        d.tracking_rms() * 1e3,
+                        d.deadline_misses
+                    );
+                    self.digs.push(d);
+                }
+                Event::MotionDone { motion, .. } => self.done.push(motion),
+                Event::MotionAborted {
+                    motion,
+                    cycle,
+                    time_s,
+                } => {
+                    log::warn!(target: "runtime::cycle", "cycle {cycle}: motion {motion} aborted at {time_s:.2} s");
+                    self.note(format!("{time_s:.2} s motion aborted"));
+                }
+            }
+        }
+    }
+
+    fn state(&self) -> State {
+        match self
+            .shared
+            .state
+            .load(core::sync::atomic::Ordering::Acquire)
+        {
+            0 => State::Init,
+            1 => State::Ready,
+            2 => State::Active,
+            3 => State::Hold,
+            4 => State::Fault,
+            _ => State::EStop,
+        }
+    }
+
+    /// Waits until `pred` holds (checked after each pump), up to `timeout`.
+    fn wait_for(
+        &mut self,
+        timeout: Duration,
+        what: &'static str,
+        mut pred: impl FnMut(&Self) -> bool,
+    ) -> Result<(), Stop> {
+        let until = Instant::now() + timeout;
+        loop {
+            self.pump();
+            if pred(self) {
+                return Ok(());
+            }
+            let s = self.state();
+            if s.stopping() {
+                return Err(Stop::Supervisor(s));
+            }
+            if Instant::now() > until {
+                return Err(Stop::Timeout(what));
+            }
+            if !(self.wait)(Duration::from_millis(2)) {
+                return Err(Stop::Signal);
+            }
+        }
+    }
+
+    fn control(&mut self, t: Trigger) {
+        // The queue holds 15; the streaming thread drains it every period.
+        let mut t = t;
+        for _ in 0..1000 {
+            match self.end.control.enqueue(t) {
+                Ok(()) => return,
+                Err(back) => {
+                    t = back;
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
+        }
+        log::error!(target: "runtime::cycle", "control queue full, dropped {t}");
+    }
+
+    /// Ends the loop: a controlled stop if the machine is still moving.
+    fn finish(&mut self, why: Stop) {
+        let text = match why {
+            Stop::Supervisor(s) => format!("supervisor {}", s.name()),
+            Stop::Signal => {
+                log::warn!(target: "runtime::cycle", "termination signal: controlled stop");
+                self.control(Trigger::OperatorStop);
+                "termination signal (operator stop)".into()
+            }
+            Stop::Timeout(what) => {
+                log::error!(target: "runtime::cycle", "timed out waiting for {what}: controlled stop");
+                self.control(Trigger::OperatorStop);
+                format!("timed out waiting for {what}")
+            }
+        };
+        // Let the controlled stop run out: the setpoint pose stops changing.
+        let until = Instant::now() + Duration::from_secs(5);
+        let mut last = self.shared.pose();
+        let mut still = 0;
+        while Instant::now() < until && still < 10 {
+            std::thread::sleep(Duration::from_millis(20));
+            self.pump();
+            let now = self.shared.pose();
+            still = if now == last { still + 1 } else { 0 };
+            last = now;
+        }
+        self.pump();
+        self.report.stopped = Some(text);
+    }
+
+    /// Runs `settings.cycles` cycles with `planner`.
+    pub fn run(mut self, planner: &mut dyn CyclePlanner) -> LoopReport {
+        (self.progress)("waiting for the valve controllers");
+        let t = self.settings.ready_timeout;
+        if let Err(e) = self.wait_for(t, "the supervisor to become ready", |s| {
+            s.state() == State::Ready && s.shared.pose().is_some()
+        }) {
+            self.finish(e);
+            return self.report;
+        }
+        let mut pose = self.shared.pose().unwrap_or([0.0; NJ]);
+        let mut last_valid: Option<CyclePlan> = None;
+        let mut last_motion = None;
+        for k in 0..self.settings.cycles {
+            self.report.cycles.push(CycleRecord {
+                cycle: k,
+                plan: None,
+                fallback: None,
+                failure: None,
+                motion: None,
+                dig: None,
+                area_dug: 0.0,
+                events: Vec::new(),
+            });
+            let warm = last_valid.is_some();
+            (self.progress)(&format!(
+                "cycle {k}: planning ({})",
+                if warm { "warm" } else { "cold" }
+            ));
+            let terrain = self.report.terrain;
+            let result = planner.plan(k, &terrain, last_valid.as_ref());
+            self.pump();
+            let fallback = last_valid.is_some();
+            let chosen = match result {
+                Ok(p) => {
+                    self.shared.planner.record(p.warm, p.plan_time_us);
+                    log::info!(
+                        target: "runtime::planner",
+                        "cycle {k}: {} plan {} feasible={} J={:.4e} {} iterations {:.1} ms",
+                        if p.warm { "warm" } else { "cold" },
+                        p.status,
+                        p.feasible,
+                        p.torque_cost,
+                        p.iterations,
+                        p.plan_time_us as f64 * 1e-3
+                    );
+                    (self.publish)(&p);
+                    let valid = p.valid();
+                    if !valid {
+                        let family = p.violated.unwrap_or(p.status.name());
+                        self.control(Trigger::PlanRejected {
+                            cycle: k,
+                            family,
+                            fallback,
+                        });
+                    }
+                    self.report.cycles[k as usize].plan = Some(p.clone());
+                    if valid {
+                        last_valid = Some(p.clone());
+                        Some(p)
+                    } else {
+                        None
+                    }
+                }
+                Err(f) => {
+                    log::warn!(target: "runtime::planner", "cycle {k}: {}", f.message);
+                    self.report.cycles[k as usize].failure = Some(f.message.clone());
+                    self.control(Trigger::PlannerFailure {
+                        cycle: k,
+                        reason: f.reason,
+                        fallback,
+                    });
+                    None
+                }
+            };
+            let plan = match chosen {
+                Some(p) => p,
+                None => match &last_valid {
+                    Some(p) => {
+                        self.report.cycles[k as usize].fallback = Some(p.cycle);
+                        p.clone()
+                    }
+                    None => {
+                        // The supervisor holds (no fallback): wait for it.
+                        let r = self
+                            .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
+                        self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                        return self.report;
+                    }
+                },
+            };
+            let m = match self.build_motion(k, &pose, &plan) {
+                Ok(m) => m,
+                Err(e) => {
+                    log::error!(target: "runtime::cycle", "cycle {k}: motion: {e}");
+                    self.control(Trigger::PlanRejected {
+                        cycle: k,
+                        family: "motion",
+                        fallback: false,
+                    });
+                    let r =
+                        self.wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
+                    self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                    return self.report;
+                }
+            };
+            let id = m.id;
+            let mut slot = Some(m);
+            loop {
+                let Some(m) = slot.take() else { break };
+                match self.end.motions.enqueue(m) {
+                    Ok(()) => break,
+                    Err(back) => {
+                        slot = Some(back);
+                        if !(self.wait)(Duration::from_millis(5)) {
+                            self.finish(Stop::Signal);
+                            return self.report;
+                        }
+                    }
+                }
+            }
+            self.report.cycles[k as usize].motion = Some(id);
+            last_motion = Some(id);
+            if let Err(e) = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
+                s.digs.iter().any(|d| d.motion == id)
+            }) {
+                self.finish(e);
+                return self.report;
+            }
+            let pos = self.digs.iter().position(|d| d.motion == id);
+            let dig = pos.map(|i| self.digs.remove(i));
+            if let Some(d) = &dig {
+                self.report.cycles[k as usize].area_dug = self.lower_terrain(d);
+            }
+            self.report.cycles[k as usize].dig = dig;
+            pose = self.settings.cycle.dump_pose;
+        }
+        if let Some(id) = last_motion {
+            (self.progress)("dumping the last bucket");
+            if let Err(e) = self.wait_for(Duration::from_secs(600), "the last motion", |s| {
+                s.done.contains(&id)
+            }) {
+                self.finish(e);
+                return self.report;
+            }
+        }
+        self.pump();
+        self.report
+    }
+
+    fn build_motion(
+        &mut self,
+        k: u32,
+        from: &[f64; NJ],
+        plan: &CyclePlan,
+    ) -> Result<crate::stream::motion::Motion, String> {
+        let c = &self.settings.cycle;
+        let l = &self.settings.limits;
+        let f = c.transfer_speed_fraction;
+        let dig = Trajectory::new(
+            plan.mode,
+            plan.waypoints_per_segment,
+            &plan.keypoints,
+            &plan.intervals,
+        )
+        .map_err(|e| e.to_string())?;
+        let entry = plan.keypoints[0];
+        let end = plan.keypoints[plan.keypoints.len() - 1];
+        let e = |e: crate::stream::motion::MotionError| e.to_string();
+        let segments = [
+            Segment {
+                kind: SegmentKind::ToEntry,
+                trajectory: joint_move(from, &entry, l, f).map_err(e)?,
+            },
+            Segment {
+                kind: SegmentKind::Dig,
+                trajectory: dig,
+            },
+            Segment {
+                kind: SegmentKind::Settle,
+                trajectory: dwell(&end, c.settle).map_err(e)?,
+            },
+            Segment {
+                kind: SegmentKind::ToDump,
+                trajectory: joint_move(&end, &c.dump_pose, l, f).map_err(e)?,
+            },
+            Segment {
+                kind: SegmentKind::Dwell,
+                trajectory: dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
+            },
+        ];
+        let id = self.next_motion;
+        self.next_motion += 1;
+        motion(id, k, plan.terrain, segments).map_err(e)
+    }
+
+    /// Lowers the runtime's terrain copy with the executed tip path; returns the area removed.
+    fn lower_terrain(&mut self, d: &DigRecord) -> f64 {
+        let mut tracker = hil_sim::dig::DigTracker::default();
+        let terrain = self.report.terrain;
+        for [r, z] in d.path() {
+            tracker.record(&terrain, r, z);
+        }
+        match tracker.finish(&mut self.report.terrain, self.settings.bucket_width) {
+            Ok(r) => {
+                log::info!(
+                    target: "runtime::cycle",
+                    "cycle {}: terrain lowered by {:.3} m^2 ({:.3} m^3)",
+                    d.cycle,
+                    r.area,
+                    r.volume
+                );
+                r.area
+            }
+            Err(e) => {
+                log::warn!(target: "runtime::cycle", "cycle {}: terrain not updated: {e}", d.cycle);
+                0.0
+            }
+        }
+    }
+}

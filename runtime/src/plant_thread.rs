@@ -1,0 +1,108 @@
+//! The simulated machine for `run --can inproc` and `demo`: hil-sim's plant
+//! and four valve ECUs on the in-process bus, paced to the wall clock in
+//! their own thread, recording the plant every 10 ms (monotonic time, joint
+//! angles, actuator torques, tip) for the demo's tracking figures, and an
+//! optional whole-bus candump recorder thread.
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use can_io::candump::format_line;
+use can_io::transport::inproc::InProcessBus;
+use can_io::CanTransport;
+use hil_sim::dig::DigResult;
+use hil_sim::{Plant, Rig};
+use planner_core::params::NJ;
+
+use crate::stream::deadline::now_ns;
+
+/// One plant sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantSample {
+    /// Monotonic time, ns (the streaming thread's clock).
+    pub t_ns: u64,
+    /// Joint angles, rad.
+    pub q: [f64; NJ],
+    /// Actuator torques, N m.
+    pub tau: [f64; NJ],
+    /// Tip (r, z), m.
+    pub tip: [f64; 2],
+}
+
+/// What the plant thread returns.
+#[derive(Debug, Clone)]
+pub struct PlantRun {
+    /// Samples every 10 ms.
+    pub samples: Vec<PlantSample>,
+    /// Volumes dug, one per cycle marker `End`.
+    pub cycles: Vec<DigResult>,
+    /// Ticks that started more than a period late.
+    pub late_ticks: u64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Highest chamber pressure, Pa.
+    pub max_pressure: f64,
+    /// Sub-steps with a relief open.
+    pub relief_steps: u64,
+}
+
+/// Runs `plant` and four ECU nodes on `bus` until `stop`.
+pub fn run_plant(plant: Plant, bus: &InProcessBus, stop: &AtomicBool) -> Result<PlantRun, String> {
+    let nodes = ["swing", "boom", "stick", "bucket"].map(|n| bus.connect(&format!("ecu-{n}")));
+    let mut rig = Rig::new(plant, nodes);
+    let mut samples = Vec::with_capacity(1 << 16);
+    let mut ticks = 0u64;
+    rig.run_paced(Duration::MAX, |r| {
+        ticks += 1;
+        if ticks % 10 == 0 {
+            let o = r.plant.outputs();
+            samples.push(PlantSample {
+                t_ns: now_ns(),
+                q: r.plant.state().q,
+                tau: o.tau_actuator,
+                tip: o.tip,
+            });
+        }
+        !stop.load(Ordering::Acquire)
+    })
+    .map_err(|e| format!("plant: {e}"))?;
+    let st = rig.plant.stats();
+    Ok(PlantRun {
+        samples,
+        cycles: rig.cycles.clone(),
+        late_ticks: rig.overruns,
+        ticks,
+        max_pressure: st.max_pressure,
+        relief_steps: st.relief_steps,
+    })
+}
+
+/// Records every frame on `bus` (a listening node) in candump format to
+/// `out` until `stop`; returns the lines written.
+pub fn record_bus(
+    bus: &InProcessBus,
+    mut out: impl Write,
+    stop: &AtomicBool,
+) -> Result<u64, String> {
+    let mut node = bus.connect("candump");
+    let mut lines = 0u64;
+    while !stop.load(Ordering::Acquire) {
+        match node.recv_timeout(Duration::from_millis(20)) {
+            Ok(Some(r)) => {
+                writeln!(out, "{}", format_line("inproc", &r))
+                    .map_err(|e| format!("--can-log: {e}"))?;
+                lines += 1;
+            }
+            Ok(None) => {}
+            Err(e) => return Err(format!("--can-log: bus: {e:?}")),
+        }
+    }
+    // What is still queued.
+    while let Ok(Some(r)) = node.try_recv() {
+        writeln!(out, "{}", format_line("inproc", &r)).map_err(|e| format!("--can-log: {e}"))?;
+        lines += 1;
+    }
+    out.flush().map_err(|e| format!("--can-log: {e}"))?;
+    Ok(lines)
+}
