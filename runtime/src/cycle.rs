@@ -49,6 +49,8 @@ pub struct CycleRecord {
     pub fallback: Option<u32>,
     /// Why the planner failed, if it did.
     pub failure: Option<String>,
+    /// Why a warm start was retried cold, if it was.
+    pub retry: Option<String>,
     /// Motion id streamed.
     pub motion: Option<u64>,
     /// What the streaming thread measured during the dig.
@@ -299,6 +301,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 plan: None,
                 fallback: None,
                 failure: None,
+                retry: None,
                 motion: None,
                 dig: None,
                 area_dug: 0.0,
@@ -310,7 +313,26 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 if warm { "warm" } else { "cold" }
             ));
             let terrain = self.report.terrain;
-            let result = planner.plan(k, &terrain, last_valid.as_ref());
+            let mut result = planner.plan(k, &terrain, last_valid.as_ref());
+            // A warm start that ends infeasible (the shifted plan can sit in a
+            // bad basin) gets one cold retry from the search on the same ground.
+            let warm_failed = match &result {
+                Ok(p) if p.warm && !p.valid() => {
+                    Some(format!("warm start {} (feasible {})", p.status, p.feasible))
+                }
+                Err(f) if warm => Some(format!("warm start failed: {}", f.message)),
+                _ => None,
+            };
+            if let Some(why) = &warm_failed {
+                log::warn!(target: "runtime::planner", "cycle {k}: {why}; planning cold");
+                (self.progress)(&format!("cycle {k}: planning (cold retry)"));
+                let spent = result.as_ref().map_or(0, |p| p.plan_time_us);
+                result = planner.plan(k, &terrain, None).map(|mut p| {
+                    p.plan_time_us += spent;
+                    p
+                });
+                self.report.cycles[k as usize].retry = warm_failed.clone();
+            }
             self.pump();
             let fallback = last_valid.is_some();
             let chosen = match result {

@@ -107,12 +107,12 @@ impl Log for Logger {
 
 static LOGGER: OnceLock<Logger> = OnceLock::new();
 
-/// Installs the logger: `cli_level` if given, else `RUST_LOG`, else `info`.
-/// A second call keeps the first logger.
-pub fn init(cli_level: Option<&str>) -> Result<(), String> {
+/// Installs the logger: `cli_level` if given, else `RUST_LOG`, else
+/// `default`. A second call keeps the first logger.
+pub fn init(cli_level: Option<&str>, default: &str) -> Result<(), String> {
     let spec = match cli_level {
         Some(s) => s.to_string(),
-        None => std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
+        None => std::env::var("RUST_LOG").unwrap_or_else(|_| default.into()),
     };
     let filter = Filter::parse(&spec).map_err(|e| match cli_level {
         Some(_) => format!("--log-level: {e}"),

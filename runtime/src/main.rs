@@ -5,6 +5,8 @@
 
 mod cli;
 mod cycle;
+mod evaluate;
+mod figures;
 mod ipc;
 mod log;
 mod onboard;

@@ -1,6 +1,7 @@
 //! Command-line interface: argument types and dispatch.
 
 mod check;
+mod demo;
 mod inspect;
 mod ipc;
 mod monitor;
@@ -41,13 +42,21 @@ pub enum Command {
     IpcPublish(ipc::IpcPublishArgs),
     /// The onboard dig-cycle loop on a CAN interface (inproc: with the simulated machine in this process).
     Run(run::RunArgs),
+    /// The main job in one process: runtime + simulated machine on the in-process bus, N dig cycles, table and SVG figures.
+    Demo(demo::DemoArgs),
     /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
     Monitor(monitor::MonitorArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), String> {
-    crate::log::init(cli.log_level.as_deref())?;
+    // The demo shows a progress line and a table: only warnings by default.
+    let default = if matches!(cli.command, Command::Demo(_)) {
+        "warn"
+    } else {
+        "info"
+    };
+    crate::log::init(cli.log_level.as_deref(), default)?;
     let dir = cli
         .config
         .clone()
@@ -60,6 +69,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::IpcPublish(args) => ipc::run(&config, args),
         Command::Monitor(args) => monitor::run(&config, args),
         Command::Run(args) => run::run(&config, args),
+        Command::Demo(args) => demo::run(&config, args),
     }
 }
 

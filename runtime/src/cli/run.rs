@@ -114,6 +114,7 @@ pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
                 "feasible": p.map(|p| p.feasible),
                 "fallback_to_cycle": c.fallback,
                 "failure": c.failure,
+                "cold_retry_after": c.retry,
                 "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
                 "iterations": p.map(|p| p.iterations),
                 "torque_cost": p.map(|p| p.torque_cost),

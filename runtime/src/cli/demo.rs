@@ -1,0 +1,284 @@
+//! `excavator demo`: the main job in one process. The onboard runtime
+//! (streaming thread, supervisor, SQP replanning loop) and the hil-sim
+//! plant with its four valve ECUs on the in-process bus dig N cycles on the
+//! reference machine, the terrain lowered after each; a progress line while
+//! it runs, then one table row per cycle and SVG figures in a folder.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use excavator_config::Config;
+use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
+use planner_core::model::{Data, Model};
+use planner_core::params::SoilSmoothing;
+use planner_core::soil::bucket_soil;
+use planner_core::trajectory::Trajectory;
+use serde_json::{json, Value};
+
+use super::run::{inproc_session, stream_json};
+use crate::evaluate::{dig_tracking, DigTracking};
+use crate::figures::{terrain_figure, CycleCurves};
+use crate::planner::CyclePlan;
+
+/// `excavator demo` arguments.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Dig cycles.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    cycles: u32,
+    /// Write the per-cycle results as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Record the whole bus in candump format to this file.
+    #[arg(long)]
+    can_log: Option<PathBuf>,
+    /// Folder for the SVG figures.
+    #[arg(long, default_value = "target/demo")]
+    out: PathBuf,
+    /// Also publish on iceoryx2 (for `excavator monitor`).
+    #[arg(long)]
+    ipc: bool,
+}
+
+struct Progress {
+    start: Instant,
+    tty: bool,
+}
+
+impl Progress {
+    fn show(&self, s: &str) {
+        let t = self.start.elapsed().as_secs_f64();
+        if self.tty {
+            eprint!("\r\x1b[K[{t:6.1} s] {s}");
+        } else {
+            eprintln!("[{t:6.1} s] {s}");
+        }
+    }
+
+    fn done(&self) {
+        if self.tty {
+            eprintln!();
+        }
+    }
+}
+
+fn fmt_opt(v: Option<f64>, scale: f64, prec: usize) -> String {
+    v.map_or("-".into(), |x| format!("{:.prec$}", x * scale))
+}
+
+/// Runs `demo`.
+pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
+    let rt = config.runtime().map_err(|e| e.to_string())?;
+    let scenario = config
+        .scenario(&rt.planner.scenario)
+        .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let progress = Progress {
+        start: Instant::now(),
+        tty: std::io::stderr().is_terminal(),
+    };
+    let total = a.cycles;
+    let mut show = |s: &str| progress.show(&format!("{s}  ({total} cycles)"));
+    let (session, plant, can_lines) = inproc_session(
+        config,
+        &rt,
+        &scenario,
+        a.cycles,
+        a.ipc,
+        a.can_log.as_deref(),
+        &mut show,
+    )?;
+    progress.done();
+
+    let model = Model::new(&config.machine).map_err(|e| format!("{e:?}"))?;
+    let (soil, elements) = bucket_soil(
+        &config.machine,
+        scenario.params.soil,
+        SoilSmoothing::default(),
+    )
+    .map_err(|e| e.to_string())?;
+    let mut data = Data::new(&model);
+    let records = &session.cycles.cycles;
+    let executed = |i: usize| -> Option<&CyclePlan> {
+        let c = &records[i];
+        match c.fallback {
+            Some(f) => records.get(f as usize).and_then(|r| r.plan.as_ref()),
+            None => c.plan.as_ref().filter(|p| p.valid()),
+        }
+    };
+    let mut rows: Vec<Value> = Vec::new();
+    let mut curves = Vec::new();
+    let mut digs = 0usize;
+    println!(
+        "\n{:>5} {:>5} {:<16} {:>8} {:>9} {:>5} {:>11} {:>9} {:>9} {:>9} {:>27} {:>6} {:>6}",
+        "cycle",
+        "warm",
+        "status",
+        "feasible",
+        "plan ms",
+        "iter",
+        "J (N2m2s)",
+        "swept m3",
+        "dug m3",
+        "tip mm",
+        "torque NRMS sw/bo/st/bu",
+        "misses",
+        "events"
+    );
+    for (i, c) in records.iter().enumerate() {
+        let p = c.plan.as_ref();
+        let run_plan = executed(i);
+        let tracking: Option<DigTracking> = match (run_plan, &c.dig) {
+            (Some(plan), Some(d)) => dig_tracking(
+                plan,
+                d,
+                session.start_ns,
+                &plant.samples,
+                &model,
+                &soil,
+                &elements,
+            ),
+            _ => None,
+        };
+        let volume = if c.dig.is_some() {
+            digs += 1;
+            plant.cycles.get(digs - 1).map(|r| r.volume)
+        } else {
+            None
+        };
+        if let (Some(plan), Some(tr)) = (run_plan, &tracking) {
+            let fig = a.out.join(format!("cycle{}_fig7.svg", c.cycle));
+            hil_sim::plot::fig7(
+                &tr.report,
+                &fig,
+                &format!(
+                    "Cycle {}: planned vs plant joint angles and torques",
+                    c.cycle
+                ),
+            )?;
+            let planned = planned_path(plan, &model, &mut data);
+            curves.push(CycleCurves {
+                cycle: c.cycle,
+                terrain: plan.terrain.points().iter().map(|p| (p[0], p[1])).collect(),
+                planned,
+                executed: tr
+                    .report
+                    .samples
+                    .iter()
+                    .map(|s| (s.tip_plant[0], s.tip_plant[1]))
+                    .collect(),
+            });
+        }
+        println!(
+            "{:>5} {:>5} {:<16} {:>8} {:>9} {:>5} {:>11} {:>9} {:>9} {:>9} {:>27} {:>6} {:>6}",
+            c.cycle,
+            p.map_or("-".into(), |p| p.warm.to_string()),
+            p.map_or(c.failure.clone().unwrap_or("failed".into()), |p| p
+                .status
+                .to_string()),
+            p.map_or("-".into(), |p| p.feasible.to_string()),
+            fmt_opt(p.map(|p| p.plan_time_us as f64), 1e-3, 1),
+            p.map_or("-".into(), |p| p.iterations.to_string()),
+            p.map_or("-".into(), |p| format!("{:.4e}", p.torque_cost)),
+            fmt_opt(p.map(|p| p.swept_volume), 1.0, 3),
+            fmt_opt(volume, 1.0, 3),
+            fmt_opt(tracking.as_ref().map(|t| t.tip_rms), 1e3, 1),
+            tracking.as_ref().map_or("-".into(), |t| {
+                t.torque_nrms
+                    .iter()
+                    .map(|x| format!("{x:.2}"))
+                    .collect::<Vec<_>>()
+                    .join("/")
+            }),
+            c.dig.map_or("-".into(), |d| d.deadline_misses.to_string()),
+            c.events.len(),
+        );
+        rows.push(json!({
+            "cycle": c.cycle,
+            "warm": p.map(|p| p.warm),
+            "status": p.map(|p| p.status.name()),
+            "feasible": p.map(|p| p.feasible),
+            "executed_plan_of_cycle": run_plan.map(|p| p.cycle),
+            "failure": c.failure,
+            "cold_retry_after": c.retry,
+            "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
+            "solve_time_ms": p.map(|p| p.solve_time_us as f64 * 1e-3),
+            "iterations": p.map(|p| p.iterations),
+            "torque_cost": p.map(|p| p.torque_cost),
+            "swept_volume_m3": p.map(|p| p.swept_volume),
+            "volume_dug_m3": volume,
+            "area_dug_runtime_m2": c.area_dug,
+            "tracking_rms_m": tracking.as_ref().map(|t| t.tip_rms),
+            "tracking_max_m": tracking.as_ref().map(|t| t.tip_max),
+            "feedback_tracking_rms_m": c.dig.map(|d| d.tracking_rms()),
+            "torque_nrms": tracking.as_ref().map(|t| t.torque_nrms.to_vec()),
+            "deadline_misses": c.dig.map(|d| d.deadline_misses),
+            "supervisor_events": c.events,
+        }));
+    }
+    let final_terrain: Vec<(f64, f64)> = session
+        .cycles
+        .terrain
+        .points()
+        .iter()
+        .map(|p| (p[0], p[1]))
+        .collect();
+    let terrain_svg = a.out.join("terrain.svg");
+    terrain_figure(&terrain_svg, &curves, &final_terrain)?;
+    let s = &session.stream;
+    println!(
+        "\nstreaming: {} periods, {} deadline misses, period error p50 {:.0} us p99 {:.0} us max {:.0} us; setpoint write p50 {:.0} us; final state {}",
+        s.periods, s.deadline_misses, s.period_error_us[0], s.period_error_us[1], s.period_error_us[2],
+        s.write_latency_us[0], s.final_state.name()
+    );
+    println!(
+        "plant: {} ticks, {} late; figures in {} (terrain.svg, cycle<k>_fig7.svg){}",
+        plant.ticks,
+        plant.late_ticks,
+        a.out.display(),
+        can_lines.map_or(String::new(), |n| format!("; {n} CAN frames logged"))
+    );
+    if let Some(why) = &session.cycles.stopped {
+        println!("stopped early: {why}");
+    }
+    let doc = json!({
+        "scenario": scenario.name,
+        "rate_hz": rt.stream.rate_hz,
+        "cycles": rows,
+        "stream": stream_json(&session),
+        "plant": {"ticks": plant.ticks, "late_ticks": plant.late_ticks, "max_pressure_pa": plant.max_pressure, "relief_steps": plant.relief_steps},
+        "stopped": session.cycles.stopped,
+        "figures": a.out.display().to_string(),
+        "can_log_frames": can_lines,
+    });
+    if let Some(p) = &a.json {
+        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+        std::fs::write(p, text).map_err(|e| format!("--json {}: {e}", p.display()))?;
+    }
+    match &session.cycles.stopped {
+        Some(why) => Err(format!("demo stopped early: {why}")),
+        None => Ok(()),
+    }
+}
+
+fn planned_path(plan: &CyclePlan, model: &Model, data: &mut Data) -> Vec<(f64, f64)> {
+    let Ok(traj) = Trajectory::new(
+        plan.mode,
+        plan.waypoints_per_segment,
+        &plan.keypoints,
+        &plan.intervals,
+    ) else {
+        return Vec::new();
+    };
+    let total = traj.total_time();
+    (0..=400)
+        .filter_map(|i| {
+            let (q, _, _) = traj.sample(total * i as f64 / 400.0).ok()?;
+            forward_kinematics(model, data, &q).ok()?;
+            let [r, z] = plane_coordinates(&tip_position(data));
+            Some((r, z))
+        })
+        .collect()
+}

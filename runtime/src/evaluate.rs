@@ -1,0 +1,133 @@
+//! How well the simulated machine executed each dig: the plant's samples
+//! over the dig segment against the executed plan at the same instants
+//! (hil-sim's Exp IV measures): bucket-tip RMS error in the excavation
+//! plane, torque NRMS per joint `RMS(tau_plant - tau_plan) /
+//! max(range(tau_plan), 5 % tau_max)`, with the planned torque from
+//! `rnea_with_soil` on the terrain the plan was made for.
+
+use hil_sim::tracking::{TrackSample, TrackingReport};
+use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
+use planner_core::model::{Data, Model};
+use planner_core::params::NJ;
+use planner_core::soil::{DefaultBucketElements, SoilModel};
+use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
+use planner_core::trajectory::Trajectory;
+
+use crate::planner::CyclePlan;
+use crate::plant_thread::PlantSample;
+use crate::stream::handover::DigRecord;
+
+/// Tracking of one dig.
+#[derive(Debug, Clone)]
+pub struct DigTracking {
+    /// Tip RMS error, m.
+    pub tip_rms: f64,
+    /// Largest tip error, m.
+    pub tip_max: f64,
+    /// Torque NRMS per joint.
+    pub torque_nrms: [f64; NJ],
+    /// The samples as hil-sim's report (for its Fig. 7 plot).
+    pub report: TrackingReport,
+}
+
+/// Compares the plant samples during `dig` (loop time; the loop started at
+/// monotonic `start_ns`) with `plan`. None without samples in the window.
+pub fn dig_tracking(
+    plan: &CyclePlan,
+    dig: &DigRecord,
+    start_ns: u64,
+    samples: &[PlantSample],
+    model: &Model,
+    soil: &SoilModel,
+    elements: &DefaultBucketElements,
+) -> Option<DigTracking> {
+    let traj = Trajectory::new(
+        plan.mode,
+        plan.waypoints_per_segment,
+        &plan.keypoints,
+        &plan.intervals,
+    )
+    .ok()?;
+    let total = traj.total_time();
+    let t0 = start_ns as f64 * 1e-9 + dig.start_s;
+    let mut data = Data::new(model);
+    let ctx = SoilContext {
+        soil,
+        surface: &plan.terrain,
+        elements,
+    };
+    let tau_max: [f64; NJ] = core::array::from_fn(|j| model.limits[j].torque_max);
+    let mut out = Vec::new();
+    for s in samples {
+        let t = s.t_ns as f64 * 1e-9 - t0;
+        if !(0.0..=total).contains(&t) {
+            continue;
+        }
+        let (q, qd, qdd) = traj.sample(t).ok()?;
+        let tau = rnea_with_soil(model, &mut data, &ctx, &q, &qd, &qdd)
+            .map(|(t, _)| t)
+            .unwrap_or([0.0; NJ]);
+        forward_kinematics(model, &mut data, &q).ok()?;
+        let tip = plane_coordinates(&tip_position(&data));
+        out.push(TrackSample {
+            t,
+            q_plan: q,
+            q_plant: s.q,
+            tau_plan: tau,
+            tau_plant: s.tau,
+            tip_plan: tip,
+            tip_plant: s.tip,
+            pump_flow: 0.0,
+        });
+    }
+    if out.is_empty() {
+        return None;
+    }
+    let n = out.len() as f64;
+    let err: Vec<f64> = out
+        .iter()
+        .map(|s| (s.tip_plan[0] - s.tip_plant[0]).hypot(s.tip_plan[1] - s.tip_plant[1]))
+        .collect();
+    let tip_rms = (err.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let tip_max = err.iter().copied().fold(0.0, f64::max);
+    let mut torque_rms = [0.0; NJ];
+    let mut torque_nrms = [0.0; NJ];
+    for j in 0..NJ {
+        let rms = (out
+            .iter()
+            .map(|s| (s.tau_plant[j] - s.tau_plan[j]).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let hi = out.iter().map(|s| s.tau_plan[j]).fold(f64::MIN, f64::max);
+        let lo = out.iter().map(|s| s.tau_plan[j]).fold(f64::MAX, f64::min);
+        torque_rms[j] = rms;
+        torque_nrms[j] = rms / (hi - lo).max(0.05 * tau_max[j]);
+    }
+    let ratio = core::array::from_fn(|j| {
+        out.iter()
+            .map(|s| s.tau_plant[j].abs() / tau_max[j])
+            .fold(0.0, f64::max)
+    });
+    Some(DigTracking {
+        tip_rms,
+        tip_max,
+        torque_nrms,
+        report: TrackingReport {
+            samples: out,
+            duration: total,
+            tip_rms,
+            tip_max,
+            torque_nrms,
+            torque_rms,
+            torque_ratio_max: ratio,
+            arrival_lag: None,
+            relief_steps: 0,
+            relief_volume: 0.0,
+            max_pressure: 0.0,
+            pump_limited_fraction: 0.0,
+            volume_dug: 0.0,
+            clamped_setpoints: 0,
+        },
+    })
+}
