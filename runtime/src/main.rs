@@ -4,7 +4,17 @@
 //! the config loader. Start with `excavator --help`.
 
 mod cli;
+mod cycle;
+mod evaluate;
+mod figures;
 mod ipc;
+mod log;
+mod onboard;
+mod plan_payload;
+mod planner;
+mod plant_thread;
+mod stream;
+mod supervisor;
 
 use std::process::ExitCode;
 

@@ -1,10 +1,13 @@
 //! Command-line interface: argument types and dispatch.
 
 mod check;
+mod demo;
 mod inspect;
 mod ipc;
+mod monitor;
 mod plan;
 mod plot_plan;
+mod run;
 mod sim;
 
 use std::path::PathBuf;
@@ -19,6 +22,10 @@ pub struct Cli {
     /// default: the repository's config/ or $EXCAVATOR_CONFIG.
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
+    /// Log level or `target=level` rules (off, error, warn, info, debug,
+    /// trace); default: $RUST_LOG, else info.
+    #[arg(long, global = true)]
+    pub log_level: Option<String>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -37,10 +44,23 @@ pub enum Command {
     Plan(plan::PlanArgs),
     /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
     IpcPublish(ipc::IpcPublishArgs),
+    /// The onboard dig-cycle loop on a CAN interface (inproc: with the simulated machine in this process).
+    Run(run::RunArgs),
+    /// The main job in one process: runtime + simulated machine on the in-process bus, N dig cycles, table and SVG figures.
+    Demo(demo::DemoArgs),
+    /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
+    Monitor(monitor::MonitorArgs),
 }
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), String> {
+    // The demo shows a progress line and a table: only warnings by default.
+    let default = if matches!(cli.command, Command::Demo(_)) {
+        "warn"
+    } else {
+        "info"
+    };
+    crate::log::init(cli.log_level.as_deref(), default)?;
     let dir = cli
         .config
         .clone()
@@ -52,6 +72,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Check(args) => check::run(&config, args),
         Command::Plan(args) => plan::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
+        Command::Monitor(args) => monitor::run(&config, args),
+        Command::Run(args) => run::run(&config, args),
+        Command::Demo(args) => demo::run(&config, args),
     }
 }
 
