@@ -355,6 +355,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     // penalty change restarts the window.
     let mut merits = [0.0; MERIT_RING];
     let mut accepted_count = 0usize;
+    // Whether the current model was restarted at the last convergence.
+    let mut fresh_model = false;
 
     let status = 'outer: loop {
         if run.iterations >= settings.max_iterations {
@@ -516,6 +518,16 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         if !converged_here {
             continue;
         }
+        // A secant matrix that overstates the curvature predicts too little
+        // decrease: before stopping, look once more with a fresh
+        // Gauss-Newton model and the starting radius.
+        if settings.quasi_newton && !fresh_model {
+            fresh_model = true;
+            quasi.reset();
+            radius = radius.max(settings.initial_trust_radius);
+            continue;
+        }
+        fresh_model = false;
         if !feasible(&measure) {
             restore(
                 problem,
