@@ -1080,6 +1080,32 @@ def compare(machine, soils, names, pumps, args, workdir):
     return rows
 
 
+def merge_best(paths):
+    """Per (scenario, pump): the lowest torque cost among the checker-feasible solutions
+    of several runs (different IPOPT settings reach different local optima); if none is
+    feasible, the lowest cost. Each record gets `selected_from` and `alternatives`."""
+    best = {}
+    for path in paths:
+        with open(path) as fh:
+            for r in json.load(fh):
+                r = dict(r.get("ipopt", r))
+                r["source_file"] = os.path.relpath(path, REPO)
+                best.setdefault((r["scenario"], r["pump_flow"]), []).append(r)
+    out = []
+    for key in sorted(best, key=lambda k: (k[0], not k[1])):
+        cands = best[key]
+        feas = [c for c in cands if c.get("rust_check", {}).get("feasible")]
+        pick = min(feas or cands, key=lambda c: c["torque_cost"])
+        pick = dict(pick)
+        pick["alternatives"] = [dict(source_file=c["source_file"], mu_strategy=c.get("mu_strategy"),
+                                     hessian=c.get("hessian"), torque_cost=c["torque_cost"],
+                                     status=c["status"], iterations=c["iterations"],
+                                     checker_feasible=c.get("rust_check", {}).get("feasible"))
+                                for c in cands]
+        out.append(pick)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="all", help="scenario name (config/scenarios) or all")
@@ -1093,6 +1119,7 @@ def main():
     ap.add_argument("--mu-strategy", choices=("monotone", "adaptive"), default="monotone")
     ap.add_argument("--verbose", action="store_true", help="IPOPT print_level 5")
     ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--merge", nargs="+", metavar="RUN.json", help="write (to --json) the best checker-feasible IPOPT result per scenario and pump over several --json runs")
     ap.add_argument("--ipopt-json", help="--compare: reuse the IPOPT results of an earlier --json run instead of solving again")
     ap.add_argument("--workdir", help="directory for plan/check JSON files (default: a temp dir)")
     args = ap.parse_args()
@@ -1104,6 +1131,17 @@ def main():
     os.makedirs(workdir, exist_ok=True)
     pumps = {"on": [True], "off": [False], "both": [True, False]}[args.pump_flow]
 
+    if args.merge:
+        merged = merge_best(args.merge)
+        for r in merged:
+            print(f"{r['scenario']:30s} pump {'on ' if r['pump_flow'] else 'off'} {r['torque_cost']:.6e} "
+                  f"from {r['source_file']} ({r.get('mu_strategy')}); alternatives "
+                  + ", ".join(f"{a['torque_cost']:.4e}{'' if a['checker_feasible'] else ' (infeasible)'}"
+                              for a in r["alternatives"]))
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(merged, fh, indent=1)
+        return
     if args.selfcheck:
         ok, res = selfcheck(machine, soils, names, workdir)
         if args.json:
