@@ -936,7 +936,8 @@ def selfcheck(machine, soils, names, workdir):
 
 
 def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", tol=1e-8,
-          max_iter=3000, expand=True, workdir=None, verbose=False, mu_strategy="monotone"):
+          max_iter=3000, expand=True, workdir=None, verbose=False, mu_strategy="monotone",
+          init_from=None):
     sc = load_scenario(name)
     prob = Problem(machine, soils, sc, pump_flow=pump_flow, smoothing=smoothing)
     t0 = time.perf_counter()
@@ -958,6 +959,15 @@ def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", 
     t_build = time.perf_counter() - t0
     lbx, ubx = prob.x_bounds()
     x0 = prob.x_initial()
+    if init_from:
+        # start from another plan (e.g. our SQP's): its arm joints and, if free, intervals
+        with open(init_from) as fh:
+            pl = json.load(fh)
+        kp = np.array(pl["keypoints"], float)
+        x0 = list(kp[:, 1:].reshape(-1))
+        if not prob.fixed:
+            x0 += list(pl["intervals"])
+        x0 = np.clip(np.array(x0), lbx, ubx)
     t1 = time.perf_counter()
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=gr["lbg"], ubg=gr["ubg"])
     t_solve = time.perf_counter() - t1
@@ -992,7 +1002,7 @@ def solve(machine, soils, name, pump_flow=True, smoothing=0.0, hessian="exact", 
         projection_onto_bounds=clip,
         n_variables=prob.n_x(), n_constraints=int(gr["g"].numel()),
         keypoints=keypoints, intervals=intervals,
-        initial_torque_cost=float(fJ(x0)),
+        initial_torque_cost=float(fJ(x0)), init_from=init_from,
     )
     # Independent check: the replica here, and the Rust checker when available.
     rep = check_replica(prob, keypoints, intervals)
@@ -1041,7 +1051,15 @@ def compare(machine, soils, names, pumps, args, workdir):
     for name in names:
         for pf in pumps:
             if (name, pf) in reuse:
-                r = reuse[(name, pf)]
+                r = dict(reuse[(name, pf)])
+                # re-check the reused plan with the current binary
+                plan_path = os.path.join(workdir, f"ipopt_{name}_{'on' if pf else 'off'}.json")
+                with open(plan_path, "w") as fh:
+                    json.dump(dict(keypoints=r["keypoints"], intervals=r["intervals"], mode="paper",
+                                   waypoints_per_segment=r["waypoints_per_segment"]), fh)
+                chk = rust_check(name, plan_path, pump_flow=pf, workdir=workdir)
+                r["rust_check"] = dict(feasible=chk["feasible"], violated=chk["violated"],
+                                       torque_cost=chk["torque_cost"], plan_file=plan_path)
             else:
                 r = solve(machine, soils, name, pump_flow=pf, smoothing=args.terrain_smoothing,
                           hessian=args.hessian, tol=args.tol, expand=args.expand, workdir=workdir,
@@ -1052,8 +1070,14 @@ def compare(machine, soils, names, pumps, args, workdir):
                 try:
                     oc = rust_check(name, p, pump_flow=pf, workdir=workdir)
                     ours["checker_feasible"] = oc["feasible"]
+                    ours["checker_torque_cost"] = oc["torque_cost"]
+                    ours["checker_violated"] = oc["violated"]
                 except RuntimeError as e:
                     ours["checker_feasible"] = f"check failed: {e}"
+            if ours is not None:  # keep the scalars and the plan, not the series
+                keep = ("keypoints", "intervals", "violated", "checker_violated", "smoothing")
+                ours = {k: v for k, v in ours.items()
+                        if k in keep or not isinstance(v, (list, dict))}
             rows.append(dict(ipopt=r, ours=ours))
             print(f"[{name} pump {'on' if pf else 'off'}] IPOPT {r['status']} J={r['torque_cost']:.6e} "
                   f"in {r['solve_time_s']:.2f} s", file=sys.stderr)
@@ -1073,6 +1097,9 @@ def compare(machine, soils, names, pumps, args, workdir):
             oc_ = f"{o.get('torque_cost', float('nan')):.6e}"
             of = f"{o.get('checker_feasible', 'n/a')} (own: {o.get('feasible')}, {o.get('status')})"
             ratio = f"{o['torque_cost'] / r['torque_cost']:.4f}" if o.get("torque_cost") else "n/a"
+            if o.get("checker_torque_cost") and o.get("torque_cost") and abs(
+                    o["checker_torque_cost"] - o["torque_cost"]) > 1e-6 * abs(o["torque_cost"]):
+                oc_ += f" (checker {o['checker_torque_cost']:.6e})"
             oT = f"{o.get('total_time', float('nan')):.3f}"
         print(f"| {r['scenario']} | {'on' if r['pump_flow'] else 'off'} | {ot} | {oc_} | {of} | "
               f"{r['build_time_s']:.2f} + {r['solve_time_s']:.2f} | {r['torque_cost']:.6e} | {ipf} "
@@ -1119,6 +1146,7 @@ def main():
     ap.add_argument("--mu-strategy", choices=("monotone", "adaptive"), default="monotone")
     ap.add_argument("--verbose", action="store_true", help="IPOPT print_level 5")
     ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--init-from", metavar="PLAN.json", help="start IPOPT from this plan's keypoints (and intervals) instead of the scenario's initial trajectory")
     ap.add_argument("--merge", nargs="+", metavar="RUN.json", help="write (to --json) the best checker-feasible IPOPT result per scenario and pump over several --json runs")
     ap.add_argument("--ipopt-json", help="--compare: reuse the IPOPT results of an earlier --json run instead of solving again")
     ap.add_argument("--workdir", help="directory for plan/check JSON files (default: a temp dir)")
@@ -1162,7 +1190,7 @@ def main():
         for pf in pumps:
             r = solve(machine, soils, name, pump_flow=pf, smoothing=args.terrain_smoothing,
                       hessian=args.hessian, tol=args.tol, expand=args.expand, workdir=workdir,
-                      verbose=args.verbose, mu_strategy=args.mu_strategy)
+                      verbose=args.verbose, mu_strategy=args.mu_strategy, init_from=args.init_from)
             results.append(r)
             print(fmt_row(r), flush=True)
     if args.json:
