@@ -492,7 +492,10 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 }
                 break;
             }
-            radius *= 0.3;
+            // Shrink below the rejected step: when the step was inside the
+            // region, shrinking only the radius would give the same QP
+            // solution again.
+            radius = 0.3 * radius.min(step);
             if radius < settings.min_trust_radius {
                 converged_here = true;
                 break;
