@@ -118,7 +118,7 @@ fn out_of_range_values_name_key_value_and_range() {
             "startup_timeout_ms",
             "10.0",
             "supervisor.startup_timeout_ms",
-            "[50, 60000]",
+            "[100, 60000]",
         ),
         (
             "supervisor",

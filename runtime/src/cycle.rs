@@ -384,13 +384,21 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         self.report.cycles[k as usize].fallback = Some(p.cycle);
                         p.clone()
                     }
-                    None => {
-                        // The supervisor holds (no fallback): wait for it.
-                        let r = self
-                            .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
-                        self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
-                        return self.report;
-                    }
+                    None => match self.recover(planner, k, &terrain) {
+                        // The supervisor held (no fallback); a cold plan resumed it.
+                        Some(p) => {
+                            pose = self.shared.pose().unwrap_or(pose);
+                            last_valid = Some(p.clone());
+                            p
+                        }
+                        None => {
+                            let r = self.wait_for(Duration::from_secs(1), "the hold", |s| {
+                                s.state().stopping()
+                            });
+                            self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                            return self.report;
+                        }
+                    },
                 },
             };
             let m = match self.build_motion(k, &pose, &plan) {
@@ -409,6 +417,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 }
             };
             let id = m.id;
+            log::debug!(target: "runtime::cycle", "cycle {k}: motion {id}, {:.1} s", m.duration());
             let mut slot = Some(m);
             loop {
                 let Some(m) = slot.take() else { break };
@@ -450,6 +459,57 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
         self.pump();
         self.report
+    }
+
+    /// After a hold for want of a plan: waits for the controlled stop, plans
+    /// cold (twice at most) and, with a valid plan, resumes (Hold -> Ready).
+    fn recover(
+        &mut self,
+        planner: &mut dyn CyclePlanner,
+        k: u32,
+        terrain: &DefaultTerrain,
+    ) -> Option<CyclePlan> {
+        let until = Instant::now() + Duration::from_secs(2);
+        while self.state() != State::Hold && Instant::now() < until {
+            self.pump();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if self.state() != State::Hold {
+            return None;
+        }
+        for attempt in 1..=2 {
+            (self.progress)(&format!("cycle {k}: holding, cold replan {attempt}"));
+            let Ok(p) = planner.plan(k, terrain, None) else {
+                continue;
+            };
+            self.shared.planner.record(false, p.plan_time_us);
+            (self.publish)(&p);
+            if !p.valid() {
+                continue;
+            }
+            // Let the controlled stop end before resuming.
+            let mut last = self.shared.pose();
+            for _ in 0..250 {
+                std::thread::sleep(Duration::from_millis(20));
+                let now = self.shared.pose();
+                if now == last {
+                    break;
+                }
+                last = now;
+            }
+            self.control(Trigger::Resume);
+            let r = self.wait_for(Duration::from_secs(1), "resume", |s| {
+                s.state() == State::Ready
+            });
+            self.pump();
+            if r.is_ok() {
+                self.note(format!("recovered with a cold plan (attempt {attempt})"));
+                self.report.cycles[k as usize].plan = Some(p.clone());
+                return Some(p);
+            }
+            return None;
+        }
+        None
     }
 
     fn build_motion(

@@ -52,7 +52,7 @@ impl Filter {
                 level: LevelFilter::Info,
             });
         }
-        rules.sort_by(|a, b| b.target.len().cmp(&a.target.len()));
+        rules.sort_by_key(|r| std::cmp::Reverse(r.target.len()));
         Ok(Self { rules })
     }
 

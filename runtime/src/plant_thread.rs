@@ -55,7 +55,7 @@ pub fn run_plant(plant: Plant, bus: &InProcessBus, stop: &AtomicBool) -> Result<
     let mut ticks = 0u64;
     rig.run_paced(Duration::MAX, |r| {
         ticks += 1;
-        if ticks % 10 == 0 {
+        if ticks.is_multiple_of(10) {
             let o = r.plant.outputs();
             samples.push(PlantSample {
                 t_ns: now_ns(),

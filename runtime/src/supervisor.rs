@@ -143,7 +143,9 @@ pub enum Trigger {
     OperatorStop,
     /// Leave Hold.
     Resume,
-    /// Leave Fault / EStop.
+    /// Leave Fault / EStop: an operator's reset. The process has no
+    /// operator input besides Ctrl-C yet, so only the tests send it.
+    #[allow(dead_code)]
     Reset,
 }
 
@@ -284,11 +286,6 @@ impl Supervisor {
     /// Transitions so far.
     pub fn transitions(&self) -> u64 {
         self.transitions
-    }
-
-    /// Whether the e-stop has been released (only meaningful in EStop).
-    pub fn estop_released(&self) -> bool {
-        self.estop_released
     }
 
     /// Tells the supervisor whether any fault condition is present now.

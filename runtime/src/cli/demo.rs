@@ -40,6 +40,9 @@ pub struct DemoArgs {
     /// Also publish on iceoryx2 (for `excavator monitor`).
     #[arg(long)]
     ipc: bool,
+    /// With --ipc: `<prefix>/plan|state|status` instead of runtime.toml's names.
+    #[arg(long)]
+    ipc_prefix: Option<String>,
 }
 
 struct Progress {
@@ -70,7 +73,8 @@ fn fmt_opt(v: Option<f64>, scale: f64, prec: usize) -> String {
 
 /// Runs `demo`.
 pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
-    let rt = config.runtime().map_err(|e| e.to_string())?;
+    let mut rt = config.runtime().map_err(|e| e.to_string())?;
+    super::run::apply_prefix(&mut rt, a.ipc_prefix.as_deref());
     let scenario = config
         .scenario(&rt.planner.scenario)
         .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;

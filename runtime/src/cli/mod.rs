@@ -1,5 +1,6 @@
 //! Command-line interface: argument types and dispatch.
 
+mod bench;
 mod check;
 mod demo;
 mod inspect;
@@ -44,6 +45,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// The main job in one process: runtime + simulated machine on the in-process bus, N dig cycles, table and SVG figures.
     Demo(demo::DemoArgs),
+    /// Measure the streaming loop: period error, deadline misses, setpoint-to-CAN-write latency, replan time in the loop vs standalone.
+    BenchStream(bench::BenchArgs),
     /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
     Monitor(monitor::MonitorArgs),
 }
@@ -70,6 +73,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Monitor(args) => monitor::run(&config, args),
         Command::Run(args) => run::run(&config, args),
         Command::Demo(args) => demo::run(&config, args),
+        Command::BenchStream(args) => bench::run(&config, args),
     }
 }
 

@@ -33,6 +33,19 @@ pub struct RunArgs {
     /// Do not publish on iceoryx2.
     #[arg(long)]
     no_ipc: bool,
+    /// Publish on `<prefix>/plan|state|status` instead of runtime.toml's names.
+    #[arg(long)]
+    ipc_prefix: Option<String>,
+}
+
+/// Replaces the service names by `<prefix>/plan|state|status`.
+pub fn apply_prefix(rt: &mut RuntimeConfig, prefix: Option<&str>) {
+    if let Some(p) = prefix {
+        let n = crate::ipc::ServiceNames::with_prefix(p);
+        rt.ipc.plan_service = n.plan;
+        rt.ipc.state_service = n.state;
+        rt.ipc.status_service = n.status;
+    }
 }
 
 /// A session on the in-process bus with the simulated machine, and what the
@@ -141,6 +154,7 @@ pub fn stream_json(r: &SessionResult) -> Value {
         "send_errors": s.send_errors,
         "final_state": s.final_state.name(),
         "transitions": s.transitions,
+        "events_dropped": s.events_dropped,
         "sched_fifo": s.realtime.fifo_priority,
         "memory_locked": s.realtime.memory_locked,
     })
@@ -153,6 +167,7 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
         rt.can.interface =
             CanInterface::parse(c).map_err(|allowed| format!("--can {c:?}: allowed {allowed}"))?;
     }
+    apply_prefix(&mut rt, a.ipc_prefix.as_deref());
     let scenario = config
         .scenario(&rt.planner.scenario)
         .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;

@@ -64,13 +64,6 @@ pub struct Wake {
     pub missed: bool,
 }
 
-impl Wake {
-    /// Wake-up minus due time, ns (>= 0).
-    pub fn lateness_ns(&self) -> u64 {
-        self.woke_ns.saturating_sub(self.due_ns)
-    }
-}
-
 impl Deadline {
     /// Deadlines every `period_ns`, the first one period after now.
     pub fn new(period_ns: u64) -> Self {
@@ -79,11 +72,6 @@ impl Deadline {
             period_ns: period_ns.max(1),
             k: 0,
         }
-    }
-
-    /// The period, ns.
-    pub fn period_ns(&self) -> u64 {
-        self.period_ns
     }
 
     /// Start time, ns (monotonic).
@@ -184,6 +172,6 @@ mod tests {
         let w = d.wait();
         assert!(w.missed);
         assert_eq!(w.period, 1);
-        assert!(w.lateness_ns() >= 4_000_000);
+        assert!(w.woke_ns - w.due_ns >= 4_000_000);
     }
 }

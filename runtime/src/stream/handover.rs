@@ -109,7 +109,9 @@ impl DigRecord {
     }
 }
 
-/// From the streaming thread.
+/// From the streaming thread. Plain data in a fixed-size queue: boxing the
+/// large dig record would allocate on the streaming path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
     /// A supervisor transition.

@@ -590,10 +590,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             return;
         }
         let t = self.time_s;
-        loop {
-            let Some(r) = self.running.as_mut() else {
-                break;
-            };
+        while let Some(r) = self.running.as_mut() {
             let seg = &r.motion.segments[r.segment];
             let local = t - r.segment_start_s;
             let total = seg.trajectory.total_time();
@@ -787,7 +784,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         };
         // A full subscriber buffer or a dead subscriber must not stop the loop.
         let _ = p.state.publish(&s);
-        if period % u64::from(self.setup.status_every) == 0 {
+        if period.is_multiple_of(u64::from(self.setup.status_every)) {
             self.publish_status(p);
         }
     }
@@ -811,11 +808,6 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             period_error_max_us: self.jitter.max_us(),
         };
         let _ = p.status.publish(&s);
-    }
-
-    /// Current supervisor state.
-    pub fn state(&self) -> State {
-        self.sup.state()
     }
 }
 

@@ -79,13 +79,6 @@ impl Motion {
     pub fn start(&self) -> Option<[f64; NJ]> {
         self.segments.first().map(|s| s.trajectory.keypoints()[0])
     }
-
-    /// Last pose, rad.
-    pub fn end(&self) -> Option<[f64; NJ]> {
-        self.segments
-            .last()
-            .and_then(|s| s.trajectory.keypoints().last().copied())
-    }
 }
 
 /// Why a motion could not be built.
@@ -239,11 +232,6 @@ impl StopRamp {
         }
         a
     }
-
-    /// Every joint stands.
-    pub fn stopped(&self) -> bool {
-        self.qd.iter().all(|v| *v == 0.0)
-    }
 }
 
 #[cfg(test)]
@@ -291,7 +279,7 @@ mod tests {
         let ok = motion(
             1,
             0,
-            terrain.clone(),
+            terrain,
             [
                 Segment {
                     kind: SegmentKind::ToDump,
@@ -333,7 +321,7 @@ mod tests {
         let dt = 0.01;
         let mut steps = 0;
         let mut prev = r.qd;
-        while !r.stopped() {
+        while r.qd.iter().any(|v| *v != 0.0) {
             let a = r.step(dt, &l);
             for j in 0..NJ {
                 assert!(a[j].abs() <= 1.0 + 1e-9);

@@ -35,11 +35,14 @@ struct Script {
     estop: bool,
 }
 
+/// One received setpoint: (bus time us, counter, mode, position, velocity).
+type SeenSetpoint = (u64, u8, SetpointMode, f32, f32);
+
 /// Everything the fake ECUs received.
 #[derive(Debug, Default)]
 struct Seen {
-    /// Per axis: (bus time us, counter, mode, position, velocity).
-    setpoints: [Vec<(u64, u8, SetpointMode, f32, f32)>; NJ],
+    /// Per axis.
+    setpoints: [Vec<SeenSetpoint>; NJ],
 }
 
 struct Fake {
@@ -89,7 +92,7 @@ impl Fake {
                     status: AxisStatus::EMPTY,
                 });
                 let _ = self.node.send(&encode(&fb, &self.addrs).unwrap());
-                if k % 2 == 0 {
+                if k.is_multiple_of(2) {
                     let vf = Message::ValveFeedback(ValveFeedback {
                         axis: AXES[j],
                         counter: self.tx[NJ + j].next_counter(),

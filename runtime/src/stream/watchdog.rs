@@ -213,20 +213,20 @@ mod tests {
 
     #[test]
     fn feedback_timeout_after_the_limit() {
-        let mut w = Watchdog::new(settings(), 0);
+        let s = settings();
+        let limit_us = (s.feedback_timeout * 1e6) as u64;
+        let mut w = Watchdog::new(s, 0);
         let mut v = view();
         report(&mut v, 1_000_000, AxisStatus::EMPTY);
-        let (t, f) = w.check(State::Active, &v, 1_049_000, None);
+        let (t, f) = w.check(State::Active, &v, 1_000_000 + limit_us - 1000, None);
         assert!(!f && t.is_empty(), "{t:?}");
-        let (t, f) = w.check(State::Active, &v, 1_051_000, None);
+        let (t, f) = w.check(State::Active, &v, 1_000_000 + limit_us + 1000, None);
         assert!(f);
-        assert!(
-            has(
-                &t,
-                |t| matches!(t, Trigger::FeedbackTimeout { age_s, .. } if (*age_s - 0.051).abs() < 1e-9)
-            ),
-            "{t:?}"
+        let want = (limit_us + 1000) as f64 * 1e-6;
+        let fired = t.iter().any(
+            |t| matches!(t, Trigger::FeedbackTimeout { age_s, .. } if (*age_s - want).abs() < 1e-9),
         );
+        assert!(fired, "{t:?}");
     }
 
     #[test]
