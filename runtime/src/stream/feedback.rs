@@ -109,16 +109,19 @@ impl FeedbackView {
         }
     }
 
-    /// Counts one stream's status at the end of a period; returns whether it
-    /// is an error (CRC, repeated, timeout).
-    pub fn count_e2e(&mut self, s: &StreamStatus) -> bool {
+    /// Counts one stream's status; returns how many E2E errors it is for the
+    /// supervisor's threshold: a CRC error or a repeated frame 1, a wrong
+    /// sequence its lost frames. Timeouts are not counted here: missing
+    /// feedback is the feedback timeout's business (one stalled sender would
+    /// otherwise count once per stream).
+    pub fn count_e2e(&mut self, s: &StreamStatus) -> u32 {
         let row = match (s.instance.kind, s.instance.node) {
             (can_io::MessageKind::AxisFeedback, can_io::Node::Ecu(a)) => Some(a as usize),
             (can_io::MessageKind::ValveFeedback, can_io::Node::Ecu(a)) => Some(4 + a as usize),
             _ => None,
         };
         let Some(row) = row.filter(|&r| r < E2E_STREAMS) else {
-            return false;
+            return 0;
         };
         let c = &mut self.e2e[row];
         match s.status {
@@ -132,10 +135,11 @@ impl FeedbackView {
             E2eStatus::Timeout => c[e2e::TIMEOUT] += 1,
             E2eStatus::NoNewData => c[e2e::NO_NEW_DATA] += 1,
         }
-        matches!(
-            s.status,
-            E2eStatus::CrcError | E2eStatus::Repeated | E2eStatus::Timeout
-        )
+        match s.status {
+            E2eStatus::CrcError | E2eStatus::Repeated => 1,
+            E2eStatus::WrongSequence { lost } => u32::from(lost),
+            _ => 0,
+        }
     }
 
     /// Joint angles, rad.
@@ -172,6 +176,34 @@ mod tests {
     use super::*;
     use excavator_config::Config;
     use hil_sim::{Plant, PlantSettings};
+
+    #[test]
+    fn e2e_statuses_are_counted_and_weighted() {
+        let acts = crate::onboard::actuators(&Config::load_default().unwrap());
+        let mut v = FeedbackView::new(acts.0, acts.1);
+        let st = |kind, status| StreamStatus {
+            instance: can_io::Instance {
+                kind,
+                node: can_io::Node::Ecu(can_io::Axis::Stick),
+            },
+            status,
+        };
+        use can_io::MessageKind::{AxisFeedback as Af, ValveFeedback as Vf};
+        assert_eq!(v.count_e2e(&st(Af, E2eStatus::Ok)), 0);
+        assert_eq!(v.count_e2e(&st(Af, E2eStatus::CrcError)), 1);
+        assert_eq!(v.count_e2e(&st(Vf, E2eStatus::Repeated)), 1);
+        assert_eq!(
+            v.count_e2e(&st(Vf, E2eStatus::WrongSequence { lost: 3 })),
+            3
+        );
+        assert_eq!(v.count_e2e(&st(Af, E2eStatus::Timeout)), 0);
+        assert_eq!(v.count_e2e(&st(Af, E2eStatus::NoNewData)), 0);
+        assert_eq!(v.e2e[2][e2e::OK], 1);
+        assert_eq!(v.e2e[2][e2e::CRC_ERROR], 1);
+        assert_eq!(v.e2e[2][e2e::TIMEOUT], 1);
+        assert_eq!(v.e2e[6][e2e::REPEATED], 1);
+        assert_eq!(v.e2e[6][e2e::LOST], 3);
+    }
 
     #[test]
     fn stroke_to_joint_inverts_the_linkage() {

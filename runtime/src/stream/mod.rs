@@ -484,9 +484,10 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             },
             status: st,
         };
-        if self.fb.count_e2e(&s) {
+        let errors = self.fb.count_e2e(&s);
+        if errors > 0 {
             let now = self.out_now().0;
-            self.watchdog.add_e2e_errors(now, 1);
+            self.watchdog.add_e2e_errors(now, errors);
         }
     }
 
