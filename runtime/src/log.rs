@@ -10,7 +10,8 @@
 //! from the command line (`--log-level`) or else `RUST_LOG`, which takes a
 //! level (`debug`) or comma-separated `target=level` rules
 //! (`info,runtime::stream=debug`); the longest matching target prefix wins.
-//! `runtime::` is stripped from targets to keep the lines short.
+//! `runtime::` (explicit targets) and `excavator::` (module paths of the
+//! binary) are stripped from targets to keep the lines short.
 
 use std::io::Write;
 use std::sync::OnceLock;
@@ -81,7 +82,10 @@ struct Logger {
 
 /// One formatted line (without the newline).
 pub fn format_line(seconds: f64, level: Level, target: &str, message: &str) -> String {
-    let target = target.strip_prefix("runtime::").unwrap_or(target);
+    let target = target
+        .strip_prefix("runtime::")
+        .or_else(|| target.strip_prefix("excavator::"))
+        .unwrap_or(target);
     format!("{seconds:>12.6} {:<5} {target}: {message}", level.as_str())
 }
 
@@ -153,5 +157,7 @@ mod tests {
     fn line_format_is_compact() {
         let l = format_line(1.5, Level::Warn, "runtime::supervisor", "active -> hold");
         assert_eq!(l, "    1.500000 WARN  supervisor: active -> hold");
+        let l = format_line(0.25, Level::Info, "excavator::stream::deadline", "mlockall");
+        assert_eq!(l, "    0.250000 INFO  stream::deadline: mlockall");
     }
 }
