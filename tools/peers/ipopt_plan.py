@@ -20,6 +20,7 @@ import argparse
 import json
 import math
 import os
+import pathlib
 import subprocess
 import sys
 import tempfile
@@ -31,8 +32,11 @@ import numpy as np
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 CONFIG = os.path.join(REPO, "config")
-# The Rust binary (checker, planner). Default: the main checkout's release build.
-EXCAVATOR = os.environ.get("EXCAVATOR_BIN", "/work/main/target/release/excavator")
+# The Rust binary (checker, planner). Default: this checkout's release build.
+EXCAVATOR = os.environ.get(
+    "EXCAVATOR_BIN",
+    str(pathlib.Path(__file__).resolve().parents[2] / "target" / "release" / "excavator"),
+)
 
 NJ = 4
 JOINTS = ("swing", "boom", "stick", "bucket")
