@@ -327,8 +327,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             if let Some(d) = self.dig.as_mut() {
                 d.deadline_misses += u64::from(wake.missed);
             }
-            self.time_s = (wake.woke_ns - deadline.start_ns()) as f64 * 1e-9;
-            self.period(dt);
+            self.period((wake.woke_ns - deadline.start_ns()) as f64 * 1e-9, dt);
             let written = deadline::now_ns();
             self.latency
                 .add_error_us(written.saturating_sub(wake.woke_ns) as f64 * 1e-3);
@@ -491,8 +490,10 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         }
     }
 
-    /// One period's work (see the module doc); `dt` = the period, s.
-    pub fn period(&mut self, dt: f64) {
+    /// One period's work (see the module doc) at loop time `time_s`; `dt` =
+    /// the period, s.
+    pub fn period(&mut self, time_s: f64, dt: f64) {
+        self.time_s = time_s;
         while let Some(t) = self.ends.control.dequeue() {
             if t == (Trigger::EmergencyStop { sender: 0xFF }) {
                 self.local_estop = true;

@@ -720,3 +720,128 @@ fn a_motion_that_does_not_start_at_the_current_pose_is_rejected() {
         }
     ));
 }
+
+/// Counts the heap allocations of the calling thread (the test binary's
+/// global allocator; other threads are not counted).
+#[allow(unsafe_code)]
+mod counting {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    thread_local! {
+        static COUNT: Cell<u64> = const { Cell::new(0) };
+    }
+
+    pub struct Counting;
+
+    // SAFETY: forwards to the system allocator; the counter is thread-local
+    // and const-initialised, so counting never allocates.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+            unsafe { System.alloc(l) }
+        }
+        unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+            unsafe { System.dealloc(p, l) }
+        }
+        unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+            unsafe { System.realloc(p, l, n) }
+        }
+    }
+
+    #[global_allocator]
+    static A: Counting = Counting;
+
+    pub fn count() -> u64 {
+        COUNT.with(|c| c.get())
+    }
+}
+
+#[test]
+fn the_streaming_path_does_not_allocate() {
+    let e = env();
+    let bus = InProcessBus::new(BusConfig::default());
+    let mut rt_node = bus.connect("runtime");
+    let fake_node = bus.connect("ecus");
+    let shared = Arc::new(Shared::default());
+    let fake = Fake {
+        node: fake_node,
+        addrs: Addresses::DEFAULT,
+        pos: e.pos0,
+        tx: Default::default(),
+        script: Arc::new(Mutex::new(Script::default())),
+        seen: Arc::new(Mutex::new(Seen::default())),
+    };
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut handover = Handover::new();
+    let (mut cycle, stream) = handover.split();
+    let mut s = Streamer::new(e.setup.clone(), &mut rt_node, stream, Arc::clone(&shared)).unwrap();
+    // A motion with a dig segment: dig record, cycle markers, events.
+    let limits = e.setup.machine.limits();
+    let mut b = e.q0;
+    b[3] -= 0.3;
+    let m = motion(
+        1,
+        0,
+        planner_core::terrain::DefaultTerrain::new(&FLAT).unwrap(),
+        [
+            Segment {
+                kind: SegmentKind::Dig,
+                trajectory: joint_move(&e.q0, &b, &limits, 0.5).unwrap(),
+            },
+            Segment {
+                kind: SegmentKind::Dwell,
+                trajectory: dwell(&b, 0.2).unwrap(),
+            },
+        ],
+    )
+    .unwrap();
+    let dt = 0.01;
+    let (allocs, state_after) = std::thread::scope(|sc| {
+        sc.spawn(|| fake.run(Instant::now() + Duration::from_secs(30), &stop));
+        let start = Instant::now();
+        let mut k = 0u64;
+        let tick = |s: &mut Streamer<'_, &mut BusNode>, k: &mut u64| {
+            *k += 1;
+            let due = start + Duration::from_millis(10 * *k);
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+            s.period(start.elapsed().as_secs_f64(), dt);
+        };
+        // Warm-up: self test, buffers at their working size.
+        for _ in 0..40 {
+            tick(&mut s, &mut k);
+        }
+        assert_eq!(shared.state.load(Ordering::Acquire), State::Ready.code());
+        assert!(cycle.motions.enqueue(m).is_ok());
+        let before = counting::count();
+        // Motion start, dig, dig end, dwell, motion end, back to Ready.
+        for _ in 0..250 {
+            tick(&mut s, &mut k);
+        }
+        let allocs = counting::count() - before;
+        stop.store(true, Ordering::Release);
+        (allocs, shared.state.load(Ordering::Acquire))
+    });
+    let mut events = Vec::new();
+    while let Some(ev) = cycle.events.dequeue() {
+        events.push(ev);
+    }
+    assert!(
+        events.iter().any(|e| matches!(e, Event::DigDone(_))),
+        "{events:?}"
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, Event::MotionDone { motion: 1, .. })),
+        "{events:?}"
+    );
+    assert_eq!(state_after, State::Ready.code());
+    assert_eq!(
+        allocs, 0,
+        "the streaming thread allocated {allocs} times over 250 periods"
+    );
+}
