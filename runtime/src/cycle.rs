@@ -1,6 +1,6 @@
 //! The dig-cycle loop, on the cycle (planner) thread: plan cycle k (cold
 //! the first time, warm-started after), hand the motion over (move to the
-//! entry, dig, settle, move to the dump pose, dwell), wait for the dig to
+//! entry, settle, dig, settle, move to the dump pose, dwell), wait for the dig to
 //! end, lower the runtime's terrain copy with the executed tip path, and
 //! replan cycle k+1 while the machine settles, dumps and waits; the next
 //! motion starts at the dump pose with the move to the new entry.
@@ -535,6 +535,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             Segment {
                 kind: SegmentKind::ToEntry,
                 trajectory: joint_move(from, &entry, l, f).map_err(e)?,
+            },
+            // Stand at the entry before the dig: the cylinders lag the
+            // transfer move, and a dig that starts with the tip still
+            // catching up trips the tracking limit (seen under load).
+            Segment {
+                kind: SegmentKind::Settle,
+                trajectory: dwell(&entry, c.settle).map_err(e)?,
             },
             Segment {
                 kind: SegmentKind::Dig,
