@@ -36,6 +36,11 @@ pub struct SimArgs {
     /// Scenario for the terrain and the initial pose (its first keypoint).
     #[arg(long, default_value = "exp3_soft_soil")]
     scenario: String,
+    /// Integration sub-step, ms (default 0.25). Up to 1 ms (one sub-step per
+    /// control tick) keeps `omega_h dt` = 0.19 < 2: a cheaper plant for
+    /// emulated CPUs (the QEMU VM of tools/hil-vm) at some loss of fidelity.
+    #[arg(long)]
+    substep_ms: Option<f64>,
 }
 
 /// Runs `sim`.
@@ -57,15 +62,15 @@ pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
         }
         None => Duration::MAX,
     };
+    let mut settings = PlantSettings::default();
+    match a.substep_ms {
+        Some(ms) if ms.is_finite() && ms > 0.0 && ms <= 1.0 => settings.dt = ms * 1e-3,
+        Some(ms) => return Err(format!("--substep-ms: {ms} is not in (0, 1] ms")),
+        None => {}
+    }
     let q0 = sc.params.initial_keypoints[0];
-    let plant = Plant::new(
-        &config.machine,
-        soil,
-        &sc.params.terrain,
-        q0,
-        PlantSettings::default(),
-    )
-    .map_err(|e| e.to_string())?;
+    let plant = Plant::new(&config.machine, soil, &sc.params.terrain, q0, settings)
+        .map_err(|e| e.to_string())?;
     let mut log = match &a.log {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).map_err(|e| format!("--log {}: {e}", p.display()))?,
