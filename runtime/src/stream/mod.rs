@@ -20,8 +20,8 @@ use core::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
 
 use can_io::{
-    Addresses, CanTransport, EmergencyStop, Inbound, Inbox, Message, MessageKind, Node, Rx,
-    SetpointMode, StopReason, Timestamp,
+    Addresses, CanTransport, EmergencyStop, HoldReason, Inbound, Inbox, Message, MessageKind, Node,
+    NodeState, Rx, SetpointMode, StopReason, SupervisorStatus, Timestamp,
 };
 use excavator_config::SupervisorSettings;
 use hil_sim::actuator::Actuator;
@@ -228,6 +228,12 @@ pub struct Streamer<'q, T: CanTransport> {
     send_errors: u64,
     events_dropped: u64,
     tracking_error: Option<f64>,
+    /// Why the supervisor last changed state (SupervisorStatus on the bus).
+    reason: (HoldReason, Option<can_io::Axis>),
+    /// State in the last SupervisorStatus frame sent.
+    status_sent: Option<State>,
+    status_counter: u8,
+    periods: u64,
 }
 
 impl<T: CanTransport> core::fmt::Debug for Streamer<'_, T> {
@@ -289,6 +295,10 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             send_errors: 0,
             events_dropped: 0,
             tracking_error: None,
+            reason: (HoldReason::None, None),
+            status_sent: None,
+            status_counter: 0,
+            periods: 0,
             setup,
         })
     }
@@ -314,6 +324,13 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
             None => None,
         };
+        // Frames queued since the transport was opened (while the planner was
+        // built) are stale: drop them, and start the E2E and watchdog clocks now.
+        while let Ok(Some(_)) = self.out.transport_mut().try_recv() {}
+        let now = self.out_now();
+        let timeout_us = (self.setup.supervisor.feedback_timeout * 1e6) as u64;
+        self.inbox = Inbox::for_node(Node::Runtime, self.setup.addresses, timeout_us, now);
+        self.watchdog.restart(now.0);
         let mut deadline = Deadline::new(self.setup.period_ns);
         let dt = self.setup.period_ns as f64 * 1e-9;
         loop {
@@ -386,6 +403,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             self.local_estop = tr.to == State::EStop;
         }
         if let Outcome::Changed(tr) = out {
+            self.reason = hold_reason(&tr.reason);
             if tr.to == State::Init {
                 let now = self.out_now();
                 self.watchdog.restart(now.0);
@@ -733,6 +751,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 Err(_) => self.send_errors += 1,
             }
         }
+        self.send_status();
         if self.local_estop {
             self.estop_counter = self.estop_counter.wrapping_add(1);
             let m = Message::EmergencyStop(EmergencyStop {
@@ -744,6 +763,43 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             if self.out.send_message(&m).is_err() {
                 self.send_errors += 1;
             }
+        }
+    }
+
+    /// SupervisorStatus on the bus: every `status_every` periods and at once
+    /// when the state changed, with the reason of the last transition.
+    fn send_status(&mut self) {
+        self.periods += 1;
+        let state = self.sup.state();
+        let due = self.periods % u64::from(self.setup.status_every.max(1)) == 0;
+        if !due && self.status_sent == Some(state) {
+            return;
+        }
+        let (hold_reason, reason_axis) = if state.stopping() {
+            self.reason
+        } else {
+            (HoldReason::None, None)
+        };
+        let m = Message::SupervisorStatus(SupervisorStatus {
+            state: match state {
+                State::Init => NodeState::Init,
+                State::Ready => NodeState::Ready,
+                State::Active => NodeState::Active,
+                State::Hold => NodeState::Hold,
+                State::Fault | State::EStop => NodeState::Fault,
+            },
+            estop_latched: state == State::EStop,
+            hold_reason,
+            reason_axis,
+            speed_scale: if state.stopping() { 0.0 } else { 1.0 },
+            counter: self.status_counter,
+        });
+        match self.out.send_message(&m) {
+            Ok(()) => {
+                self.status_counter = self.status_counter.wrapping_add(1);
+                self.status_sent = Some(state);
+            }
+            Err(_) => self.send_errors += 1,
         }
     }
 
@@ -804,6 +860,26 @@ const AXES: [can_io::Axis; NJ] = [
     can_io::Axis::Stick,
     can_io::Axis::Bucket,
 ];
+
+/// The SupervisorStatus `HoldReason` (and axis) of a transition's trigger.
+fn hold_reason(t: &Trigger) -> (HoldReason, Option<can_io::Axis>) {
+    match *t {
+        Trigger::FeedbackTimeout { axis, .. } | Trigger::StartupTimeout { axis } => {
+            (HoldReason::FeedbackTimeout, Some(axis))
+        }
+        Trigger::E2eErrors { .. } => (HoldReason::E2eError, None),
+        Trigger::BusOff => (HoldReason::BusOff, None),
+        Trigger::TrackingError { .. } => (HoldReason::TrackingError, None),
+        Trigger::OperatorStop => (HoldReason::Operator, None),
+        Trigger::EmergencyStop { .. } => (HoldReason::EmergencyStop, None),
+        Trigger::PlanRejected { .. } | Trigger::PlannerFailure { .. } => {
+            (HoldReason::PlannerNotReady, None)
+        }
+        // The protocol has no valve-fault reason: the axis says which ECU.
+        Trigger::ValveFault { axis, .. } => (HoldReason::None, Some(axis)),
+        _ => (HoldReason::None, None),
+    }
+}
 
 fn instance_row(kind: MessageKind, node: Node) -> Option<usize> {
     match (kind, node) {
