@@ -581,7 +581,7 @@ fn fault_case(fault: Fault, name: &'static str) {
                             .is_ok_and(|i| i.kind == MessageKind::AxisFeedback)
                 })
                 .map(|(t, _)| *t)
-                .last()
+                .next_back()
                 .unwrap_or(stopped);
         }
         Fault::Corrupt | Fault::Replay | Fault::Babble => {
@@ -618,7 +618,7 @@ fn fault_case(fault: Fault, name: &'static str) {
                 .iter()
                 .filter(|(t, _)| *t <= down)
                 .map(|(t, _)| *t)
-                .last()
+                .next_back()
                 .unwrap_or(down);
         }
     }
