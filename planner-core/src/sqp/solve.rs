@@ -1,7 +1,7 @@
 //! The SQP loop: convexify, trust-region steps, penalty increases.
 
 use super::rows::{pass, Measure, PassError, Target};
-use super::settings::{Clock, IterationRecord, SqpOutcome, SqpSettings, SqpStatus};
+use super::settings::{Clock, IterationRecord, Phase, SqpOutcome, SqpSettings, SqpStatus};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{
     check_task, ConstraintError, Family, Problem, VariableLayout, MAX_VARIABLES,
@@ -87,6 +87,7 @@ fn variable_bounds<S: Surface + ?Sized, const E: usize>(
 }
 
 struct Run<'s, C: Clock> {
+    phase: Phase,
     settings: &'s SqpSettings,
     clock: &'s C,
     start_us: u64,
@@ -129,6 +130,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     let start_us = clock.now_us();
     ws.history.clear();
     let mut run = Run {
+        phase: Phase::Final,
         settings,
         clock,
         start_us,
@@ -160,11 +162,8 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         warm_started: false,
         solve_time_us: 0,
     };
-    // Continuation (cold solves): converge on the coarser soil first.
-    let coarse = settings
-        .continuation_eps_v
-        .filter(|e| !warm && *e > problem.soil.eps_v())
-        .map(|e| problem.soil.with_coarser_velocity_smoothing(e));
+    // Continuation (cold solves): converge on coarser soils first, coarsest
+    // first, each level starting from the previous one's plan.
     let mut start_k: heapless::Vec<[f64; NJ], { crate::params::MAX_KEYPOINTS }> = keypoints
         .iter()
         .take(crate::params::MAX_KEYPOINTS)
@@ -176,19 +175,30 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         .copied()
         .collect();
     let mut phase_warm = warm;
-    if let Some(soil) = coarse.as_ref() {
-        let coarse_problem = Problem { soil, ..*problem };
+    let levels = settings
+        .continuation_eps_v
+        .iter()
+        .copied()
+        .filter(|e| !warm && *e > problem.soil.eps_v());
+    for eps_v in levels {
+        let soil = problem.soil.with_coarser_velocity_smoothing(eps_v);
+        let coarse_problem = Problem {
+            soil: &soil,
+            ..*problem
+        };
+        run.phase = Phase::Continuation;
+        let (k_in, t_in) = (start_k.clone(), start_t.clone());
         match solve_inner(
             &coarse_problem,
             mode,
             waypoints_per_segment,
-            keypoints,
-            intervals,
-            false,
+            &k_in,
+            &t_in,
+            phase_warm,
             ws,
             &mut run,
         ) {
-            Ok((SqpStatus::TimeLimit, ..)) | Err(_) => {}
+            Ok((SqpStatus::TimeLimit, ..)) | Err(_) => break,
             Ok((_, x, ..)) => {
                 let layout = VariableLayout::new(keypoints.len());
                 let (k, t) = layout.unpack(&x[..layout.len()]);
@@ -198,6 +208,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         }
     }
+    run.phase = Phase::Final;
     let status = match solve_inner(
         problem,
         mode,
@@ -226,7 +237,9 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     out.iterations = run.iterations;
     out.qp_solves = run.qp_solves;
     out.qp_iterations = run.qp_iterations;
-    out.warm_started = run.warm_started;
+    // The final phase of a cold solve starts from the continuation's QP
+    // point; only a caller's warm start counts.
+    out.warm_started = warm && run.warm_started;
     out.solve_time_us = clock.now_us().saturating_sub(start_us);
     out
 }
@@ -342,6 +355,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     // penalty change restarts the window.
     let mut merits = [0.0; MERIT_RING];
     let mut accepted_count = 0usize;
+    // Whether the current model was restarted at the last convergence.
+    let mut fresh_model = false;
 
     let status = 'outer: loop {
         if run.iterations >= settings.max_iterations {
@@ -363,6 +378,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 qp: qp_data,
                 cost_scale,
                 penalty,
+                gauss_newton: !settings.quasi_newton || !quasi.has_matrix(),
             },
         )
         .map_err(pass_status)?;
@@ -377,7 +393,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         for _ in 0..settings.max_trust_steps {
             if run.out_of_time() {
                 record(
-                    history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+                    history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase,
+                    false,
                 );
                 break 'outer SqpStatus::TimeLimit;
             }
@@ -482,7 +499,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         }
         record(
-            history, &measure, cost_scale, penalty, radius, qp_its, accepted,
+            history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase, false,
         );
         if accepted {
             merits[run.iterations % MERIT_RING] = measure.merit(cost_scale, penalty);
@@ -501,6 +518,16 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         if !converged_here {
             continue;
         }
+        // A secant matrix that overstates the curvature predicts too little
+        // decrease: before stopping, look once more with a fresh
+        // Gauss-Newton model and the starting radius.
+        if settings.quasi_newton && !fresh_model {
+            fresh_model = true;
+            quasi.reset();
+            radius = radius.max(settings.initial_trust_radius);
+            continue;
+        }
+        fresh_model = false;
         if !feasible(&measure) {
             restore(
                 problem,
@@ -613,6 +640,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 qp: qp_data,
                 cost_scale,
                 penalty: RESTORATION_PENALTY,
+                gauss_newton: false,
             },
         )
         .map_err(pass_status)?;
@@ -662,6 +690,8 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 radius,
                 sol.iterations,
                 false,
+                run.phase,
+                true,
             );
             break;
         }
@@ -676,6 +706,8 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             radius,
             sol.iterations,
             true,
+            run.phase,
+            true,
         );
         if feasible(measure) {
             break;
@@ -685,6 +717,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn record<const H: usize>(
     history: &mut heapless::Vec<IterationRecord, H>,
     m: &Measure,
@@ -693,6 +726,8 @@ fn record<const H: usize>(
     radius: f64,
     qp_iterations: usize,
     accepted: bool,
+    phase: Phase,
+    restoration: bool,
 ) {
     let _ = history.push(IterationRecord {
         cost: m.cost,
@@ -702,5 +737,7 @@ fn record<const H: usize>(
         penalty,
         qp_iterations,
         accepted,
+        phase,
+        restoration,
     });
 }

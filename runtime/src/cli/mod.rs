@@ -1,10 +1,13 @@
 //! Command-line interface: argument types and dispatch.
 
+mod bench;
 mod check;
 mod demo;
 mod inspect;
 mod ipc;
 mod monitor;
+mod plan;
+mod plot_plan;
 mod run;
 mod sim;
 
@@ -38,12 +41,16 @@ pub enum Command {
     Sim(sim::SimArgs),
     /// Check a scenario's initial trajectory or a plan on a 1 ms grid: every constraint family's value, limit and margin, and the torque cost.
     Check(check::CheckArgs),
+    /// Plan a scenario with the SQP solver, check the plan on the 1 ms grid, and write its JSON report and figures (or an experiment's comparison figure).
+    Plan(plan::PlanArgs),
     /// Publish demo plan, state and status samples on the iceoryx2 services (for monitors).
     IpcPublish(ipc::IpcPublishArgs),
     /// The onboard dig-cycle loop on a CAN interface (inproc: with the simulated machine in this process).
     Run(run::RunArgs),
     /// The main job in one process: runtime + simulated machine on the in-process bus, N dig cycles, table and SVG figures.
     Demo(demo::DemoArgs),
+    /// Measure the streaming loop: period error, deadline misses, setpoint-to-CAN-write latency, replan time in the loop vs standalone.
+    BenchStream(bench::BenchArgs),
     /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
     Monitor(monitor::MonitorArgs),
 }
@@ -66,10 +73,12 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Inspect(cmd) => inspect::run(&config, cmd),
         Command::Sim(args) => sim::run(&config, args),
         Command::Check(args) => check::run(&config, args),
+        Command::Plan(args) => plan::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
         Command::Monitor(args) => monitor::run(&config, args),
         Command::Run(args) => run::run(&config, args),
         Command::Demo(args) => demo::run(&config, args),
+        Command::BenchStream(args) => bench::run(&config, args),
     }
 }
 

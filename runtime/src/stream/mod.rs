@@ -502,9 +502,10 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             },
             status: st,
         };
-        if self.fb.count_e2e(&s) {
+        let errors = self.fb.count_e2e(&s);
+        if errors > 0 {
             let now = self.out_now().0;
-            self.watchdog.add_e2e_errors(now, 1);
+            self.watchdog.add_e2e_errors(now, errors);
         }
     }
 
@@ -608,10 +609,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             return;
         }
         let t = self.time_s;
-        loop {
-            let Some(r) = self.running.as_mut() else {
-                break;
-            };
+        while let Some(r) = self.running.as_mut() {
             let seg = &r.motion.segments[r.segment];
             let local = t - r.segment_start_s;
             let total = seg.trajectory.total_time();
@@ -843,7 +841,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         };
         // A full subscriber buffer or a dead subscriber must not stop the loop.
         let _ = p.state.publish(&s);
-        if period % u64::from(self.setup.status_every) == 0 {
+        if period.is_multiple_of(u64::from(self.setup.status_every)) {
             self.publish_status(p);
         }
     }
@@ -867,11 +865,6 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             period_error_max_us: self.jitter.max_us(),
         };
         let _ = p.status.publish(&s);
-    }
-
-    /// Current supervisor state.
-    pub fn state(&self) -> State {
-        self.sup.state()
     }
 }
 
