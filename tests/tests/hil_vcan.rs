@@ -305,18 +305,30 @@ impl Drop for Proc {
 fn sim(hil: &Hil) -> Proc {
     // In the VM the emulated CPU cannot run the plant's 0.25 ms sub-step in
     // real time; 1 ms keeps it paced (HIL_SIM_SUBSTEP_MS overrides).
-    // HIL_SIM_FIFO=PRIO runs it SCHED_FIFO (root; measured worse in the VM).
+    // HIL_SIM_FIFO=PRIO runs it SCHED_FIFO (root; measured worse in the VM:
+    // it starves the other processes of the 2 emulated CPUs).
     let substep = std::env::var("HIL_SIM_SUBSTEP_MS")
         .ok()
         .or(hil.in_vm.then(|| "1".to_string()));
     let fifo = std::env::var("HIL_SIM_FIFO").ok().filter(|p| p != "0");
-    let mut c = match &fifo {
-        Some(p) => {
+    // In the VM a nice level of -10 (HIL_SIM_NICE) gives the plant ten times
+    // the CPU share of the runtime's planner thread.
+    let nice = std::env::var("HIL_SIM_NICE")
+        .ok()
+        .or(hil.in_vm.then(|| "-10".to_string()))
+        .filter(|n| n != "0");
+    let mut c = match (&fifo, &nice) {
+        (Some(p), _) => {
             let mut c = Command::new("chrt");
             c.args(["-f", p]).arg(&hil.excavator);
             c
         }
-        None => Command::new(&hil.excavator),
+        (None, Some(n)) => {
+            let mut c = Command::new("nice");
+            c.args(["-n", n]).arg(&hil.excavator);
+            c
+        }
+        (None, None) => Command::new(&hil.excavator),
     };
     c.args(["sim", "--can", &hil.iface, "--log"])
         .arg(hil.dir.join("plant.csv"));
@@ -592,6 +604,7 @@ fn fault_case(fault: Fault, name: &'static str) {
             };
             let out = Command::new(&fault_exe)
                 .args(["--can", &hil.iface, "--kind", kind, "--duration", "1"])
+                .args(["--delay", "1"])
                 .output()
                 .expect("hil-fault");
             assert!(

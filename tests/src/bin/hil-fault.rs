@@ -11,6 +11,7 @@
 //!   back to back as fast as the socket takes it (vcan has no arbitration,
 //!   so this floods every receiver's queue rather than starving the bus).
 //!
+//! `--delay S` waits before injecting (the process is up, its socket open).
 //! Prints one JSON line at the end: kind, frames sent, first and last
 //! injection time (µs since the epoch, the clock of kernel timestamps).
 //! Linux only.
@@ -43,6 +44,7 @@ mod linux {
         can: String,
         kind: String,
         duration: f64,
+        delay: f64,
     }
 
     fn args() -> Result<Args, String> {
@@ -50,6 +52,7 @@ mod linux {
             can: String::new(),
             kind: String::new(),
             duration: 1.0,
+            delay: 0.0,
         };
         let mut it = std::env::args().skip(1);
         while let Some(k) = it.next() {
@@ -64,12 +67,20 @@ mod linux {
                         .filter(|d: &f64| d.is_finite() && *d > 0.0)
                         .ok_or_else(|| format!("--duration {v}: not a positive number"))?
                 }
+                "--delay" => {
+                    a.delay = v
+                        .parse()
+                        .ok()
+                        .filter(|d: &f64| d.is_finite() && *d >= 0.0)
+                        .ok_or_else(|| format!("--delay {v}: not a number >= 0"))?
+                }
                 _ => return Err(format!("unknown option {k}")),
             }
         }
         if a.can.is_empty() || !["corrupt", "replay", "babble"].contains(&a.kind.as_str()) {
             return Err(
-                "usage: hil-fault --can IFACE --kind corrupt|replay|babble --duration S".into(),
+                "usage: hil-fault --can IFACE --kind corrupt|replay|babble --duration S [--delay S]"
+                    .into(),
             );
         }
         Ok(a)
@@ -93,6 +104,10 @@ mod linux {
     pub fn run() -> Result<(), String> {
         let a = args()?;
         let mut bus = SocketCanTransport::open(&a.can).map_err(|e| format!("{e:?}"))?;
+        // Start-up (exec, page faults) away from the injection: under TCG it
+        // costs the other processes tens of milliseconds.
+        std::thread::sleep(Duration::from_secs_f64(a.delay));
+        while let Ok(Some(_)) = bus.try_recv() {}
         let start = Instant::now();
         let end = start + Duration::from_secs_f64(a.duration);
         let (mut sent, mut first, mut last, mut errors) = (0u64, 0u64, 0u64, 0u64);
