@@ -1,7 +1,9 @@
 //! The streaming thread: every period (default 10 ms) it wakes at an
 //! absolute deadline, reads the CAN feedback, runs the watchdog and the
 //! supervisor, picks the setpoint (the running motion, a controlled stop,
-//! or the held pose), sends one E2E-protected setpoint per axis and
+//! or the held pose), sends one E2E-protected setpoint per axis (and a
+//! `SupervisorStatus` frame every `status_every` periods and at once on a
+//! state change, with the transition's reason) and
 //! publishes `excavator/state` (and `excavator/status` every N periods).
 //!
 //! Nothing on this path locks or allocates: motions arrive through the
@@ -791,7 +793,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     fn send_status(&mut self) {
         self.periods += 1;
         let state = self.sup.state();
-        let due = self.periods % u64::from(self.setup.status_every.max(1)) == 0;
+        let due = self
+            .periods
+            .is_multiple_of(u64::from(self.setup.status_every.max(1)));
         if !due && self.status_sent == Some(state) {
             return;
         }
