@@ -94,7 +94,7 @@ pub struct BucketShape {
     pub capacity: f64,
 }
 
-/// One arm cylinder and its triangle linkage (see `machine.toml` [hydraulics]).
+/// One arm cylinder and its triangle linkage (see `machine.toml` `[hydraulics]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CylinderParams {
     /// Joint to cylinder base pin on the parent link, m.
