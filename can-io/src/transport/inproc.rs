@@ -379,10 +379,14 @@ impl InProcessBus {
     /// Connects a new node.
     pub fn connect(&self, name: &str) -> BusNode {
         let mut st = self.shared.lock();
+        // The receive FIFO is allocated at its full size here, like a CAN
+        // controller's: a node that falls behind then overflows (counted)
+        // instead of growing the queue, so a sender never allocates.
+        let rx = VecDeque::with_capacity(st.cfg.rx_capacity);
         st.slots.push(Slot {
             name: name.to_string(),
             connected: true,
-            rx: VecDeque::new(),
+            rx,
             faults: Faults::default(),
             bus_off: false,
             babble: None,
