@@ -138,6 +138,7 @@ fn problem_on<'a>(
         settings: Settings {
             pump_flow: true,
             distinct_velocity_rows_only: true,
+            ..Settings::default()
         },
     }
 }

@@ -61,6 +61,7 @@ fn main() {
         settings: Settings {
             pump_flow: pump,
             distinct_velocity_rows_only: true,
+            ..Settings::default()
         },
     };
     let mut k = sc.params.initial_keypoints.clone();
@@ -93,6 +94,9 @@ fn main() {
     }
     if let Some(v) = env("SQP_ITS") {
         set.max_iterations = v as usize;
+    }
+    if let Some(v) = env("SQP_SOC") {
+        set.second_order_correction = v > 0.0;
     }
     if let Some(v) = env("SQP_QN") {
         set.quasi_newton = v > 0.0;

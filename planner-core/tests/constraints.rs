@@ -688,6 +688,47 @@ fn pump_flow_switch_and_distinct_velocity_rows() {
 }
 
 #[test]
+fn pump_reversal_rows_bound_the_flow_and_match_central_differences() {
+    let f = fixture("exp3_soft_soil", wide_smoothing());
+    let terrain = sloped();
+    let settings = Settings {
+        pump_flow_reversal_rows: true,
+        ..Settings::default()
+    };
+    let p = f.problem(&terrain, settings);
+    let mut rng = Rng(13);
+    for mode in [InterpolationMode::Paper, InterpolationMode::Smooth] {
+        let (k, t) = random_plan(&mut rng, &f.scenario.initial_keypoints, 0.02);
+        let traj = Trajectory::new(mode, 4, &k, &t).unwrap();
+        let rows = collect(&p, &traj, Jacobians::No);
+        let pump: Vec<&ConstraintRow> = rows
+            .iter()
+            .filter(|r| r.family == Family::PumpFlow)
+            .collect();
+        // The ordinary row, then one per cylinder, at every state.
+        assert_eq!(pump.len(), 4 * traj.n_states());
+        let mut below = 0;
+        for state in pump.chunks(4) {
+            let total = state[0];
+            assert_eq!(total.location.joint, None);
+            for (k, flipped) in state[1..].iter().enumerate() {
+                assert_eq!(flipped.location.joint, Some(k + 1));
+                assert_eq!(flipped.location.state, total.location.state);
+                assert_eq!(flipped.upper, total.upper);
+                // A lower bound of the true flow: the limit implies it.
+                assert!(flipped.value <= total.value + 1e-15);
+                if flipped.value < total.value {
+                    below += 1;
+                }
+            }
+        }
+        assert!(below > 0, "{mode:?}: every reversal row equals the flow");
+        let checked = fd_check(&p, mode, 4, &k, &t, 1e-5);
+        assert!(checked[Family::PumpFlow.index()] > 0);
+    }
+}
+
+#[test]
 fn rows_and_checker_agree_on_the_scenarios() {
     // Same verdict per family on every scenario's initial trajectory (paper
     // mode, true terrain), and the same values where both compute the same

@@ -201,6 +201,7 @@ impl CyclePlanner for SqpPlanner {
             settings: Settings {
                 pump_flow: true,
                 distinct_velocity_rows_only: true,
+                ..Settings::default()
             },
         };
         // Warm: the previous plan moved onto the new ground; cold: the search.

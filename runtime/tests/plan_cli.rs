@@ -106,12 +106,16 @@ fn exp1_paper_plan_is_feasible_and_its_json_passes_check() {
         "{} records, {its} iterations",
         history.len()
     );
+    // Fig. 4b: the cost falls from the first iteration to the plan (the
+    // first step may already meet the volume window, so the violation of
+    // the start is not necessarily in the history).
+    let first_cost = history[0]["cost"].as_f64().unwrap();
+    let final_cost = v["torque_cost"].as_f64().unwrap();
     assert!(
-        history[0]["max_violation"]["swept_volume"]
-            .as_f64()
-            .unwrap()
-            > 0.0
+        first_cost > final_cost,
+        "first {first_cost:.4e}, final {final_cost:.4e}"
     );
+    assert_ne!(v["initial_keypoints"], v["keypoints"]);
     assert!(v["violations"]["swept_volume"].as_f64().unwrap() <= 1e-6);
     assert_eq!(v["smoothing"]["terrain_smoothing"], 0.0);
     // A cold solve: `warm_started` only reports the solver's own

@@ -111,6 +111,7 @@ impl Fixture {
             settings: Settings {
                 pump_flow,
                 distinct_velocity_rows_only: true,
+                ..Settings::default()
             },
         }
     }

@@ -279,6 +279,30 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
                 chain(&mut row.jacobian, layout, d, &pf.dq, &pf.dqd);
             }
             visit(row);
+            if problem.settings.pump_flow_reversal_rows {
+                for (k, cylinder) in problem.linkage.cylinders.iter().enumerate() {
+                    let j = k + 1;
+                    let flow = pf.per_axis[j];
+                    // The opposite direction's area over this one's: the
+                    // flipped term is `-ratio * flow_k`.
+                    let ratio = if cylinder.piston_speed(st.q[j], st.qd[j]) >= 0.0 {
+                        cylinder.annulus_area / cylinder.head_area
+                    } else {
+                        cylinder.head_area / cylinder.annulus_area
+                    };
+                    row.location = state_location(index, &st, Some(j));
+                    row.value = pf.total - (1.0 + ratio) * flow;
+                    row.jacobian.fill(0.0);
+                    if jac {
+                        let mut gq = pf.dq;
+                        let mut gqd = pf.dqd;
+                        gq[j] *= -ratio;
+                        gqd[j] *= -ratio;
+                        chain(&mut row.jacobian, layout, d, &gq, &gqd);
+                    }
+                    visit(row);
+                }
+            }
         }
     }
     Ok(())

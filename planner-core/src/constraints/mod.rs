@@ -428,6 +428,15 @@ pub struct Settings {
     /// same `v_i` exactly, so nothing is lost and the QP gets `4 M` instead
     /// of `4 (M Q + M + 2)` velocity rows. Off by default (every state).
     pub distinct_velocity_rows_only: bool,
+    /// With `pump_flow`: also emit, at every state, one pump-flow row per
+    /// cylinder with that cylinder's flow counted for the opposite
+    /// direction, `total - flow_k - A_k(opposite) |sdot_k|` (location joint
+    /// `k`). Each is a lower bound of the true flow, so the limit implies
+    /// it; it exists for linearisations: where a cylinder is about to
+    /// reverse, `|sdot_k|` has a kink and the ordinary row's gradient says
+    /// the flow falls through the reversal, while on the far side it rises
+    /// again. The SQP turns this on; off by default.
+    pub pump_flow_reversal_rows: bool,
 }
 
 impl Default for Settings {
@@ -435,6 +444,7 @@ impl Default for Settings {
         Self {
             pump_flow: true,
             distinct_velocity_rows_only: false,
+            pump_flow_reversal_rows: false,
         }
     }
 }

@@ -214,16 +214,36 @@ impl Measure {
     }
 }
 
-/// Scratch of one pass: the worst score per slot.
+/// Scratch of one pass: the worst score per slot, and the scaled value of
+/// every keypoint row (for the second-order correction).
 #[derive(Clone)]
 pub(crate) struct PassScratch<const M: usize> {
     score: [f64; M],
+    value: [f64; M],
+    /// `value` as it was at the iterate (see [`Self::keep_iterate_values`]).
+    iterate_value: [f64; M],
 }
 
 impl<const M: usize> PassScratch<M> {
     pub const fn new() -> Self {
         Self {
             score: [f64::NEG_INFINITY; M],
+            value: [0.0; M],
+            iterate_value: [0.0; M],
+        }
+    }
+
+    /// Remembers this pass's keypoint-row values as the iterate's.
+    pub fn keep_iterate_values(&mut self) {
+        self.iterate_value = self.value;
+    }
+
+    /// Keypoint row `slot`'s scaled value at the last pass minus its value
+    /// at the iterate.
+    pub fn value_change(&self, slot: usize) -> f64 {
+        match (self.value.get(slot), self.iterate_value.get(slot)) {
+            (Some(now), Some(then)) => now - then,
+            _ => 0.0,
         }
     }
 }
@@ -403,6 +423,7 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
             weakest
         } else {
             m.violation += dist(row.value, sc.lower, sc.upper) / sc.scale;
+            scratch.value[slot] = row.value / sc.scale;
             slot
         };
         scratch.score[at] = score;

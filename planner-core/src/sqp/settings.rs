@@ -85,6 +85,13 @@ pub struct SqpSettings {
     /// Damped BFGS updates of the QP Hessian after the first (Gauss-Newton)
     /// iteration; `false`: Gauss-Newton throughout.
     pub quasi_newton: bool,
+    /// Paper mode: retry a poor step once with its keypoint rows shifted by
+    /// what their linearisation missed (second-order correction), before
+    /// the trust region shrinks. It halves the iterations of most paper-mode
+    /// plans; in smooth mode (not applied there) it saved iterations on
+    /// half the scenarios but led Exp II without the pump limit into a
+    /// 12 % worse local optimum.
+    pub second_order_correction: bool,
 }
 
 impl Default for SqpSettings {
@@ -109,6 +116,7 @@ impl Default for SqpSettings {
             stall_window: 3,
             stall_tolerance: 1e-3,
             quasi_newton: true,
+            second_order_correction: true,
         }
     }
 }

@@ -4,7 +4,7 @@ use super::rows::{pass, Measure, PassError, Target};
 use super::settings::{Clock, IterationRecord, Phase, SqpOutcome, SqpSettings, SqpStatus};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{
-    check_task, ConstraintError, Family, Problem, VariableLayout, MAX_VARIABLES,
+    check_task, ConstraintError, Family, Problem, Settings, VariableLayout, MAX_VARIABLES,
 };
 use crate::params::{IntervalMode, NJ};
 use crate::qp::{self, QpSettings, WarmStart};
@@ -20,6 +20,9 @@ const RESTORATION_STEPS: usize = 3;
 const RESTORATION_PENALTY: f64 = 1e2;
 /// Largest restoration step per variable, rad or s.
 const RESTORATION_RADIUS: f64 = 0.01;
+/// A step whose actual / predicted merit decrease is below this, with the
+/// violation grown, gets a second-order correction.
+const SOC_BELOW_RATIO: f64 = 0.75;
 /// Relative torque-cost increase a restoration step may cause.
 const RESTORATION_COST_SLACK: f64 = 1e-3;
 
@@ -107,7 +110,7 @@ impl<C: Clock> Run<'_, C> {
 
 /// Plans from `keypoints` (rad) and `intervals` (s): see the module
 /// documentation for the method. `waypoints_per_segment` is `Q`; `warm`
-/// reuses the QP point, penalty and trust radius of the previous solve in
+/// reuses the QP point and penalty of the previous solve in
 /// `ws` (the caller moves the previous plan onto the new terrain first, see
 /// [`super::shift_onto_terrain`]). The swing angle of every keypoint is held,
 /// and so are the intervals when the scenario fixes them.
@@ -129,6 +132,15 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
 ) -> SqpOutcome {
     let start_us = clock.now_us();
     ws.history.clear();
+    // The reversal rows keep the pump-flow linearisation honest where a
+    // cylinder is about to reverse (see `Settings::pump_flow_reversal_rows`).
+    let problem = &Problem {
+        settings: Settings {
+            pump_flow_reversal_rows: true,
+            ..problem.settings
+        },
+        ..*problem
+    };
     let mut run = Run {
         phase: Phase::Final,
         settings,
@@ -328,16 +340,15 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         return Err(SqpStatus::InvalidInput("keypoints: torque cost not finite"));
     }
     let cost_scale = 1.0 / measure.cost.max(1.0);
-    let (mut penalty, mut radius) = match (*last, warm) {
-        (Some((p, r)), true) => (
-            p.max(settings.initial_penalty),
-            r.clamp(
-                settings.initial_trust_radius * 0.1,
-                settings.max_trust_radius,
-            ),
-        ),
-        _ => (settings.initial_penalty, settings.initial_trust_radius),
+    // A warm start keeps the penalty but not the radius: the last radius is
+    // the one the previous solve converged in, while the new terrain (or the
+    // next continuation level) moves the optimum by far more than that; a
+    // kept radius made the warm replan crawl (34 iterations against 13).
+    let penalty_start = match (*last, warm) {
+        (Some((p, _)), true) => p.max(settings.initial_penalty),
+        _ => settings.initial_penalty,
     };
+    let (mut penalty, mut radius) = (penalty_start, settings.initial_trust_radius);
     if !warm {
         qp_ws.clear_warm_start();
     }
@@ -383,6 +394,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         )
         .map_err(pass_status)?;
         measure = base;
+        scratch.keep_iterate_values();
         if settings.quasi_newton {
             quasi.apply(qp_data, &x, slots.keypoint_rows());
         }
@@ -467,13 +479,54 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 .ok(),
                 Err(_) => None,
             };
-            let Some(tm) = trial_measure.filter(|m| m.cost.is_finite() && m.violation.is_finite())
+            let Some(mut tm) =
+                trial_measure.filter(|m| m.cost.is_finite() && m.violation.is_finite())
             else {
                 radius *= 0.3;
                 continue;
             };
-            let phi_t = tm.merit(cost_scale, penalty);
-            let ratio = (phi - phi_t) / predicted;
+            let mut phi_t = tm.merit(cost_scale, penalty);
+            let mut ratio = (phi - phi_t) / predicted;
+            if settings.second_order_correction
+                && mode == InterpolationMode::Paper
+                && ratio < SOC_BELOW_RATIO
+                && tm.violation > base.violation
+                && !run.out_of_time()
+            {
+                if let Some((xc, mc, sc)) = second_order_correction(
+                    problem,
+                    &layout,
+                    &lo,
+                    &hi,
+                    &x,
+                    trial,
+                    rows,
+                    slots,
+                    scratch,
+                    margin,
+                    qp_data,
+                    qp_ws,
+                    &qp_settings,
+                    run,
+                    settings,
+                ) {
+                    let phi_c = mc.merit(cost_scale, penalty);
+                    let ratio_c = (phi - phi_c) / predicted;
+                    if ratio_c > ratio {
+                        xt = xc;
+                        tm = mc;
+                        phi_t = phi_c;
+                        ratio = ratio_c;
+                        step = sc;
+                    }
+                }
+                // The trial trajectory must hold `xt` again.
+                let (kt, tt) = layout.unpack(&xt[..n]);
+                if trial.update(&kt, &tt).is_err() {
+                    radius *= 0.3;
+                    continue;
+                }
+            }
             if ratio > settings.accept_ratio {
                 quasi.accepted(qp_ws.row_multipliers());
                 x = xt;
@@ -592,6 +645,84 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     }
     *last = Some((penalty, radius));
     Ok((status, x, measure, penalty, radius))
+}
+
+/// Second-order correction (Nocedal & Wright 18.3): when a step `d` loses
+/// to the curvature of the keypoint rows (the swept volume, the surface
+/// contact), solve the QP again with those rows shifted by what the
+/// linearisation missed at `x + d`, `c(x + d) - c(x) - J d`, so that the
+/// new step lands on the curved rows instead of beside them. The grouped
+/// per-state rows keep their linearisation (their worst state may differ
+/// at `x + d`). Returns the corrected point, its measure and its step in
+/// radius units; leaves the QP's row bounds as they were.
+#[allow(clippy::too_many_arguments)]
+fn second_order_correction<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
+    problem: &Problem<'_, S, E>,
+    layout: &VariableLayout,
+    lo: &[f64; MAX_VARIABLES],
+    hi: &[f64; MAX_VARIABLES],
+    x: &[f64; MAX_VARIABLES],
+    trial: &mut Trajectory,
+    rows: &mut crate::constraints::Workspace,
+    slots: &mut super::rows::Slots,
+    scratch: &mut super::rows::PassScratch<M>,
+    margin: f64,
+    qp_data: &mut crate::qp::QpProblem<MAX_VARIABLES, M>,
+    qp_ws: &mut crate::qp::QpWorkspace<MAX_VARIABLES, M>,
+    qp_settings: &QpSettings,
+    run: &mut Run<'_, C>,
+    settings: &SqpSettings,
+) -> Option<([f64; MAX_VARIABLES], Measure, f64)> {
+    let n = layout.len();
+    let kp = slots.keypoint_rows().min(M);
+    let mut saved = [(0.0, 0.0); M];
+    {
+        let d = qp_ws.x();
+        for s in 0..kp {
+            saved[s] = (qp_data.row_lower[s], qp_data.row_upper[s]);
+            let mut jd = 0.0;
+            for c in 0..n {
+                jd += qp_data.rows[s][c] * d.get(c).copied().unwrap_or(0.0);
+            }
+            let missed = scratch.value_change(s) - jd;
+            qp_data.row_lower[s] -= missed;
+            qp_data.row_upper[s] -= missed;
+        }
+    }
+    run.qp_solves += 1;
+    let solved = qp::solve(qp_data, qp_ws, qp_settings, WarmStart::FromWorkspace);
+    for (s, (l, u)) in saved.iter().enumerate().take(kp) {
+        qp_data.row_lower[s] = *l;
+        qp_data.row_upper[s] = *u;
+    }
+    let sol = solved.ok()?;
+    run.qp_iterations += sol.iterations;
+    let d = qp_ws.x();
+    let mut xt = *x;
+    let mut step = 0.0_f64;
+    for c in 0..n {
+        let dc = d.get(c).copied().unwrap_or(0.0);
+        xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
+        let unit = if c < layout.interval(0) {
+            1.0
+        } else {
+            settings.interval_trust_scale
+        };
+        step = step.max(libm::fabs(dc) / unit);
+    }
+    let (kt, tt) = layout.unpack(&xt[..n]);
+    trial.update(&kt, &tt).ok()?;
+    let m = pass(
+        problem,
+        trial,
+        rows,
+        slots,
+        scratch,
+        margin,
+        Target::<MAX_VARIABLES, M>::Merit,
+    )
+    .ok()?;
+    (m.cost.is_finite() && m.violation.is_finite()).then_some((xt, m, step))
 }
 
 /// Restoration: near a solution the rows are smooth but the cost (the

@@ -11,9 +11,11 @@ use crate::qp::{QpProblem, QpWorkspace};
 use crate::trajectory::Trajectory;
 
 /// QP rows of [`DefaultSqpWorkspace`]: the keypoint rows (about 40 for 7
-/// keypoints) plus one per (family, segment, joint) group (at most
-/// `(4 + 4 + 1 + 4) M`, 78 for 6 segments), with room for 10 keypoints.
-pub const SQP_ROWS: usize = 192;
+/// keypoints) plus two per (family, segment, joint) group (velocity,
+/// torque, pump flow and its three cylinder reversal rows, smooth-mode
+/// joint limits: at most `(4 + 4 + 4 + 4) M` groups, 96 for 6 segments).
+/// The 7-keypoint scenarios use 226 rows in smooth mode, 178 in paper mode.
+pub const SQP_ROWS: usize = 240;
 
 /// The workspace for up to [`crate::params::MAX_KEYPOINTS`] keypoints.
 pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
@@ -25,7 +27,7 @@ pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
 /// exact size; nothing else is allocated during a solve (the stack holds a
 /// few kilobytes).
 ///
-/// It is large (about 0.4 MB for `M` = 192): on a host, build it once with
+/// It is large (about 0.5 MB for `M` = 240): on a host, build it once with
 /// `Box::new(SqpWorkspace::new(&model))` and reuse it for every solve; warm
 /// starts need the same workspace.
 #[derive(Clone)]
@@ -69,7 +71,7 @@ impl<const M: usize> SqpWorkspace<M> {
         &self.history
     }
 
-    /// Forgets the warm start (QP point, penalty and radius).
+    /// Forgets the warm start (QP point and penalty).
     pub fn clear_warm_start(&mut self) {
         self.qp_ws.clear_warm_start();
         self.last = None;

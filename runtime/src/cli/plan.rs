@@ -265,6 +265,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
         settings: Settings {
             pump_flow: o.pump_flow,
             distinct_velocity_rows_only: true,
+            ..Settings::default()
         },
     };
     let interval = p.timing.initial_interval;
