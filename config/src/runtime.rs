@@ -132,7 +132,8 @@ pub struct PlannerSettings {
 pub struct CycleSettings {
     /// Dump pose, rad.
     pub dump_pose: [f64; NJ],
-    /// Transfer moves' speed as a fraction of the velocity limits.
+    /// Transfer moves' speed as a fraction of the velocity limits and of the
+    /// pump flow limit.
     pub transfer_speed_fraction: f64,
     /// Dwell at the dump pose, s.
     pub dump_dwell: f64,

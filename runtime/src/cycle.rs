@@ -13,6 +13,7 @@
 use std::time::{Duration, Instant};
 
 use excavator_config::CycleSettings;
+use planner_core::linkage::Linkage;
 use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::Trajectory;
@@ -32,6 +33,8 @@ pub struct LoopSettings {
     pub cycle: CycleSettings,
     /// Joint limits (transfer moves).
     pub limits: [JointLimits; NJ],
+    /// Cylinder areas and the pump limit (transfer moves).
+    pub linkage: Linkage,
     /// Bucket width, m (volume from the dug area).
     pub bucket_width: f64,
     /// How long to wait for the supervisor to become ready.
@@ -534,7 +537,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let segments = [
             Segment {
                 kind: SegmentKind::ToEntry,
-                trajectory: joint_move(from, &entry, l, f).map_err(e)?,
+                trajectory: joint_move(from, &entry, l, &self.settings.linkage, f).map_err(e)?,
             },
             // Stand at the entry before the dig: the cylinders lag the
             // transfer move, and a dig that starts with the tip still
@@ -553,7 +556,8 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             },
             Segment {
                 kind: SegmentKind::ToDump,
-                trajectory: joint_move(&end, &c.dump_pose, l, f).map_err(e)?,
+                trajectory: joint_move(&end, &c.dump_pose, l, &self.settings.linkage, f)
+                    .map_err(e)?,
             },
             Segment {
                 kind: SegmentKind::Dwell,

@@ -118,6 +118,7 @@ pub fn run_session<T: CanTransport + Send>(
         cycles,
         cycle: rt.cycle.clone(),
         limits: config.machine.limits(),
+        linkage: planner_core::linkage::Linkage::new(&config.machine.hydraulics),
         bucket_width: config.machine.bucket_shape.width,
         ready_timeout: Duration::from_secs_f64(rt.supervisor.startup_timeout + 1.0),
     };

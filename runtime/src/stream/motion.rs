@@ -5,10 +5,11 @@
 //! feed-forward torque). Fixed size, `Copy`-free but plain data: it moves
 //! through the lock-free hand-over queue by value, no heap.
 //!
-//! Also here: joint-space transfer moves within the velocity limits, and the
-//! controlled stop ([`StopRamp`]) that decelerates every joint within its
-//! limit and then holds.
+//! Also here: joint-space transfer moves within the velocity and pump-flow
+//! limits, and the controlled stop ([`StopRamp`]) that decelerates every
+//! joint within its limit and then holds.
 
+use planner_core::linkage::Linkage;
 use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
@@ -122,13 +123,19 @@ impl core::fmt::Display for MotionError {
     }
 }
 
-/// Duration of a clamped cubic move (zero end velocities) from `a` to `b`
-/// whose peak speed `1.5 |dq| / T` stays within `fraction` of every joint's
-/// limit; at least 0.2 s.
+/// Duration of the transfer move from `a` to `b` (a two-keypoint smooth
+/// trajectory, zero end velocities), s, at least 0.2 s: its peak joint speed
+/// `1.5 |dq| / T` stays within `fraction` of every joint's limit, and its
+/// peak pump flow within `fraction` of `linkage.pump_flow_max`. The pump
+/// bound matters when boom, stick and bucket move together: each within its
+/// own speed limit, their flows add up beyond what the pump delivers, the
+/// cylinders lag the setpoints and the supervisor holds on the tracking
+/// error (a to-entry move did, at 300 mm).
 pub fn move_duration(
     a: &[f64; NJ],
     b: &[f64; NJ],
     limits: &[JointLimits; NJ],
+    linkage: &Linkage,
     fraction: f64,
 ) -> f64 {
     let mut t: f64 = 0.2;
@@ -138,14 +145,36 @@ pub fn move_duration(
             t = t.max(1.5 * (b[j] - a[j]).abs() / v);
         }
     }
-    t
+    // The flow along a fixed path scales with 1 / T: stretch the move by
+    // the ratio of its peak flow to the allowed one.
+    let allowed = fraction * linkage.pump_flow_max;
+    match peak_pump_flow(a, b, t, linkage) {
+        Some(peak) if allowed > 0.0 && peak > allowed => t * peak / allowed,
+        _ => t,
+    }
 }
 
-/// A joint-space move `a -> b` within `fraction` of the velocity limits.
+/// Samples per transfer move for its peak pump flow.
+const FLOW_SAMPLES: usize = 64;
+
+/// Largest pump flow of the transfer move `a -> b` of duration `t`, m^3/s.
+fn peak_pump_flow(a: &[f64; NJ], b: &[f64; NJ], t: f64, linkage: &Linkage) -> Option<f64> {
+    let tr = Trajectory::new(InterpolationMode::Smooth, 8, &[*a, *b], &[t]).ok()?;
+    let mut peak: f64 = 0.0;
+    for i in 0..=FLOW_SAMPLES {
+        let (q, qd, _) = tr.sample(t * i as f64 / FLOW_SAMPLES as f64).ok()?;
+        peak = peak.max(linkage.pump_flow(&q, &qd).total);
+    }
+    Some(peak)
+}
+
+/// A joint-space move `a -> b` within `fraction` of the velocity limits and
+/// of the pump flow ([`move_duration`]).
 pub fn joint_move(
     a: &[f64; NJ],
     b: &[f64; NJ],
     limits: &[JointLimits; NJ],
+    linkage: &Linkage,
     fraction: f64,
 ) -> Result<Trajectory, MotionError> {
     for (j, l) in limits.iter().enumerate() {
@@ -155,7 +184,7 @@ pub fn joint_move(
             }
         }
     }
-    let t = move_duration(a, b, limits, fraction);
+    let t = move_duration(a, b, limits, linkage, fraction);
     Trajectory::new(InterpolationMode::Smooth, 8, &[*a, *b], &[t]).map_err(MotionError::Trajectory)
 }
 
@@ -243,12 +272,16 @@ mod tests {
         Config::load_default().unwrap().machine.limits()
     }
 
+    fn linkage() -> Linkage {
+        Linkage::new(&Config::load_default().unwrap().machine.hydraulics)
+    }
+
     #[test]
     fn joint_move_stays_within_the_velocity_fraction() {
         let l = limits();
         let a = [0.0, 0.3, -1.4, -2.3];
         let b = [1.2, 0.45, -1.2, -2.2];
-        let tr = joint_move(&a, &b, &l, 0.4).unwrap();
+        let tr = joint_move(&a, &b, &l, &linkage(), 0.4).unwrap();
         let n = 2000;
         for i in 0..=n {
             let t = tr.total_time() * i as f64 / n as f64;
@@ -265,9 +298,43 @@ mod tests {
         assert_eq!(q_end, b);
         assert_eq!(qd_end, [0.0; NJ]);
         assert!(matches!(
-            joint_move(&a, &[9.0, 0.0, -1.0, 0.0], &l, 0.4),
+            joint_move(&a, &[9.0, 0.0, -1.0, 0.0], &l, &linkage(), 0.4),
             Err(MotionError::OutOfRange { joint: 0, .. })
         ));
+    }
+
+    #[test]
+    fn joint_move_of_three_cylinders_stays_within_the_pump_fraction() {
+        // Boom, stick and bucket together: each alone within half its
+        // speed limit, together beyond half the pump.
+        let (l, k) = (limits(), linkage());
+        let a = [0.0, 0.1, -2.2, -2.2];
+        let b = [0.0, 0.9, -0.8, -0.4];
+        let tr = joint_move(&a, &b, &l, &k, 0.5).unwrap();
+        let by_speed = {
+            let mut t: f64 = 0.2;
+            for j in 0..NJ {
+                t = t.max(1.5 * (b[j] - a[j]).abs() / (0.5 * l[j].velocity_max));
+            }
+            t
+        };
+        assert!(
+            tr.total_time() > by_speed * 1.05,
+            "the pump did not lengthen the move: {} s vs {by_speed} s",
+            tr.total_time()
+        );
+        let n = 2000;
+        let mut peak: f64 = 0.0;
+        for i in 0..=n {
+            let t = tr.total_time() * i as f64 / n as f64;
+            let (q, qd, _) = tr.sample(t).unwrap();
+            peak = peak.max(k.pump_flow(&q, &qd).total);
+        }
+        assert!(
+            peak <= 0.5 * k.pump_flow_max * 1.01,
+            "peak flow {peak} vs {}",
+            0.5 * k.pump_flow_max
+        );
     }
 
     #[test]
@@ -283,7 +350,7 @@ mod tests {
             [
                 Segment {
                     kind: SegmentKind::ToDump,
-                    trajectory: joint_move(&a, &b, &l, 0.5).unwrap(),
+                    trajectory: joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
                 },
                 Segment {
                     kind: SegmentKind::Dwell,
@@ -292,7 +359,7 @@ mod tests {
             ],
         )
         .unwrap();
-        assert!((ok.duration() - (move_duration(&a, &b, &l, 0.5) + 0.5)).abs() < 1e-12);
+        assert!((ok.duration() - (move_duration(&a, &b, &l, &linkage(), 0.5) + 0.5)).abs() < 1e-12);
         let bad = motion(
             2,
             0,
@@ -300,7 +367,7 @@ mod tests {
             [
                 Segment {
                     kind: SegmentKind::ToDump,
-                    trajectory: joint_move(&a, &b, &l, 0.5).unwrap(),
+                    trajectory: joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
                 },
                 Segment {
                     kind: SegmentKind::Dwell,

@@ -304,6 +304,7 @@ fn simple_motion(
     terrain: &[[f64; 2]],
 ) -> Motion {
     let limits = env.setup.machine.limits();
+    let linkage = planner_core::linkage::Linkage::new(&env.setup.machine.hydraulics);
     let t = planner_core::terrain::DefaultTerrain::new(terrain).unwrap();
     motion(
         id,
@@ -312,7 +313,7 @@ fn simple_motion(
         [
             Segment {
                 kind: SegmentKind::ToDump,
-                trajectory: joint_move(&from, &to, &limits, 0.5).unwrap(),
+                trajectory: joint_move(&from, &to, &limits, &linkage, 0.5).unwrap(),
             },
             Segment {
                 kind: SegmentKind::Dwell,
@@ -779,6 +780,7 @@ fn the_streaming_path_does_not_allocate() {
     let mut s = Streamer::new(e.setup.clone(), &mut rt_node, stream, Arc::clone(&shared)).unwrap();
     // A motion with a dig segment: dig record, cycle markers, events.
     let limits = e.setup.machine.limits();
+    let linkage = planner_core::linkage::Linkage::new(&e.setup.machine.hydraulics);
     let mut b = e.q0;
     b[3] -= 0.3;
     let m = motion(
@@ -788,7 +790,7 @@ fn the_streaming_path_does_not_allocate() {
         [
             Segment {
                 kind: SegmentKind::Dig,
-                trajectory: joint_move(&e.q0, &b, &limits, 0.5).unwrap(),
+                trajectory: joint_move(&e.q0, &b, &limits, &linkage, 0.5).unwrap(),
             },
             Segment {
                 kind: SegmentKind::Dwell,
