@@ -451,20 +451,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 converged_here = true;
                 break;
             }
-            let d = qp_ws.x();
-            let mut xt = x;
-            let mut step = 0.0_f64;
-            for c in 0..n {
-                let dc = d.get(c).copied().unwrap_or(0.0);
-                xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
-                // The step in units of the radius (intervals have their own scale).
-                let unit = if c < layout.interval(0) {
-                    1.0
-                } else {
-                    settings.interval_trust_scale
-                };
-                step = step.max(libm::fabs(dc) / unit);
-            }
+            let (mut xt, mut step) = take_step(&x, qp_ws.x(), &lo, &hi, &layout, settings);
             let (kt, tt) = layout.unpack(&xt[..n]);
             let trial_measure = match trial.update(&kt, &tt) {
                 Ok(()) => pass(
@@ -647,6 +634,31 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     Ok((status, x, measure, penalty, radius))
 }
 
+/// `x + d` within the variable bounds, and the step's size in units of the
+/// trust radius (intervals have their own scale).
+fn take_step(
+    x: &[f64; MAX_VARIABLES],
+    d: &[f64],
+    lo: &[f64; MAX_VARIABLES],
+    hi: &[f64; MAX_VARIABLES],
+    layout: &VariableLayout,
+    settings: &SqpSettings,
+) -> ([f64; MAX_VARIABLES], f64) {
+    let mut xt = *x;
+    let mut step = 0.0_f64;
+    for c in 0..layout.len() {
+        let dc = d.get(c).copied().unwrap_or(0.0);
+        xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
+        let unit = if c < layout.interval(0) {
+            1.0
+        } else {
+            settings.interval_trust_scale
+        };
+        step = step.max(libm::fabs(dc) / unit);
+    }
+    (xt, step)
+}
+
 /// Second-order correction (Nocedal & Wright 18.3): when a step `d` loses
 /// to the curvature of the keypoint rows (the swept volume, the surface
 /// contact), solve the QP again with those rows shifted by what the
@@ -697,19 +709,7 @@ fn second_order_correction<S: Surface + ?Sized, const E: usize, const M: usize, 
     }
     let sol = solved.ok()?;
     run.qp_iterations += sol.iterations;
-    let d = qp_ws.x();
-    let mut xt = *x;
-    let mut step = 0.0_f64;
-    for c in 0..n {
-        let dc = d.get(c).copied().unwrap_or(0.0);
-        xt[c] = (x[c] + dc).clamp(lo[c], hi[c]);
-        let unit = if c < layout.interval(0) {
-            1.0
-        } else {
-            settings.interval_trust_scale
-        };
-        step = step.max(libm::fabs(dc) / unit);
-    }
+    let (xt, step) = take_step(x, qp_ws.x(), lo, hi, layout, settings);
     let (kt, tt) = layout.unpack(&xt[..n]);
     trial.update(&kt, &tt).ok()?;
     let m = pass(
