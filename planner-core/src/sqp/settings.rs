@@ -87,10 +87,10 @@ pub struct SqpSettings {
     pub quasi_newton: bool,
     /// Paper mode: retry a poor step once with its keypoint rows shifted by
     /// what their linearisation missed (second-order correction), before
-    /// the trust region shrinks. It halves the iterations of most paper-mode
-    /// plans; in smooth mode (not applied there) it saved iterations on
-    /// half the scenarios but led Exp II without the pump limit into a
-    /// 12 % worse local optimum.
+    /// the trust region shrinks. It cuts the cold iterations of paper-mode
+    /// plans by about a third; in smooth mode (not applied there) it saved
+    /// iterations on half the scenarios but led Exp II without the pump
+    /// limit into a 12 % worse local optimum.
     pub second_order_correction: bool,
 }
 

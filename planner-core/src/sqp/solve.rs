@@ -315,7 +315,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         slots,
         scratch,
         history,
-        last,
+        last_penalty,
         quasi,
     } = ws;
     let (Some(traj), Some(trial)) = (traj.as_mut(), trial.as_mut()) else {
@@ -344,8 +344,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     // the one the previous solve converged in, while the new terrain (or the
     // next continuation level) moves the optimum by far more than that; a
     // kept radius made the warm replan crawl (34 iterations against 13).
-    let penalty_start = match (*last, warm) {
-        (Some((p, _)), true) => p.max(settings.initial_penalty),
+    let penalty_start = match (*last_penalty, warm) {
+        (Some(p), true) => p.max(settings.initial_penalty),
         _ => settings.initial_penalty,
     };
     let (mut penalty, mut radius) = (penalty_start, settings.initial_trust_radius);
@@ -480,6 +480,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 && tm.violation > base.violation
                 && !run.out_of_time()
             {
+                let mut corrected = false;
                 if let Some((xc, mc, sc)) = second_order_correction(
                     problem,
                     &layout,
@@ -505,13 +506,17 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                         phi_t = phi_c;
                         ratio = ratio_c;
                         step = sc;
+                        corrected = true;
                     }
                 }
-                // The trial trajectory must hold `xt` again.
-                let (kt, tt) = layout.unpack(&xt[..n]);
-                if trial.update(&kt, &tt).is_err() {
-                    radius *= 0.3;
-                    continue;
+                // The correction moved the trial trajectory; it must hold
+                // the kept `xt` again.
+                if !corrected {
+                    let (kt, tt) = layout.unpack(&xt[..n]);
+                    if trial.update(&kt, &tt).is_err() {
+                        radius *= 0.3;
+                        continue;
+                    }
                 }
             }
             if ratio > settings.accept_ratio {
@@ -630,7 +635,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             radius,
         )?;
     }
-    *last = Some((penalty, radius));
+    *last_penalty = Some(penalty);
     Ok((status, x, measure, penalty, radius))
 }
 

@@ -40,8 +40,8 @@ pub struct SqpWorkspace<const M: usize> {
     pub(crate) slots: Slots,
     pub(crate) scratch: PassScratch<M>,
     pub(crate) history: heapless::Vec<IterationRecord, MAX_HISTORY>,
-    /// Penalty and trust radius at the end of the last solve (warm start).
-    pub(crate) last: Option<(f64, f64)>,
+    /// Penalty at the end of the last solve (warm start).
+    pub(crate) last_penalty: Option<f64>,
     /// Damped BFGS state.
     pub(crate) quasi: QuasiNewton,
 }
@@ -61,7 +61,7 @@ impl<const M: usize> SqpWorkspace<M> {
             slots: Slots::new(),
             scratch: PassScratch::new(),
             history: heapless::Vec::new(),
-            last: None,
+            last_penalty: None,
             quasi: QuasiNewton::new(),
         }
     }
@@ -74,12 +74,12 @@ impl<const M: usize> SqpWorkspace<M> {
     /// Forgets the warm start (QP point and penalty).
     pub fn clear_warm_start(&mut self) {
         self.qp_ws.clear_warm_start();
-        self.last = None;
+        self.last_penalty = None;
     }
 
     /// Whether a previous solve left a warm start.
     pub fn has_warm_start(&self) -> bool {
-        self.last.is_some()
+        self.last_penalty.is_some()
     }
 }
 
@@ -89,7 +89,7 @@ impl<const M: usize> core::fmt::Debug for SqpWorkspace<M> {
             .field("bytes", &Self::BYTES)
             .field("rows", &self.slots.len)
             .field("history", &self.history.len())
-            .field("warm_start", &self.last.is_some())
+            .field("warm_start", &self.last_penalty.is_some())
             .finish()
     }
 }
