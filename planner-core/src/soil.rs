@@ -158,6 +158,9 @@ impl SoilElement {
 pub struct BucketElements<const E: usize> {
     elems: [SoilElement; E],
     len: usize,
+    /// Pin, tip and heel `(x, z)` in the bucket frame: every element centre
+    /// lies in this triangle.
+    hull: [[f64; 2]; 3],
 }
 
 /// Bucket elements with room for [`MAX_BUCKET_ELEMENTS`].
@@ -265,7 +268,17 @@ impl<const E: usize> BucketElements<E> {
                 };
             }
         }
-        Ok(Self { elems, len: 2 * n })
+        Ok(Self {
+            elems,
+            len: 2 * n,
+            hull: [[0.0, 0.0], tip, heel],
+        })
+    }
+
+    /// Pin, tip and heel `(x, z)` in the bucket frame, m: the triangle that
+    /// holds every element centre (for bounding the whole bucket at once).
+    pub fn hull(&self) -> &[[f64; 2]; 3] {
+        &self.hull
     }
 
     /// The elements, bottom plate (tip -> heel) then back plate (heel -> pin).
@@ -391,6 +404,13 @@ impl SoilModel {
     /// The soil coefficients.
     pub fn soil(&self) -> SoilParams {
         self.soil
+    }
+
+    /// Height above the surface beyond which an element feels exactly no
+    /// force and has zero partials ([`GATE_CUTOFF`] depth-smoothing
+    /// lengths, plus 1 um against rounding in `d / eps_h`), m.
+    pub fn reach(&self) -> f64 {
+        GATE_CUTOFF * self.eps_h + 1e-6
     }
 
     /// `(eps_v, eps_h)`, m/s and m.

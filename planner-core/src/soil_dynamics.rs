@@ -102,6 +102,36 @@ fn mat_vec(m: &[[f64; 3]; 3], x: &Vector3<f64>) -> Vector3<f64> {
     )
 }
 
+/// Whether the whole bucket (at the last FK) is higher above the ground
+/// than the soil's reach, so that every element force and partial is
+/// exactly zero. Bounds the elements by their hull triangle: its lowest
+/// corner for the height; for the radius, the farthest corner (the radius
+/// is convex) and the nearest corner less the longest edge. About half the
+/// states of a dig cycle (lift, dump, return) skip the elements this way.
+fn clear_of_ground<S: Surface + ?Sized, const E: usize>(
+    data: &Data,
+    ctx: &SoilContext<'_, S, E>,
+) -> bool {
+    let bucket = &data.link[NJ - 1];
+    let corners = ctx
+        .elements
+        .hull()
+        .map(|[x, z]| bucket.apply(&Vector3::new(x, 0.0, z)));
+    let radius = |p: &Vector3<f64>| libm::sqrt(p.x * p.x + p.y * p.y);
+    let mut edge = 0.0_f64;
+    for i in 0..3 {
+        edge = edge.max((corners[i] - corners[(i + 1) % 3]).norm());
+    }
+    let (mut r_near, mut r_far, mut z_low) = (f64::INFINITY, 0.0_f64, f64::INFINITY);
+    for c in &corners {
+        r_near = r_near.min(radius(c));
+        r_far = r_far.max(radius(c));
+        z_low = z_low.min(c.z);
+    }
+    let ground = ctx.surface.max_height((r_near - edge).max(0.0), r_far);
+    z_low - ground > ctx.soil.reach()
+}
+
 /// The soil wrench at the state of the last FK with joint rates `qd`.
 pub fn soil_load<S: Surface + ?Sized, const E: usize>(
     data: &Data,
@@ -111,7 +141,12 @@ pub fn soil_load<S: Surface + ?Sized, const E: usize>(
     let bucket = &data.link[NJ - 1];
     let twist = twists(data, qd)[NJ - 1];
     let mut w = Force::ZERO;
-    for e in ctx.elements.elements() {
+    let elements = if clear_of_ground(data, ctx) {
+        &[]
+    } else {
+        ctx.elements.elements()
+    };
+    for e in elements {
         let p = bucket.apply(&v3(e.centre_3d()));
         let n = bucket.rotation * v3(e.normal_3d());
         let v = twist.point_velocity(&p);
@@ -144,7 +179,12 @@ fn soil_load_and_derivatives<S: Surface + ?Sized, const E: usize>(
     let mut w = Force::ZERO;
     let mut dq = [Force::ZERO; NJ];
     let mut dqd = [Force::ZERO; NJ];
-    for e in ctx.elements.elements() {
+    let elements = if clear_of_ground(data, ctx) {
+        &[]
+    } else {
+        ctx.elements.elements()
+    };
+    for e in elements {
         let p = bucket.apply(&v3(e.centre_3d()));
         let n = bucket.rotation * v3(e.normal_3d());
         let v = vb.point_velocity(&p);

@@ -78,6 +78,14 @@ impl core::fmt::Display for TerrainError {
 pub trait Surface {
     /// `(s(r), ds/dr(r))`, m and m/m.
     fn height_slope(&self, r: f64) -> (f64, f64);
+
+    /// An upper bound of `s(r)` over `r_lo <= r <= r_hi`, m; `+inf` when
+    /// unknown (the default) or for a NaN or empty range. The soil model
+    /// uses it to skip a bucket that is clear of the ground as a whole.
+    fn max_height(&self, r_lo: f64, r_hi: f64) -> f64 {
+        let _ = (r_lo, r_hi);
+        f64::INFINITY
+    }
 }
 
 /// Merging tolerance of [`Terrain::lower`] when the result would exceed the
@@ -493,11 +501,37 @@ impl<const P: usize> Surface for SmoothedTerrain<'_, P> {
     fn height_slope(&self, r: f64) -> (f64, f64) {
         self.terrain.smooth_height(r, self.width)
     }
+
+    /// Each rounding quadratic is convex or concave between two points of
+    /// the raw profile at most `width / 2` from its kink, and lies below
+    /// the higher of them or below the kink: the raw profile's maximum over
+    /// the range widened by `width / 2` bounds it.
+    fn max_height(&self, r_lo: f64, r_hi: f64) -> f64 {
+        let pad = if self.width > 0.0 {
+            self.width / 2.0
+        } else {
+            0.0
+        };
+        self.terrain.max_height(r_lo - pad, r_hi + pad)
+    }
 }
 
 impl<const P: usize> Surface for Terrain<P> {
     fn height_slope(&self, r: f64) -> (f64, f64) {
         (self.height(r), self.slope(r))
+    }
+
+    /// Exact: the larger end value or a breakpoint inside the range.
+    fn max_height(&self, r_lo: f64, r_hi: f64) -> f64 {
+        if r_lo.partial_cmp(&r_hi).is_none_or(|o| o.is_gt()) {
+            return f64::INFINITY;
+        }
+        let inside = self
+            .points()
+            .iter()
+            .filter(|p| p[0] > r_lo && p[0] < r_hi)
+            .fold(f64::NEG_INFINITY, |m, p| m.max(p[1]));
+        self.height(r_lo).max(self.height(r_hi)).max(inside)
     }
 }
 

@@ -10,7 +10,7 @@ use planner_core::soil::{BucketElements, SoilModel};
 use planner_core::soil_dynamics::{
     rnea_derivatives_with_soil, rnea_with_soil, soil_load, SoilContext,
 };
-use planner_core::terrain::DefaultTerrain;
+use planner_core::terrain::{DefaultTerrain, Surface};
 
 fn setup(smoothing: SoilSmoothing, soil: &str) -> (SoilModel, BucketElements<40>) {
     let cfg = excavator_config::Config::load_default().unwrap();
@@ -188,4 +188,69 @@ fn derivatives_with_soil_match_central_differences_reference_smoothing() {
     // element by ~1 um (or 1 um/s), small against the smoothing scales, so the
     // extrapolated quotient stays within 1e-6 even next to the kinks.
     check(SoilSmoothing::default(), "soft", 42, 1e-7, 1e-7);
+}
+
+/// The terrain without a height bound: every element is evaluated.
+struct Unbounded<'a>(&'a DefaultTerrain);
+
+impl Surface for Unbounded<'_> {
+    fn height_slope(&self, r: f64) -> (f64, f64) {
+        self.0.height_slope(r)
+    }
+}
+
+#[test]
+fn skipping_a_bucket_clear_of_the_ground_changes_nothing() {
+    // The whole-bucket test (`Surface::max_height` against the soil's reach)
+    // must give bit for bit what the element-by-element evaluation gives,
+    // at every height of the ground around the bucket's lowest point.
+    let (sm, el) = setup(SoilSmoothing::default(), "hard");
+    let model = model();
+    let mut d = Data::new(&model);
+    let mut rng = Rng(5);
+    let mut skipped_or_not = [0usize; 2];
+    for _ in 0..40 {
+        let (q, qd, qdd) = dig_state(&mut rng);
+        forward_kinematics(&model, &mut d, &q).unwrap();
+        let (lowest, r_lowest) = el
+            .elements()
+            .iter()
+            .map(|e| {
+                let c = e.centre_3d();
+                let p = d.link[NJ - 1].apply(&nalgebra::Vector3::new(c[0], c[1], c[2]));
+                (p.z, p.x.hypot(p.y))
+            })
+            .fold((f64::INFINITY, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+        for k in -40..=40 {
+            // Ground from 0.2 m above to 0.2 m below the lowest element,
+            // finest around the soil's reach.
+            let gap = sm.reach() * (1.0 + 0.025 * k as f64) + 0.004 * k as f64;
+            let z = lowest - gap;
+            // Flat up to the lowest element, falling away beyond it.
+            let terrain = DefaultTerrain::new(&[[0.0, z], [r_lowest, z], [12.0, z - 0.5]]).unwrap();
+            let bounded = SoilContext {
+                soil: &sm,
+                surface: &terrain,
+                elements: &el,
+            };
+            let unbounded = Unbounded(&terrain);
+            let every = SoilContext {
+                soil: &sm,
+                surface: &unbounded,
+                elements: &el,
+            };
+            let a = rnea_with_soil(&model, &mut d, &bounded, &q, &qd, &qdd).unwrap();
+            let b = rnea_with_soil(&model, &mut d, &every, &q, &qd, &qdd).unwrap();
+            assert_eq!(a, b, "gap {gap}");
+            let a = rnea_derivatives_with_soil(&model, &mut d, &bounded, &q, &qd, &qdd).unwrap();
+            let b = rnea_derivatives_with_soil(&model, &mut d, &every, &q, &qd, &qdd).unwrap();
+            assert_eq!(a, b, "gap {gap}");
+            skipped_or_not[usize::from(a.1.base.f.norm() == 0.0)] += 1;
+        }
+    }
+    // Both sides of the threshold were exercised.
+    assert!(
+        skipped_or_not.iter().all(|&n| n > 100),
+        "{skipped_or_not:?}"
+    );
 }

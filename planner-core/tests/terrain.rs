@@ -3,7 +3,8 @@
 
 use excavator_config::Config;
 use planner_core::terrain::{
-    area_between, DefaultTerrain, Terrain, TerrainError, SIMPLIFY_TOLERANCE, WALL_WIDTH,
+    area_between, DefaultTerrain, SmoothedTerrain, Surface, Terrain, TerrainError,
+    SIMPLIFY_TOLERANCE, WALL_WIDTH,
 };
 use proptest::prelude::*;
 
@@ -410,5 +411,43 @@ proptest! {
                 prop_assert!(matches!(e, TerrainError::NonFinite { .. }), "{:?}", e);
             }
         }
+    }
+}
+
+#[test]
+fn max_height_is_exact_on_the_profile_and_bounds_the_smoothed_view() {
+    for name in ["exp3_hard_soil", "slope_bank_15deg", "trench_near_edge"] {
+        let t = scenario_terrain(name);
+        let smoothed = SmoothedTerrain::new(&t, 0.5);
+        let mut k = 0u64;
+        for lo_i in 0..60 {
+            for len_i in 0..12 {
+                let lo = -1.0 + 0.25 * lo_i as f64;
+                let hi = lo + 0.2 * len_i as f64;
+                // Sampled maxima: the raw one is attained (at an end or a
+                // breakpoint), the smoothed one is bounded.
+                let n = 400;
+                let r = |i: usize| lo + (hi - lo) * i as f64 / n as f64;
+                let raw = (0..=n)
+                    .map(|i| t.height(r(i)))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                let raw = t
+                    .points()
+                    .iter()
+                    .filter(|p| p[0] > lo && p[0] < hi)
+                    .fold(raw, |m, p| m.max(p[1]));
+                assert_eq!(t.max_height(lo, hi), raw, "{name} [{lo}, {hi}]");
+                let bound = smoothed.max_height(lo, hi);
+                for i in 0..=n {
+                    let h = smoothed.height_slope(r(i)).0;
+                    assert!(h <= bound + 1e-12, "{name} r = {}: {h} > {bound}", r(i));
+                }
+                k += 1;
+            }
+        }
+        assert_eq!(k, 720);
+        // An empty or NaN range has no bound.
+        assert_eq!(t.max_height(2.0, 1.0), f64::INFINITY);
+        assert_eq!(t.max_height(f64::NAN, 1.0), f64::INFINITY);
     }
 }

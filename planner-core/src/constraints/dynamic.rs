@@ -227,8 +227,8 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
                 row.value = st.qd[j];
                 row.lower = -limits[j].velocity_max;
                 row.upper = limits[j].velocity_max;
-                row.jacobian.fill(0.0);
                 if jac {
+                    row.jacobian.fill(0.0);
                     chain(&mut row.jacobian, layout, d, &zero, &unit(j));
                 }
                 visit(row);
@@ -244,8 +244,6 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
             row.upper = limits[j].torque_max;
             if jac {
                 row.jacobian = ws.torque.dtau_dx[j];
-            } else {
-                row.jacobian.fill(0.0);
             }
             visit(row);
         }
@@ -258,8 +256,8 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
                 row.value = st.q[j];
                 row.lower = limits[j].q_min;
                 row.upper = limits[j].q_max;
-                row.jacobian.fill(0.0);
                 if jac {
+                    row.jacobian.fill(0.0);
                     chain(&mut row.jacobian, layout, d, &unit(j), &zero);
                 }
                 visit(row);
@@ -274,8 +272,8 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
             row.value = pf.total;
             row.lower = f64::NEG_INFINITY;
             row.upper = problem.linkage.pump_flow_max;
-            row.jacobian.fill(0.0);
             if jac {
+                row.jacobian.fill(0.0);
                 chain(&mut row.jacobian, layout, d, &pf.dq, &pf.dqd);
             }
             visit(row);
@@ -292,8 +290,8 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
                     };
                     row.location = state_location(index, &st, Some(j));
                     row.value = pf.total - (1.0 + ratio) * flow;
-                    row.jacobian.fill(0.0);
                     if jac {
+                        row.jacobian.fill(0.0);
                         let mut gq = pf.dq;
                         let mut gqd = pf.dqd;
                         gq[j] *= -ratio;

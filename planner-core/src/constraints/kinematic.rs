@@ -60,8 +60,8 @@ impl<F: FnMut(&ConstraintRow)> Emitter<'_, F> {
         row.value = value;
         row.lower = lower;
         row.upper = upper;
-        row.jacobian.fill(0.0);
         if self.jac {
+            row.jacobian.fill(0.0);
             fill(&mut row.jacobian);
         }
         (self.visit)(row);

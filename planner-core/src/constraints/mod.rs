@@ -715,6 +715,11 @@ pub fn evaluate<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
 ) -> Result<(), ConstraintError> {
     validate(problem, trajectory)?;
     let layout = VariableLayout::new(trajectory.n_keypoints());
+    // Values only: the shared row's Jacobian is zeroed once here and no
+    // family writes it (a per-row fill cost a tenth of a values pass).
+    if jacobians == Jacobians::No {
+        ws.row.jacobian.fill(0.0);
+    }
     geometry::compute_all(problem, trajectory, ws)?;
     kinematic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit);
     dynamic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit)
