@@ -368,6 +368,12 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     let mut accepted_count = 0usize;
     // Whether the current model was restarted at the last convergence.
     let mut fresh_model = false;
+    // Whether a step was accepted since the model was last restarted (a
+    // restart with nothing learnt since would repeat the same QPs).
+    let mut accepted_since_reset = false;
+    // Whether `qp_data` holds the convexification at `x` for `penalty`.
+    let mut qp_current = false;
+    let mut base = measure;
 
     let status = 'outer: loop {
         if run.iterations >= settings.max_iterations {
@@ -378,25 +384,31 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         }
         run.iterations += 1;
         let phi = measure.merit(cost_scale, penalty);
-        let base = pass(
-            problem,
-            traj,
-            rows,
-            slots,
-            scratch,
-            margin,
-            Target::Qp {
-                qp: qp_data,
-                cost_scale,
-                penalty,
-                gauss_newton: !settings.quasi_newton || !quasi.has_matrix(),
-            },
-        )
-        .map_err(pass_status)?;
-        measure = base;
-        scratch.keep_iterate_values();
-        if settings.quasi_newton {
-            quasi.apply(qp_data, &x, slots.keypoint_rows());
+        // After an iteration that accepted nothing, the iterate, the penalty
+        // and the model are those of the QP already built: only the trust
+        // region changes.
+        if !qp_current {
+            base = pass(
+                problem,
+                traj,
+                rows,
+                slots,
+                scratch,
+                margin,
+                Target::Qp {
+                    qp: qp_data,
+                    cost_scale,
+                    penalty,
+                    gauss_newton: !settings.quasi_newton || !quasi.has_matrix(),
+                },
+            )
+            .map_err(pass_status)?;
+            measure = base;
+            scratch.keep_iterate_values();
+            if settings.quasi_newton {
+                quasi.apply(qp_data, &x, slots.keypoint_rows());
+            }
+            qp_current = true;
         }
         let model_zero = penalty * base.violation;
         let mut accepted = false;
@@ -525,6 +537,8 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 core::mem::swap(traj, trial);
                 measure = tm;
                 accepted = true;
+                accepted_since_reset = true;
+                qp_current = false;
                 if ratio > 0.75 && step > 0.9 * radius {
                     radius = (radius * 2.0).min(settings.max_trust_radius);
                 } else if ratio < 0.25 {
@@ -569,13 +583,17 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         // A secant matrix that overstates the curvature predicts too little
         // decrease: before stopping, look once more with a fresh
         // Gauss-Newton model and the starting radius.
-        if settings.quasi_newton && !fresh_model {
+        if settings.quasi_newton && !fresh_model && accepted_since_reset {
             fresh_model = true;
+            accepted_since_reset = false;
             quasi.reset();
+            qp_current = false;
             radius = radius.max(settings.initial_trust_radius);
             continue;
         }
         fresh_model = false;
+        // Restoration rebuilds the QP, a penalty increase reweights it.
+        qp_current = false;
         if !feasible(&measure) {
             restore(
                 problem,
