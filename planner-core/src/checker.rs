@@ -17,7 +17,7 @@
 //! | entry heading | angle between `d_h` and `-n(r_a)` (rad) | `<= alpha_entry` |
 //! | lift heading | angle between `d_h` and `+z` (rad) | `<= alpha_lift` |
 //! | penetration | `(p1 - p0) . n(r_a)` (m) | `<= 0` |
-//! | heading / translation monotonic | signed turn angle from one direction to the next, counter-clockwise positive (rad) | `<= 0` |
+//! | heading / translation monotonic | signed turn angle from one direction to the next, counter-clockwise positive (rad); a tip translation shorter than [`STILL_TIP`] (1 mm) has no direction and the turn is measured across it | `<= 0` |
 //! | velocity, torque, pump flow | per grid point, per junction state, per waypoint | limits |
 //! | joint limits | keypoints and every grid point / waypoint (rad) | range |
 //! | interval bounds, dig zone, lift clearance | as problem.md | |
@@ -269,6 +269,10 @@ const INF: f64 = f64::INFINITY;
 fn rz(p: &Vector3<f64>) -> [f64; 2] {
     [libm::hypot(p.x, p.y), p.z]
 }
+
+/// Tip translations between keypoints shorter than this have no direction
+/// for the monotonic-translation check, m.
+pub const STILL_TIP: f64 = 1e-3;
 
 /// Signed angle from `a` to `b`, counter-clockwise (+r towards +z) positive.
 fn turn(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -703,19 +707,27 @@ fn keypoint_families(
             kp_loc(i, times[i], Part::None),
         );
     }
-    for i in 0..3 {
-        let ta = [p[i + 1].tip[0] - p[i].tip[0], p[i + 1].tip[1] - p[i].tip[1]];
-        let tb = [
-            p[i + 2].tip[0] - p[i + 1].tip[0],
-            p[i + 2].tip[1] - p[i + 1].tip[1],
-        ];
-        acc.put(
-            Family::TranslationMonotonic,
-            turn(ta, tb),
-            -INF,
-            0.0,
-            kp_loc(i, times[i], Part::Tip),
-        );
+    // A translation shorter than STILL_TIP has no direction (the tip stood
+    // still while the bucket turned about it, e.g. from c to k3): its angle
+    // would be rounding noise, so the turn is measured across it, from the
+    // translation before it to the one after it (a reversal across a still
+    // tip is still a turn of pi).
+    let mut before: Option<(usize, [f64; 2])> = None;
+    for i in 0..4 {
+        let t = [p[i + 1].tip[0] - p[i].tip[0], p[i + 1].tip[1] - p[i].tip[1]];
+        if libm::hypot(t[0], t[1]) < STILL_TIP {
+            continue;
+        }
+        if let Some((k, ta)) = before {
+            acc.put(
+                Family::TranslationMonotonic,
+                turn(ta, t),
+                -INF,
+                0.0,
+                kp_loc(k, times[k], Part::Tip),
+            );
+        }
+        before = Some((i, t));
     }
     // 10. Joint limits at the keypoints (the grid adds the rest).
     for (m, q) in keypoints.iter().enumerate() {

@@ -352,3 +352,43 @@ mod garbage {
         }
     }
 }
+
+#[test]
+fn a_still_tip_has_no_direction_and_the_turn_is_measured_across_it() {
+    use planner_core::init::PlanarArm;
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let arm = PlanarArm::new(&model);
+    let mut sc = cfg.scenario("exp3_hard_soil").unwrap().params;
+    let translation = |sc: &ScenarioParams| {
+        let r = run(&model, sc, InterpolationMode::Paper);
+        *r.get(Family::TranslationMonotonic)
+    };
+    assert_eq!(translation(&sc).rows, 3);
+    let at = |k: &[f64; 4], tip: [f64; 2]| {
+        let heading = arm.pose(k).heading;
+        let q = arm.solve(tip, heading).unwrap();
+        [k[0], q[0], q[1], q[2]]
+    };
+    let tip = |k: &[f64; 4]| arm.pose(k).tip;
+    let kp = sc.initial_keypoints.clone();
+    let (b, c, d) = (tip(&kp[1]), tip(&kp[2]), tip(&kp[4]));
+    // The bucket turns about its standing tip from c to k3: two turns, the
+    // second from b->c to k3->d, clockwise as in the scenario.
+    sc.initial_keypoints[3] = at(&kp[3], c);
+    let still = translation(&sc);
+    assert_eq!(still.rows, 2);
+    let bc = [c[0] - b[0], c[1] - b[1]];
+    let cd = [d[0] - c[0], d[1] - c[1]];
+    let across = (bc[0] * cd[1] - bc[1] * cd[0]).atan2(bc[0] * cd[0] + bc[1] * cd[1]);
+    assert!(across < 0.0, "{across}");
+    assert!(still.satisfied(), "{still:?}");
+    // From the standing tip back along the drag: a reversal, pi.
+    sc.initial_keypoints[4] = at(&kp[4], [c[0] - 0.5 * bc[0], c[1] - 0.5 * bc[1]]);
+    let back = translation(&sc);
+    assert_eq!(back.rows, 2);
+    assert!(
+        (back.max_violation() - std::f64::consts::PI).abs() < 1e-6,
+        "{back:?}"
+    );
+}

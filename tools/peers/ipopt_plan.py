@@ -42,6 +42,7 @@ NJ = 4
 JOINTS = ("swing", "boom", "stick", "bucket")
 DIG_KEYPOINTS = (0, 1, 2, 4)  # a, b, c, d
 SURFACE_BAND = 0.01  # m, constraint 3
+STILL_TIP = 1e-3  # m: a shorter tip translation has no direction (planner-core/src/checker.rs)
 GATE_CUTOFF = 40.0  # soil force exactly 0 above d / eps_h < -40 (planner-core/src/soil.rs)
 EPS_V = 1e-3  # m/s, reference soil smoothing
 EPS_H = 1e-3  # m
@@ -680,10 +681,16 @@ def check_replica(prob, keypoints, intervals, Q=None):
     for i in range(len(kp) - 1):
         acc.put("heading_monotonic", turn(poses[i]["heading"], poses[i + 1]["heading"]),
                 -math.inf, 0.0, f"k{i}")
-    for i in range(3):
-        ta = poses[i + 1]["tip"] - poses[i]["tip"]
-        tb = poses[i + 2]["tip"] - poses[i + 1]["tip"]
-        acc.put("translation_monotonic", turn(ta, tb), -math.inf, 0.0, f"k{i}")
+    # A translation shorter than STILL_TIP has no direction: the turn is
+    # measured across it (as planner-core's checker does).
+    before = None
+    for i in range(4):
+        t = poses[i + 1]["tip"] - poses[i]["tip"]
+        if math.hypot(t[0], t[1]) < STILL_TIP:
+            continue
+        if before is not None:
+            acc.put("translation_monotonic", turn(before[1], t), -math.inf, 0.0, f"k{before[0]}")
+        before = (i, t)
     for mi, q in enumerate(kp):
         for j in range(NJ):
             acc.put("joint_limits", q[j], m.q_min[j], m.q_max[j], f"k{mi} {JOINTS[j]}")
