@@ -254,6 +254,10 @@ pub struct IterationRecord {
     pub qp_iterations: usize,
     /// Whether a step was accepted.
     pub accepted: bool,
+    /// Actual over predicted merit decrease of the last step judged (the
+    /// accepted one, else the last rejected one); NaN when no step was
+    /// judged (the QP predicted no decrease, or a restoration step).
+    pub ratio: f64,
     /// Which phase of the solve.
     pub phase: Phase,
     /// A restoration step (not counted in [`SqpOutcome::iterations`]).

@@ -414,10 +414,18 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         let mut accepted = false;
         let mut converged_here = false;
         let mut qp_its = 0usize;
+        let mut last_ratio = f64::NAN;
         for _ in 0..settings.max_trust_steps {
             if run.out_of_time() {
                 record(
-                    history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase,
+                    history,
+                    &measure,
+                    cost_scale,
+                    penalty,
+                    radius,
+                    qp_its,
+                    (accepted, last_ratio),
+                    run.phase,
                     false,
                 );
                 break 'outer SqpStatus::TimeLimit;
@@ -531,6 +539,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                     }
                 }
             }
+            last_ratio = ratio;
             if ratio > settings.accept_ratio {
                 quasi.accepted(qp_ws.row_multipliers());
                 x = xt;
@@ -561,7 +570,15 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         }
         record(
-            history, &measure, cost_scale, penalty, radius, qp_its, accepted, run.phase, false,
+            history,
+            &measure,
+            cost_scale,
+            penalty,
+            radius,
+            qp_its,
+            (accepted, last_ratio),
+            run.phase,
+            false,
         );
         if accepted {
             merits[run.iterations % MERIT_RING] = measure.merit(cost_scale, penalty);
@@ -846,7 +863,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 penalty,
                 radius,
                 sol.iterations,
-                false,
+                (false, f64::NAN),
                 run.phase,
                 true,
             );
@@ -862,7 +879,7 @@ fn restore<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             penalty,
             radius,
             sol.iterations,
-            true,
+            (true, f64::NAN),
             run.phase,
             true,
         );
@@ -882,7 +899,7 @@ fn record<const H: usize>(
     penalty: f64,
     radius: f64,
     qp_iterations: usize,
-    accepted: bool,
+    (accepted, ratio): (bool, f64),
     phase: Phase,
     restoration: bool,
 ) {
@@ -894,6 +911,7 @@ fn record<const H: usize>(
         penalty,
         qp_iterations,
         accepted,
+        ratio,
         phase,
         restoration,
     });

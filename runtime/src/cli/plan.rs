@@ -426,6 +426,7 @@ pub fn plan_json(r: &PlanResult) -> Value {
                 "penalty": num(h.penalty),
                 "qp_iterations": h.qp_iterations,
                 "accepted": h.accepted,
+                "ratio": num(h.ratio),
                 "max_violation": family_map(&h.max_violation),
             })
         })

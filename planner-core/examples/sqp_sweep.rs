@@ -1,0 +1,223 @@
+//! Every scenario in both modes: a cold plan from the reachability-map
+//! search, then a warm replan after the terrain was lowered by that plan's
+//! cut, each judged by the 1 ms checker (the warm one on the lowered
+//! terrain). One line per case and the totals; single runs, so the times
+//! are indicative only (the benchmark `--bench sqp` gives medians).
+//!
+//! `cargo run --release -p planner-core --example sqp_sweep -- [on|off|both]`
+//! (pump-flow constraint, default on). `SQP_HISTORY=exp3_hard:paper` also
+//! prints the iteration history of the matching cases.
+use std::time::Instant;
+
+use planner_core::checker::{check, CheckSettings};
+use planner_core::constraints::{Family, Problem, Settings};
+use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
+use planner_core::linkage::Linkage;
+use planner_core::model::{Data, Model};
+use planner_core::params::{ScenarioParams, SoilSmoothing};
+use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
+use planner_core::sqp::{
+    self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpOutcome, SqpSettings,
+};
+use planner_core::terrain::DefaultTerrain;
+use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
+
+const SCENARIOS: [&str; 6] = [
+    "exp1_constraint_satisfaction",
+    "exp2_variable_time",
+    "exp3_soft_soil",
+    "exp3_hard_soil",
+    "slope_bank_15deg",
+    "trench_near_edge",
+];
+
+struct Machine {
+    model: Model,
+    linkage: Linkage,
+}
+
+fn problem<'a>(
+    m: &'a Machine,
+    sc: &'a ScenarioParams,
+    terrain: &'a DefaultTerrain,
+    soil: &'a SoilModel,
+    elements: &'a DefaultBucketElements,
+    pump_flow: bool,
+) -> Problem<'a, DefaultTerrain, 40> {
+    Problem {
+        model: &m.model,
+        scenario: sc,
+        surface: terrain,
+        soil,
+        elements,
+        linkage: &m.linkage,
+        settings: Settings {
+            pump_flow,
+            distinct_velocity_rows_only: true,
+            ..Settings::default()
+        },
+    }
+}
+
+/// The checker's verdict: "feasible" or the violated families.
+fn verdict(
+    m: &Machine,
+    sc: &ScenarioParams,
+    out: &SqpOutcome,
+    mode: InterpolationMode,
+    q: usize,
+    pump_flow: bool,
+) -> String {
+    let mut data = Data::new(&m.model);
+    let settings = CheckSettings {
+        pump_flow,
+        ..CheckSettings::new(mode, q)
+    };
+    match check(
+        &m.model,
+        &mut data,
+        sc,
+        &out.keypoints,
+        &out.intervals,
+        &settings,
+    ) {
+        Ok(r) if r.feasible() => "feasible".into(),
+        Ok(r) => r
+            .violated()
+            .map(|(name, f)| format!("{name} {:.2e}", f.max_violation()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        Err(e) => format!("checker error: {e:?}"),
+    }
+}
+
+fn print_history(ws: &DefaultSqpWorkspace, what: &str) {
+    for (i, h) in ws.history().iter().enumerate() {
+        let violated: Vec<String> = h
+            .max_violation
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| **v > 0.0)
+            .map(|(f, v)| format!("{}={v:.2e}", Family::ALL[f].name()))
+            .collect();
+        println!(
+            "  {what} {i:3} {:?} J={:.5e} merit={:.6} ratio={:.2} r={:.3e} mu={:.0e} qp={} accepted={} {}",
+            h.phase,
+            h.cost,
+            h.merit,
+            h.ratio,
+            h.trust_radius,
+            h.penalty,
+            h.qp_iterations,
+            h.accepted,
+            violated.join(" ")
+        );
+    }
+}
+
+fn main() {
+    let cfg = excavator_config::Config::load_default().expect("config/ loads");
+    let model = Model::new(&cfg.machine).expect("model builds");
+    let m = Machine {
+        linkage: Linkage::new(&cfg.machine.hydraulics),
+        model,
+    };
+    let map = DefaultReachabilityMap::build(&m.model);
+    let mut data = Data::new(&m.model);
+    let settings = SqpSettings::default();
+    let pumps: &[bool] = match std::env::args().nth(1).as_deref() {
+        Some("off") => &[false],
+        Some("both") => &[true, false],
+        _ => &[true],
+    };
+    let history = std::env::var("SQP_HISTORY").ok();
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
+    let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
+    for &pump in pumps {
+        for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
+            for name in SCENARIOS {
+                let mode_name = format!("{mode:?}").to_lowercase();
+                let show = history.as_deref().is_some_and(|h| {
+                    let (scenario, want) = h.split_once(':').unwrap_or((h, ""));
+                    name.starts_with(scenario) && (want.is_empty() || want == mode_name)
+                });
+                let sc = cfg.scenario(name).expect("scenario loads").params;
+                let (soil, elements) =
+                    bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
+                let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+                let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
+                let init = InitSettings {
+                    waypoints_per_segment: q,
+                    ..InitSettings::default()
+                };
+
+                let t0 = Instant::now();
+                let p = problem(&m, &sc, &terrain, &soil, &elements, pump);
+                let Ok(start) = search(&p, &map, &init) else {
+                    println!("{name:28} {mode_name:6} pump {pump}: search found no start");
+                    continue;
+                };
+                let cold = sqp::solve(
+                    &p,
+                    mode,
+                    q,
+                    &start.keypoints,
+                    &start.intervals,
+                    false,
+                    &settings,
+                    &mut ws,
+                    &NoClock,
+                );
+                let c_ms = t0.elapsed().as_secs_f64() * 1e3;
+                if show {
+                    print_history(&ws, "cold");
+                }
+                let cold_verdict = verdict(&m, &sc, &cold, mode, q, pump);
+
+                let traj = Trajectory::new(mode, q, &cold.keypoints, &cold.intervals).unwrap();
+                let mut lowered = terrain;
+                let cut = dug_profile(&m.model, &mut data, &traj).unwrap();
+                lowered.lower(&cut).unwrap();
+                let mut sc_lowered = sc.clone();
+                sc_lowered.terrain = lowered.points().iter().copied().collect();
+                let t1 = Instant::now();
+                let k =
+                    shift_onto_terrain(&m.model, &mut data, &terrain, &lowered, &cold.keypoints)
+                        .unwrap();
+                let warm = sqp::solve(
+                    &problem(&m, &sc_lowered, &lowered, &soil, &elements, pump),
+                    mode,
+                    q,
+                    &k,
+                    &cold.intervals,
+                    true,
+                    &settings,
+                    &mut ws,
+                    &NoClock,
+                );
+                let w_ms = t1.elapsed().as_secs_f64() * 1e3;
+                if show {
+                    print_history(&ws, "warm");
+                }
+                let warm_verdict = verdict(&m, &sc_lowered, &warm, mode, q, pump);
+                println!(
+                    "{name:28} {mode_name:6} pump {:3} | cold {:?} {} its {} QPs {c_ms:.0} ms J {:.6e} {cold_verdict} | warm {:?} {} its {} QPs {w_ms:.0} ms J {:.6e} {warm_verdict}",
+                    if pump { "on" } else { "off" },
+                    cold.status,
+                    cold.iterations,
+                    cold.qp_solves,
+                    cold.torque_cost,
+                    warm.status,
+                    warm.iterations,
+                    warm.qp_solves,
+                    warm.torque_cost,
+                );
+                cold_ms += c_ms;
+                warm_ms += w_ms;
+                cold_its += cold.iterations;
+                warm_its += warm.iterations;
+            }
+        }
+    }
+    println!("total: cold {cold_ms:.0} ms, {cold_its} iterations; warm {warm_ms:.0} ms, {warm_its} iterations");
+}
