@@ -106,8 +106,9 @@ fn mat_vec(m: &[[f64; 3]; 3], x: &Vector3<f64>) -> Vector3<f64> {
 /// than the soil's reach, so that every element force and partial is
 /// exactly zero. Bounds the elements by their hull triangle: its lowest
 /// corner for the height; for the radius, the farthest corner (the radius
-/// is convex) and the nearest corner less the longest edge. About half the
-/// states of a dig cycle (lift, dump, return) skip the elements this way.
+/// is convex) and the nearest corner less the longest edge. The states of
+/// the lift, dump and return segments, with the bucket well above the
+/// ground, skip the 40 element evaluations this way.
 fn clear_of_ground<S: Surface + ?Sized, const E: usize>(
     data: &Data,
     ctx: &SoilContext<'_, S, E>,
