@@ -40,7 +40,20 @@ fn demo_two_cycles_feasible_and_tracked() {
     assert_eq!(cycles.len(), 2);
     for (k, c) in cycles.iter().enumerate() {
         assert_eq!(c["cycle"], k as u64);
-        assert_eq!(c["warm"], k > 0, "cycle {k}: {c}");
+        // Cycle 1 plans warm. The plant's real dig varies from run to run,
+        // and on some grounds the warm start ends infeasible (the entry
+        // drifts back to the pit's 1 mm edge wall, where the on-surface row
+        // cannot be linearised); the loop then retries cold on the same
+        // ground, which must have happened and been recorded.
+        if k > 0 && c["warm"] == false {
+            let why = c["cold_retry_after"].as_str().unwrap_or("");
+            assert!(
+                why.starts_with("warm start"),
+                "cycle {k}: cold without a warm attempt: {c}"
+            );
+        } else {
+            assert_eq!(c["warm"], k > 0, "cycle {k}: {c}");
+        }
         assert_eq!(c["feasible"], true, "cycle {k}: {c}");
         assert!(
             ["converged", "iteration_limit", "time_limit"].contains(&c["status"].as_str().unwrap()),
