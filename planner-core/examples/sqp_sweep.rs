@@ -1,4 +1,4 @@
-//! Every scenario in both modes: a cold plan from the reachability-map
+//! Every scenario of `config/scenarios/` in both modes: a cold plan from the reachability-map
 //! search, then a warm replan after the terrain was lowered by that plan's
 //! cut, each judged by the 1 ms checker (the warm one on the lowered
 //! terrain). One line per case and the totals; single runs, so the times
@@ -21,15 +21,6 @@ use planner_core::sqp::{
 };
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
-
-const SCENARIOS: [&str; 6] = [
-    "exp1_constraint_satisfaction",
-    "exp2_variable_time",
-    "exp3_soft_soil",
-    "exp3_hard_soil",
-    "slope_bank_15deg",
-    "trench_near_edge",
-];
 
 struct Machine {
     model: Model,
@@ -131,17 +122,22 @@ fn main() {
         _ => &[true],
     };
     let history = std::env::var("SQP_HISTORY").ok();
+    let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
     for &pump in pumps {
         for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
-            for name in SCENARIOS {
+            for path in &scenarios {
+                let name = path.file_stem().and_then(|n| n.to_str()).unwrap_or("?");
                 let mode_name = format!("{mode:?}").to_lowercase();
                 let show = history.as_deref().is_some_and(|h| {
                     let (scenario, want) = h.split_once(':').unwrap_or((h, ""));
                     name.starts_with(scenario) && (want.is_empty() || want == mode_name)
                 });
-                let sc = cfg.scenario(name).expect("scenario loads").params;
+                let sc = cfg
+                    .scenario(&path.display().to_string())
+                    .expect("scenario loads")
+                    .params;
                 let (soil, elements) =
                     bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
                 let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
