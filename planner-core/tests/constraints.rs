@@ -416,9 +416,12 @@ fn monotonic_rotation_clockwise_and_counter_clockwise() {
     assert!(rows_of(&d, Family::HeadingMonotonic)
         .iter()
         .all(|r| r.value < 0.0));
-    assert!(rows_of(&d, Family::TranslationMonotonic)
-        .iter()
-        .all(|r| r.value < 0.0));
+    // Three consecutive pairs, and two across-a-still-tip rows that are
+    // free here (no translation of the reference is that short).
+    let r = rows_of(&d, Family::TranslationMonotonic);
+    assert_eq!(r.len(), 5);
+    assert!(r[..3].iter().all(|r| r.value < 0.0));
+    assert!(r[3..].iter().all(|r| r.upper == f64::INFINITY));
     // Heading of b turned back counter-clockwise past a's.
     let mut t = REF;
     t[1].2 = -110.0;
@@ -454,6 +457,29 @@ fn monotonic_rotation_clockwise_and_counter_clockwise() {
         "{} vs {expected}",
         r[0].value
     );
+    assert!(!d.report.get(Family::TranslationMonotonic).satisfied());
+}
+
+#[test]
+fn a_turn_back_across_a_still_tip_violates_the_row_across_it() {
+    let f = reference_fixture();
+    // c -> k3 rotates the bucket about a tip that stands still, and k3 -> d
+    // leaves flatter than b -> c arrived: counter-clockwise across c.
+    let mut t = REF;
+    t[2].1 = [6.22, -0.40];
+    t[3].1 = t[2].1;
+    let d = run_drawn(&f, &t);
+    let r = rows_of(&d, Family::TranslationMonotonic);
+    let (ta, tc) = ([6.22 - 6.75, -0.40 + 0.75], [5.39 - 6.22, 0.40]);
+    let expected = ta[0] * tc[1] - ta[1] * tc[0];
+    assert!(expected > 0.0);
+    // The consecutive rows through the still translation are about zero...
+    assert!(r[1].value.abs() < 1e-6 && r[2].value.abs() < 1e-6, "{r:?}");
+    // ...and the row across it (pair t1, t3) holds the turn, as the checker does.
+    assert_eq!(r[4].upper, 0.0);
+    assert!((r[4].value - expected).abs() < 1e-6, "{:?}", r[4]);
+    assert!(!r[4].satisfied());
+    assert_eq!(r[3].upper, f64::INFINITY);
     assert!(!d.report.get(Family::TranslationMonotonic).satisfied());
 }
 

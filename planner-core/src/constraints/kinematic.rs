@@ -11,6 +11,11 @@ use crate::trajectory::{InterpolationMode, Trajectory};
 
 const INF: f64 = f64::INFINITY;
 
+/// A tip translation shorter than this (m) makes the monotonic-translation
+/// row across it active: twice the checker's `STILL_TIP` (1 mm), so that
+/// the solver holds the turn across a translation the checker may skip.
+pub(crate) const STILL_TIP_BAND: f64 = 2e-3;
+
 /// `R90 (r, z) = (-z, r)`.
 pub(crate) fn r90(v: [f64; 2]) -> [f64; 2] {
     [-v[1], v[0]]
@@ -237,6 +242,37 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
                 add(jac, &l, i + 2, p2, ra[0], ra[1]);
                 add(jac, &l, i + 1, p1, -ra[0] - rb[0], -ra[1] - rb[1]);
                 add(jac, &l, i, p0, rb[0], rb[1]);
+            },
+        );
+    }
+    // Across a still tip: where t_{i+1} is shorter than STILL_TIP_BAND, the
+    // pair (t_i, t_{i+2}) gets the same row. The checker gives a translation
+    // shorter than 1 mm no direction and measures the turn across it; the
+    // two rows above are then both near zero whatever t_i and t_{i+2} do,
+    // and a converged plan could turn back counter-clockwise across the
+    // still tip (exp3_hard_soil, paper mode, pump off: 0.09 rad). Elsewhere
+    // the row is free (infinite bounds), so that it never restricts a
+    // cumulative turn the checker allows.
+    for i in 0..2 {
+        let (p0, p1) = (&g[i].tip, &g[i + 1].tip);
+        let (p2, p3) = (&g[i + 2].tip, &g[i + 3].tip);
+        let ta = [p1.r - p0.r, p1.z - p0.z];
+        let middle = libm::hypot(p2.r - p1.r, p2.z - p1.z);
+        let tc = [p3.r - p2.r, p3.z - p2.z];
+        let ra = r90(ta);
+        let rc = r90(tc);
+        let upper = if middle < STILL_TIP_BAND { 0.0 } else { INF };
+        out.emit(
+            row,
+            Family::TranslationMonotonic,
+            Location::keypoint(i, times[i], Part::Tip),
+            (dot(tc, ra), -INF, upper),
+            |jac| {
+                // g = tc . R90 ta; dg/dtc = R90 ta, dg/dta = -R90 tc.
+                add(jac, &l, i + 3, p3, ra[0], ra[1]);
+                add(jac, &l, i + 2, p2, -ra[0], -ra[1]);
+                add(jac, &l, i + 1, p1, -rc[0], -rc[1]);
+                add(jac, &l, i, p0, rc[0], rc[1]);
             },
         );
     }
