@@ -1,8 +1,9 @@
 //! Every scenario of `config/scenarios/` in both modes: a cold plan from the reachability-map
 //! search, then a warm replan after the terrain was lowered by that plan's
 //! cut, each judged by the 1 ms checker (the warm one on the lowered
-//! terrain). One line per case and the totals; single runs, so the times
-//! are indicative only (the benchmark `--bench sqp` gives medians).
+//! terrain). One line per case and the totals. Times are the fastest of
+//! `SQP_SWEEP_REPEAT` runs (default 1), so indicative only (the benchmark
+//! `--bench sqp` gives medians).
 //!
 //! `cargo run --release -p planner-core --example sqp_sweep -- [on|off|both]`
 //! (pump-flow constraint, default on). `SQP_HISTORY=exp3_hard:paper` also
@@ -122,6 +123,12 @@ fn main() {
         _ => &[true],
     };
     let history = std::env::var("SQP_HISTORY").ok();
+    // Each solve this many times, the fastest counted (a noisy machine).
+    let repeat: usize = std::env::var("SQP_SWEEP_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -147,24 +154,31 @@ fn main() {
                     ..InitSettings::default()
                 };
 
-                let t0 = Instant::now();
                 let p = problem(&m, &sc, &terrain, &soil, &elements, pump);
-                let Ok(start) = search(&p, &map, &init) else {
+                let mut c_ms = f64::INFINITY;
+                let mut cold = None;
+                for _ in 0..repeat {
+                    let t0 = Instant::now();
+                    let Ok(start) = search(&p, &map, &init) else {
+                        break;
+                    };
+                    cold = Some(sqp::solve(
+                        &p,
+                        mode,
+                        q,
+                        &start.keypoints,
+                        &start.intervals,
+                        false,
+                        &settings,
+                        &mut ws,
+                        &NoClock,
+                    ));
+                    c_ms = c_ms.min(t0.elapsed().as_secs_f64() * 1e3);
+                }
+                let Some(cold) = cold else {
                     println!("{name:28} {mode_name:6} pump {pump}: search found no start");
                     continue;
                 };
-                let cold = sqp::solve(
-                    &p,
-                    mode,
-                    q,
-                    &start.keypoints,
-                    &start.intervals,
-                    false,
-                    &settings,
-                    &mut ws,
-                    &NoClock,
-                );
-                let c_ms = t0.elapsed().as_secs_f64() * 1e3;
                 if show {
                     print_history(&ws, "cold");
                 }
@@ -176,22 +190,34 @@ fn main() {
                 lowered.lower(&cut).unwrap();
                 let mut sc_lowered = sc.clone();
                 sc_lowered.terrain = lowered.points().iter().copied().collect();
-                let t1 = Instant::now();
-                let k =
-                    shift_onto_terrain(&m.model, &mut data, &terrain, &lowered, &cold.keypoints)
-                        .unwrap();
-                let warm = sqp::solve(
-                    &problem(&m, &sc_lowered, &lowered, &soil, &elements, pump),
-                    mode,
-                    q,
-                    &k,
-                    &cold.intervals,
-                    true,
-                    &settings,
-                    &mut ws,
-                    &NoClock,
-                );
-                let w_ms = t1.elapsed().as_secs_f64() * 1e3;
+                let saved = ws.clone();
+                let mut w_ms = f64::INFINITY;
+                let mut warm = None;
+                for _ in 0..repeat {
+                    ws.clone_from(&saved);
+                    let t1 = Instant::now();
+                    let k = shift_onto_terrain(
+                        &m.model,
+                        &mut data,
+                        &terrain,
+                        &lowered,
+                        &cold.keypoints,
+                    )
+                    .unwrap();
+                    warm = Some(sqp::solve(
+                        &problem(&m, &sc_lowered, &lowered, &soil, &elements, pump),
+                        mode,
+                        q,
+                        &k,
+                        &cold.intervals,
+                        true,
+                        &settings,
+                        &mut ws,
+                        &NoClock,
+                    ));
+                    w_ms = w_ms.min(t1.elapsed().as_secs_f64() * 1e3);
+                }
+                let warm = warm.expect("at least one run");
                 if show {
                     print_history(&ws, "warm");
                 }

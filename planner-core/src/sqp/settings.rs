@@ -75,10 +75,21 @@ pub struct SqpSettings {
     /// 1e-3 m/s, which keeps the models valid only in tiny trust regions far
     /// from the optimum. All zero: no continuation.
     pub continuation_eps_v: [f64; MAX_CONTINUATION],
+    /// Waypoints per segment `Q` of each continuation level (0: the solve's
+    /// own `Q`; never more than it). Keypoints and intervals do not depend
+    /// on `Q`, so a coarse level hands its plan on unchanged, and the final
+    /// level always runs at the solve's `Q`. Default 20 for both levels:
+    /// most iterations of a cold solve then cost about 40 % of a pass at
+    /// the default `Q = 50`. At `Q = 10` the paper-mode cost, whose junction
+    /// terms scale with `1 / h`, led Exp I without the pump limit into a
+    /// local optimum 28 % worse, and Exp II in smooth mode above Exp I.
+    pub continuation_waypoints_per_segment: [usize; MAX_CONTINUATION],
     /// Converged (when every row is met) once the merit fell by less than
     /// `stall_tolerance * (1 + merit)` over the last `stall_window` iterations:
     /// at the reference soil smoothing, progress near an optimum is a slow
-    /// crawl of ever smaller gains.
+    /// crawl of ever smaller gains. Also converged: a feasible iterate whose
+    /// rejected step had been predicted to gain less than `stall_tolerance
+    /// * (1 + merit)` (smaller trust regions would promise still less).
     pub stall_window: usize,
     /// See [`Self::stall_window`].
     pub stall_tolerance: f64,
@@ -113,6 +124,7 @@ impl Default for SqpSettings {
             limit_margin: 3e-3,
             feasibility_fraction: 0.5,
             continuation_eps_v: [1e-1, 1e-2, 0.0],
+            continuation_waypoints_per_segment: [20, 20, 0],
             stall_window: 3,
             stall_tolerance: 1e-3,
             quasi_newton: true,
@@ -268,8 +280,11 @@ pub struct IterationRecord {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Phase {
     /// Cold solves: on the soil with the coarser velocity smoothing
-    /// ([`SqpSettings::continuation_eps_v`]).
+    /// ([`SqpSettings::continuation_eps_v`]) and with the level's waypoints
+    /// per segment ([`SqpSettings::continuation_waypoints_per_segment`]);
+    /// its costs are those of that discretisation.
     Continuation,
-    /// At the problem's own smoothing (every warm solve is only this).
+    /// At the problem's own smoothing and the solve's `Q` (every warm
+    /// solve is only this).
     Final,
 }

@@ -187,12 +187,18 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         .copied()
         .collect();
     let mut phase_warm = warm;
+    // A level's resolution: its own `Q` if set, never above the solve's.
+    let level_q = |q: usize| match q {
+        0 => waypoints_per_segment,
+        q => q.min(waypoints_per_segment),
+    };
     let levels = settings
         .continuation_eps_v
         .iter()
         .copied()
-        .filter(|e| !warm && *e > problem.soil.eps_v());
-    for eps_v in levels {
+        .zip(settings.continuation_waypoints_per_segment.iter().copied())
+        .filter(|(e, _)| !warm && *e > problem.soil.eps_v());
+    for (eps_v, q) in levels {
         let soil = problem.soil.with_coarser_velocity_smoothing(eps_v);
         let coarse_problem = Problem {
             soil: &soil,
@@ -203,7 +209,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         match solve_inner(
             &coarse_problem,
             mode,
-            waypoints_per_segment,
+            level_q(q),
             &k_in,
             &t_in,
             phase_warm,
@@ -415,6 +421,7 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         let mut converged_here = false;
         let mut qp_its = 0usize;
         let mut last_ratio = f64::NAN;
+        let mut stalled = false;
         for _ in 0..settings.max_trust_steps {
             if run.out_of_time() {
                 record(
@@ -560,6 +567,17 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
                 }
                 break;
             }
+            // At a feasible iterate, a rejected step whose model promised
+            // less than the stall test's tolerance ends the solve: smaller
+            // regions promise less still, and the stall test would accept
+            // that little progress anyway. (Without this, the tail of a
+            // solve spent up to three iterations of six rejected QPs each
+            // against the curvature of the rows.)
+            if feasible(&measure) && predicted < settings.stall_tolerance * (1.0 + libm::fabs(phi))
+            {
+                stalled = true;
+                break;
+            }
             // Shrink below the rejected step: when the step was inside the
             // region, shrinking only the radius would give the same QP
             // solution again.
@@ -593,6 +611,9 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             }
         } else {
             accepted_count = 0;
+        }
+        if stalled {
+            break SqpStatus::Converged;
         }
         if !converged_here {
             continue;
