@@ -12,9 +12,9 @@ use crate::trajectory::{InterpolationMode, Trajectory};
 const INF: f64 = f64::INFINITY;
 
 /// A tip translation shorter than this (m) makes the monotonic-translation
-/// row across it active: twice the checker's `STILL_TIP` (1 mm), so that
-/// the solver holds the turn across a translation the checker may skip.
-pub(crate) const STILL_TIP_BAND: f64 = 2e-3;
+/// row across it active: twice the checker's `STILL_TIP`, so that the
+/// solver holds the turn across every translation the checker may skip.
+pub(crate) const STILL_TIP_BAND: f64 = 2.0 * crate::checker::STILL_TIP;
 
 /// `R90 (r, z) = (-z, r)`.
 pub(crate) fn r90(v: [f64; 2]) -> [f64; 2] {
@@ -225,25 +225,35 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
             },
         );
     }
-    // Monotonic translation inside the soil: t_i = p(k_{i+1}) - p(k_i), i = 0..3.
-    for i in 0..3 {
-        let (p0, p1, p2) = (&g[i].tip, &g[i + 1].tip, &g[i + 2].tip);
-        let ta = [p1.r - p0.r, p1.z - p0.z];
-        let tb = [p2.r - p1.r, p2.z - p1.z];
-        let ra = r90(ta);
-        let rb = r90(tb);
+    // Monotonic translation inside the soil, t_k = p(k_{k+1}) - p(k_k),
+    // k = 0..3: the pair (t_i, t_j) gives `t_j . R90 t_i <= upper`.
+    let mut translation_turn = |i: usize, j: usize, upper: f64| {
+        let t = |k: usize| {
+            let (a, b) = (&g[k].tip, &g[k + 1].tip);
+            [b.r - a.r, b.z - a.z]
+        };
+        let (ta, tb) = (t(i), t(j));
+        let (ra, rb) = (r90(ta), r90(tb));
         out.emit(
             row,
             Family::TranslationMonotonic,
             Location::keypoint(i, times[i], Part::Tip),
-            (dot(tb, ra), -INF, 0.0),
+            (dot(tb, ra), -INF, upper),
             |jac| {
-                // g = tb . R90 ta; dg/dtb = R90 ta, dg/dta = -R90 tb.
-                add(jac, &l, i + 2, p2, ra[0], ra[1]);
-                add(jac, &l, i + 1, p1, -ra[0] - rb[0], -ra[1] - rb[1]);
-                add(jac, &l, i, p0, rb[0], rb[1]);
+                // dg/dt_j = R90 t_i, dg/dt_i = -R90 t_j.
+                add(jac, &l, j + 1, &g[j + 1].tip, ra[0], ra[1]);
+                if j == i + 1 {
+                    add(jac, &l, j, &g[j].tip, -ra[0] - rb[0], -ra[1] - rb[1]);
+                } else {
+                    add(jac, &l, j, &g[j].tip, -ra[0], -ra[1]);
+                    add(jac, &l, i + 1, &g[i + 1].tip, -rb[0], -rb[1]);
+                }
+                add(jac, &l, i, &g[i].tip, rb[0], rb[1]);
             },
         );
+    };
+    for i in 0..3 {
+        translation_turn(i, i + 1, 0.0);
     }
     // Across a still tip: where t_{i+1} is shorter than STILL_TIP_BAND, the
     // pair (t_i, t_{i+2}) gets the same row. The checker gives a translation
@@ -254,27 +264,9 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
     // the row is free (infinite bounds), so that it never restricts a
     // cumulative turn the checker allows.
     for i in 0..2 {
-        let (p0, p1) = (&g[i].tip, &g[i + 1].tip);
-        let (p2, p3) = (&g[i + 2].tip, &g[i + 3].tip);
-        let ta = [p1.r - p0.r, p1.z - p0.z];
-        let middle = libm::hypot(p2.r - p1.r, p2.z - p1.z);
-        let tc = [p3.r - p2.r, p3.z - p2.z];
-        let ra = r90(ta);
-        let rc = r90(tc);
-        let upper = if middle < STILL_TIP_BAND { 0.0 } else { INF };
-        out.emit(
-            row,
-            Family::TranslationMonotonic,
-            Location::keypoint(i, times[i], Part::Tip),
-            (dot(tc, ra), -INF, upper),
-            |jac| {
-                // g = tc . R90 ta; dg/dtc = R90 ta, dg/dta = -R90 tc.
-                add(jac, &l, i + 3, p3, ra[0], ra[1]);
-                add(jac, &l, i + 2, p2, -ra[0], -ra[1]);
-                add(jac, &l, i + 1, p1, -rc[0], -rc[1]);
-                add(jac, &l, i, p0, rc[0], rc[1]);
-            },
-        );
+        let (a, b) = (&g[i + 1].tip, &g[i + 2].tip);
+        let still = libm::hypot(b.r - a.r, b.z - a.z) < STILL_TIP_BAND;
+        translation_turn(i, i + 2, if still { 0.0 } else { INF });
     }
 
     // 10. Joint limits at the keypoints (paper mode; smooth mode: per waypoint).
