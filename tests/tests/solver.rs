@@ -5,10 +5,11 @@ use planner_core::constraints::Family;
 use planner_core::init::{search, DefaultReachabilityMap, InitError, InitSettings};
 use planner_core::model::Data;
 use planner_core::sqp::{
-    dug_profile, shift_onto_terrain, DefaultSqpWorkspace, SqpSettings, SqpStatus,
+    self, dug_profile, shift_onto_terrain, Clock, DefaultSqpWorkspace, SqpSettings, SqpStatus,
 };
 use planner_core::trajectory::{InterpolationMode, Trajectory};
 use proptest::prelude::*;
+use std::cell::Cell;
 
 const SCENARIOS: [&str; 6] = [
     "exp1_constraint_satisfaction",
@@ -237,5 +238,53 @@ proptest! {
             let violated: Vec<_> = p.report.violated().map(|(n, s)| (n, s.max_violation())).collect();
             prop_assert!(p.report.feasible(), "{:?}", violated);
         }
+    }
+}
+
+/// A clock that advances 1 us per reading: a budget of `b` us runs out at
+/// the `b`-th reading after the start, wherever the solve is then.
+struct Ticks(Cell<u64>);
+
+impl Clock for Ticks {
+    fn now_us(&self) -> u64 {
+        let t = self.0.get();
+        self.0.set(t + 1);
+        t
+    }
+}
+
+#[test]
+fn a_time_budget_ends_the_solve_wherever_it_runs_out_with_every_iteration_recorded() {
+    let f = Fixture::new("exp1_constraint_satisfaction");
+    let (k, t) = f.initial();
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+    let problem = f.problem(true);
+    // Budgets from the first iteration's top to deep inside the trust
+    // steps of later ones (the clock is read at both places).
+    for budget in 1..=60u64 {
+        let settings = SqpSettings {
+            time_budget_us: Some(budget),
+            ..SqpSettings::default()
+        };
+        let out = sqp::solve(
+            &problem,
+            InterpolationMode::Paper,
+            f.q,
+            &k,
+            &t,
+            false,
+            &settings,
+            &mut ws,
+            &Ticks(Cell::new(0)),
+        );
+        assert_eq!(out.status, SqpStatus::TimeLimit, "budget {budget}");
+        let recorded = ws.history().iter().filter(|h| !h.restoration).count();
+        assert_eq!(recorded, out.iterations, "budget {budget}");
+        assert!(out
+            .keypoints
+            .iter()
+            .flatten()
+            .chain(&out.intervals)
+            .all(|v| v.is_finite()));
     }
 }

@@ -422,20 +422,11 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         let mut qp_its = 0usize;
         let mut last_ratio = f64::NAN;
         let mut stalled = false;
+        let mut timed_out = false;
         for _ in 0..settings.max_trust_steps {
             if run.out_of_time() {
-                record(
-                    history,
-                    &measure,
-                    cost_scale,
-                    penalty,
-                    radius,
-                    qp_its,
-                    (accepted, last_ratio),
-                    run.phase,
-                    false,
-                );
-                break 'outer SqpStatus::TimeLimit;
+                timed_out = true;
+                break;
             }
             for c in 0..n {
                 let is_interval = c >= layout.interval(0);
@@ -598,6 +589,9 @@ fn solve_inner<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             run.phase,
             false,
         );
+        if timed_out {
+            break 'outer SqpStatus::TimeLimit;
+        }
         if accepted {
             merits[run.iterations % MERIT_RING] = measure.merit(cost_scale, penalty);
             accepted_count += 1;
