@@ -9,7 +9,7 @@
 //! `tau -> 0` with `kappa > 0` yields a certificate: `b'z < 0, G'z = 0`
 //! (primal infeasible) or `q'y < 0, P y = 0, G y + s = 0` (dual infeasible).
 
-use super::kkt::{self, dot};
+use super::kkt::{self, dot, max_abs};
 use super::workspace::{QpWorkspace, Scaled, EQ, HAS_L, HAS_U, SOFT};
 use super::{QpError, QpSettings, QpStatus};
 
@@ -241,9 +241,9 @@ fn residuals<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) -> Meas
     let mut ms = Measures::default();
     for j in 0..nf {
         it.px[j] = dot(&p.h[j][..nf], &it.v.x[..nf]);
-        ms.px = ms.px.max(libm::fabs(it.px[j]));
-        ms.y = ms.y.max(libm::fabs(it.v.x[j]));
-        ms.q = ms.q.max(libm::fabs(p.q[j]));
+        ms.px = max_abs(ms.px, it.px[j]);
+        ms.y = max_abs(ms.y, it.v.x[j]);
+        ms.q = max_abs(ms.q, p.q[j]);
         it.res.x[j] = it.v.z.xu[j] - it.v.z.xl[j];
     }
     ms.xpx = dot(&it.px[..nf], &it.v.x[..nf]);
@@ -269,30 +269,30 @@ fn residuals<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) -> Meas
         if fl & SOFT != 0 {
             t = it.v.t[i];
             let gt = -(it.v.z.u[i] + it.v.z.l[i] + it.v.z.t[i]);
-            ms.gtz = ms.gtz.max(libm::fabs(gt));
+            ms.gtz = max_abs(ms.gtz, gt);
             it.res.t[i] = gt + p.w[i] * tau;
             ms.qy += p.w[i] * t;
             ms.q = ms.q.max(p.w[i]);
-            ms.y = ms.y.max(libm::fabs(t));
-            ms.gy = ms.gy.max(libm::fabs(t));
-            ms.gys = ms.gys.max(libm::fabs(it.s.t[i] - t));
+            ms.y = max_abs(ms.y, t);
+            ms.gy = max_abs(ms.gy, t);
+            ms.gys = max_abs(ms.gys, it.s.t[i] - t);
             it.res.z.t[i] = -t + it.s.t[i];
         }
         if fl & (HAS_U | EQ) != 0 {
             let gy = ax - t;
-            ms.gy = ms.gy.max(libm::fabs(gy));
-            ms.gys = ms.gys.max(libm::fabs(gy + it.s.u[i]));
+            ms.gy = max_abs(ms.gy, gy);
+            ms.gys = max_abs(ms.gys, gy + it.s.u[i]);
             it.res.z.u[i] = gy + it.s.u[i] - p.b.u[i] * tau;
             ms.bz += p.b.u[i] * it.v.z.u[i];
-            ms.b = ms.b.max(libm::fabs(p.b.u[i]));
+            ms.b = max_abs(ms.b, p.b.u[i]);
         }
         if fl & HAS_L != 0 {
             let gy = -ax - t;
-            ms.gy = ms.gy.max(libm::fabs(gy));
-            ms.gys = ms.gys.max(libm::fabs(gy + it.s.l[i]));
+            ms.gy = max_abs(ms.gy, gy);
+            ms.gys = max_abs(ms.gys, gy + it.s.l[i]);
             it.res.z.l[i] = gy + it.s.l[i] - p.b.l[i] * tau;
             ms.bz += p.b.l[i] * it.v.z.l[i];
-            ms.b = ms.b.max(libm::fabs(p.b.l[i]));
+            ms.b = max_abs(ms.b, p.b.l[i]);
         }
     }
     for j in 0..nf {
@@ -301,28 +301,28 @@ fn residuals<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) -> Meas
         it.res.z.xu[j] = 0.0;
         it.res.z.xl[j] = 0.0;
         if fl & HAS_U != 0 {
-            ms.gys = ms.gys.max(libm::fabs(x + it.s.xu[j]));
+            ms.gys = max_abs(ms.gys, x + it.s.xu[j]);
             it.res.z.xu[j] = x + it.s.xu[j] - p.b.xu[j] * tau;
             ms.bz += p.b.xu[j] * it.v.z.xu[j];
-            ms.b = ms.b.max(libm::fabs(p.b.xu[j]));
+            ms.b = max_abs(ms.b, p.b.xu[j]);
         }
         if fl & HAS_L != 0 {
-            ms.gys = ms.gys.max(libm::fabs(-x + it.s.xl[j]));
+            ms.gys = max_abs(ms.gys, -x + it.s.xl[j]);
             it.res.z.xl[j] = -x + it.s.xl[j] - p.b.xl[j] * tau;
             ms.bz += p.b.xl[j] * it.v.z.xl[j];
-            ms.b = ms.b.max(libm::fabs(p.b.xl[j]));
+            ms.b = max_abs(ms.b, p.b.xl[j]);
         }
         if fl != 0 {
-            ms.gy = ms.gy.max(libm::fabs(x));
+            ms.gy = max_abs(ms.gy, x);
         }
     }
     for j in 0..nf {
-        ms.gtz = ms.gtz.max(libm::fabs(it.res.x[j]));
+        ms.gtz = max_abs(ms.gtz, it.res.x[j]);
         it.res.x[j] += it.px[j] + p.q[j] * tau;
-        ms.r1 = ms.r1.max(libm::fabs(it.res.x[j]));
+        ms.r1 = max_abs(ms.r1, it.res.x[j]);
     }
     for i in 0..p.m {
-        ms.r1 = ms.r1.max(libm::fabs(it.res.t[i]));
+        ms.r1 = max_abs(ms.r1, it.res.t[i]);
         ms.r2 = ms
             .r2
             .max(libm::fabs(it.res.z.u[i]))
@@ -341,7 +341,7 @@ fn residuals<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) -> Meas
     });
     for i in 0..p.m {
         if p.rflag[i] & EQ != 0 {
-            ms.z = ms.z.max(libm::fabs(it.v.z.u[i]));
+            ms.z = max_abs(ms.z, it.v.z.u[i]);
         }
     }
     it.r3 = it.kappa + ms.qy + ms.bz + ms.xpx / tau;

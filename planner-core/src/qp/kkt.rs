@@ -346,28 +346,28 @@ fn residual<const N: usize, const M: usize>(
         if fl & SOFT != 0 {
             out.t[i] = rhs.t[i] + v.z.u[i] + v.z.l[i] + v.z.t[i];
             out.z.t[i] = rhs.z.t[i] + t + k.w.t[i] * v.z.t[i];
-            nrm = nrm.max(libm::fabs(out.t[i])).max(libm::fabs(out.z.t[i]));
+            nrm = max_abs(max_abs(nrm, out.t[i]), out.z.t[i]);
         }
         if fl & (HAS_U | EQ) != 0 {
             out.z.u[i] = rhs.z.u[i] - (ax - t) + k.w.u[i] * v.z.u[i];
-            nrm = nrm.max(libm::fabs(out.z.u[i]));
+            nrm = max_abs(nrm, out.z.u[i]);
         }
         if fl & HAS_L != 0 {
             out.z.l[i] = rhs.z.l[i] - (-ax - t) + k.w.l[i] * v.z.l[i];
-            nrm = nrm.max(libm::fabs(out.z.l[i]));
+            nrm = max_abs(nrm, out.z.l[i]);
         }
     }
     for j in 0..nf {
         let fl = p.xflag[j];
         if fl & HAS_U != 0 {
             out.z.xu[j] = rhs.z.xu[j] - v.x[j] + k.w.xu[j] * v.z.xu[j];
-            nrm = nrm.max(libm::fabs(out.z.xu[j]));
+            nrm = max_abs(nrm, out.z.xu[j]);
         }
         if fl & HAS_L != 0 {
             out.z.xl[j] = rhs.z.xl[j] + v.x[j] + k.w.xl[j] * v.z.xl[j];
-            nrm = nrm.max(libm::fabs(out.z.xl[j]));
+            nrm = max_abs(nrm, out.z.xl[j]);
         }
-        nrm = nrm.max(libm::fabs(out.x[j]));
+        nrm = max_abs(nrm, out.x[j]);
     }
     nrm
 }
@@ -375,17 +375,13 @@ fn residual<const N: usize, const M: usize>(
 fn norm_inf<const N: usize, const M: usize>(p: &Scaled<N, M>, v: &KVec<N, M>) -> f64 {
     let mut r: f64 = 0.0;
     for j in 0..p.nf {
-        r = r
-            .max(libm::fabs(v.x[j]))
-            .max(libm::fabs(v.z.xu[j]))
-            .max(libm::fabs(v.z.xl[j]));
+        r = max_abs(max_abs(max_abs(r, v.x[j]), v.z.xu[j]), v.z.xl[j]);
     }
     for i in 0..p.m {
-        r = r
-            .max(libm::fabs(v.t[i]))
-            .max(libm::fabs(v.z.u[i]))
-            .max(libm::fabs(v.z.l[i]))
-            .max(libm::fabs(v.z.t[i]));
+        r = max_abs(
+            max_abs(max_abs(max_abs(r, v.t[i]), v.z.u[i]), v.z.l[i]),
+            v.z.t[i],
+        );
     }
     r
 }
@@ -445,6 +441,20 @@ pub(crate) fn add_into<const N: usize, const M: usize>(
     }
 }
 
+/// `max(c, |v|)` for `c >= 0`: a NaN `v` is ignored, as `f64::max` does,
+/// but this form compiles to a plain `maxsd`/`maxpd` (`f64::max` adds a NaN
+/// blend to every call; in the norms below that was the QP's largest single
+/// cost after the factorisation).
+#[inline]
+pub(crate) fn max_abs(c: f64, v: f64) -> f64 {
+    let a = libm::fabs(v);
+    if a > c {
+        a
+    } else {
+        c
+    }
+}
+
 /// Dot product of two equally long slices.
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
@@ -461,4 +471,32 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
         s += x * y;
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::max_abs;
+
+    /// `max_abs` replaces `c.max(v.abs())` in the norms and the
+    /// equilibration; it must agree with it, NaN included.
+    #[test]
+    fn max_abs_is_f64_max_of_the_absolute_value() {
+        let values = [
+            0.0,
+            -0.0,
+            1.5,
+            -2.5,
+            f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for c in [0.0, 1.0, 2.5, 3.0, f64::INFINITY] {
+            for v in values {
+                let want = c.max(libm::fabs(v));
+                assert_eq!(max_abs(c, v).to_bits(), want.to_bits(), "c = {c}, v = {v}");
+            }
+        }
+    }
 }

@@ -5,6 +5,7 @@
 //! (see the module doc of [`super`]); nothing of the caller's problem is
 //! read again until the objective is evaluated in original units.
 
+use super::kkt::max_abs;
 use super::problem::{QpProblem, INFINITY_BOUND};
 use super::workspace::{QpWorkspace, EQ, HAS_L, HAS_U, SOFT};
 use super::{QpError, QpSettings};
@@ -207,21 +208,28 @@ pub(crate) fn load<const N: usize, const M: usize>(
 fn equilibrate<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>, passes: usize) {
     let sp = &mut ws.p;
     let (nf, m) = (sp.nf, sp.m);
-    // Scratch for the column factors: the Cholesky buffer's first row.
     for _ in 0..passes {
+        // Scratch: the Cholesky buffer's first row for the column factors,
+        // the normal-matrix weights for the row factors (both are written
+        // again before the interior point reads them).
         let delta = &mut ws.k.u[0];
-        // Column maxima, row by row (H is symmetric: its row maxima).
+        let row_factor = &mut ws.k.erw;
+        // Column maxima (H is symmetric: its row maxima), and the row
+        // maxima of A in the same sweep: both are of the matrix as this
+        // pass found it.
         for j in 0..nf {
-            delta[j] = sp.h[j][..nf]
-                .iter()
-                .fold(0.0, |c: f64, v| c.max(libm::fabs(*v)));
+            delta[j] = sp.h[j][..nf].iter().fold(0.0, |c, v| max_abs(c, *v));
         }
         for i in 0..m {
-            if sp.rflag[i] != 0 {
-                for (d, a) in delta[..nf].iter_mut().zip(&sp.a[i][..nf]) {
-                    *d = d.max(libm::fabs(*a));
-                }
+            if sp.rflag[i] == 0 {
+                continue;
             }
+            let mut rm: f64 = 0.0;
+            for (d, a) in delta[..nf].iter_mut().zip(&sp.a[i][..nf]) {
+                *d = max_abs(*d, *a);
+                rm = max_abs(rm, *a);
+            }
+            row_factor[i] = factor(rm);
         }
         for d in delta[..nf].iter_mut() {
             *d = factor(*d);
@@ -230,14 +238,10 @@ fn equilibrate<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>, passe
             if sp.rflag[i] == 0 {
                 continue;
             }
-            let mut rm: f64 = 0.0;
-            for j in 0..nf {
-                rm = rm.max(libm::fabs(sp.a[i][j]));
-            }
-            let e = factor(rm);
+            let e = row_factor[i];
             sp.erow[i] *= e;
-            for j in 0..nf {
-                sp.a[i][j] *= e * delta[j];
+            for (a, d) in sp.a[i][..nf].iter_mut().zip(&delta[..nf]) {
+                *a *= e * d;
             }
         }
         for j in 0..nf {
