@@ -230,8 +230,11 @@ impl<const P: usize> Terrain<P> {
     /// at most `|m_R - m_L| w / 4` (at the kink). `width <= 0` or NaN gives
     /// the raw profile.
     pub fn smooth_height(&self, r: f64, width: f64) -> (f64, f64) {
-        if width > 0.0 && !r.is_nan() {
-            let i = self.segment(r);
+        if r.is_nan() {
+            return (f64::NAN, f64::NAN);
+        }
+        let i = self.segment(r);
+        if width > 0.0 {
             for k in [i, i + 1] {
                 let w = self.blend_half_width(k, width / 2.0);
                 let rk = self.pts[k][0];
@@ -243,7 +246,33 @@ impl<const P: usize> Terrain<P> {
                 }
             }
         }
-        (self.height(r), self.slope(r))
+        self.height_slope_on(r, i)
+    }
+
+    /// `(height(r), slope(r))` with one segment search instead of two;
+    /// `i` is `self.segment(r)`. The per-element soil forces ask for both
+    /// at every bucket element of every state.
+    fn height_slope_on(&self, r: f64, i: usize) -> (f64, f64) {
+        let first = self.pts[0];
+        let last = self.pts[self.len - 1];
+        if r.is_nan() {
+            return (f64::NAN, f64::NAN);
+        }
+        if r < first[0] {
+            return (first[1], 0.0);
+        }
+        if r > last[0] {
+            return (last[1], 0.0);
+        }
+        let height = if r <= first[0] {
+            first[1]
+        } else if r >= last[0] {
+            last[1]
+        } else {
+            let (a, b) = (self.pts[i], self.pts[i + 1]);
+            a[1] + (b[1] - a[1]) * (r - a[0]) / (b[0] - a[0])
+        };
+        (height, self.seg_slope(i))
     }
 
     /// Lowers the surface where a dig removed soil; returns the removed
@@ -518,7 +547,10 @@ impl<const P: usize> Surface for SmoothedTerrain<'_, P> {
 
 impl<const P: usize> Surface for Terrain<P> {
     fn height_slope(&self, r: f64) -> (f64, f64) {
-        (self.height(r), self.slope(r))
+        if r.is_nan() {
+            return (f64::NAN, f64::NAN);
+        }
+        self.height_slope_on(r, self.segment(r))
     }
 
     /// Exact: the larger end value or a breakpoint inside the range.

@@ -296,6 +296,37 @@ fn repeated_lowering_stays_within_capacity() {
     assert_eq!(SIMPLIFY_TOLERANCE, 1e-3);
 }
 
+/// `height_slope` finds the segment once; it must give `height` and
+/// `slope` bit for bit: at the ends, on every breakpoint, just beside it,
+/// outside the profile and for NaN (the soil forces depend on it).
+#[test]
+fn height_slope_is_height_and_slope_bit_for_bit() {
+    let cfg = Config::load_default().expect("config loads");
+    let bits = |(a, b): (f64, f64)| (a.to_bits(), b.to_bits());
+    for path in cfg.scenario_paths().expect("scenarios listed") {
+        let name = path.file_stem().and_then(|n| n.to_str()).expect("name");
+        let t = scenario_terrain(name);
+        let mut rs = vec![f64::NEG_INFINITY, -1e9, f64::INFINITY, 1e9];
+        for p in t.points() {
+            rs.extend([p[0], p[0] - 1e-12, p[0] + 1e-12, p[0] + 0.137]);
+        }
+        rs.extend((0..=200).map(|k| -1.0 + 0.1 * k as f64));
+        for r in rs {
+            let separate = (t.height(r), t.slope(r));
+            assert_eq!(bits(t.height_slope(r)), bits(separate), "{name} r = {r}");
+            assert_eq!(
+                bits(t.smooth_height(r, 0.0)),
+                bits(separate),
+                "{name} r = {r}"
+            );
+        }
+        let (h, s) = t.height_slope(f64::NAN);
+        assert!(h.is_nan() && s.is_nan());
+        let (h, s) = t.smooth_height(f64::NAN, 0.2);
+        assert!(h.is_nan() && s.is_nan());
+    }
+}
+
 #[test]
 fn smooth_height_is_exact_away_from_kinks_and_c1_across_them() {
     let t = scenario_terrain("trench_near_edge");
