@@ -443,8 +443,8 @@ pub(crate) fn add_into<const N: usize, const M: usize>(
 
 /// `max(c, |v|)` for `c >= 0`: a NaN `v` is ignored, as `f64::max` does,
 /// but this form compiles to a plain `maxsd`/`maxpd` (`f64::max` adds a NaN
-/// blend to every call; in the norms below that was the QP's largest single
-/// cost after the factorisation).
+/// blend to every call; in the norms and the equilibration that took about
+/// 8 % of a solve of the QP benchmark).
 #[inline]
 pub(crate) fn max_abs(c: f64, v: f64) -> f64 {
     let a = libm::fabs(v);
