@@ -323,17 +323,13 @@ fn residuals<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>) -> Meas
     }
     for i in 0..p.m {
         ms.r1 = max_abs(ms.r1, it.res.t[i]);
-        ms.r2 = ms
-            .r2
-            .max(libm::fabs(it.res.z.u[i]))
-            .max(libm::fabs(it.res.z.l[i]))
-            .max(libm::fabs(it.res.z.t[i]));
+        ms.r2 = max_abs(
+            max_abs(max_abs(ms.r2, it.res.z.u[i]), it.res.z.l[i]),
+            it.res.z.t[i],
+        );
     }
     for j in 0..nf {
-        ms.r2 = ms
-            .r2
-            .max(libm::fabs(it.res.z.xu[j]))
-            .max(libm::fabs(it.res.z.xl[j]));
+        ms.r2 = max_abs(max_abs(ms.r2, it.res.z.xu[j]), it.res.z.xl[j]);
     }
     for_cone_slots!(p, |g, i| {
         ms.s = ms.s.max(get!(it.s, g, i));

@@ -257,10 +257,10 @@ fn equilibrate<const N: usize, const M: usize>(ws: &mut QpWorkspace<N, M>, passe
     for j in 0..nf {
         let mut cm: f64 = 0.0;
         for k in 0..nf {
-            cm = cm.max(libm::fabs(sp.h[j][k]));
+            cm = max_abs(cm, sp.h[j][k]);
         }
         hmean += cm;
-        qmax = qmax.max(libm::fabs(sp.q[j] * sp.dcol[j]));
+        qmax = max_abs(qmax, sp.q[j] * sp.dcol[j]);
     }
     if nf > 0 {
         hmean /= nf as f64;
