@@ -59,10 +59,7 @@ fn main() {
                 bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
             let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
             let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
-            let init_settings = InitSettings {
-                waypoints_per_segment: q,
-                ..InitSettings::default()
-            };
+            let init_settings = InitSettings::for_planning(q);
             let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
             let mut cold_t = Vec::new();
             let mut cold_its = 0;

@@ -149,10 +149,7 @@ fn main() {
                     bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
                 let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
                 let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
-                let init = InitSettings {
-                    waypoints_per_segment: q,
-                    ..InitSettings::default()
-                };
+                let init = InitSettings::for_planning(q);
 
                 let p = problem(&m, &sc, &terrain, &soil, &elements, pump);
                 let mut c_ms = f64::INFINITY;

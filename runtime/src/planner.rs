@@ -220,10 +220,7 @@ impl CyclePlanner for SqpPlanner {
         let (keypoints, intervals) = match warm_start {
             Some(ki) => ki,
             None => {
-                let s = InitSettings {
-                    waypoints_per_segment: q,
-                    ..InitSettings::default()
-                };
+                let s = InitSettings::for_planning(q);
                 let init = search(&problem, &self.map, &s)
                     .map_err(|e| fail("no initial trajectory", e.to_string()))?;
                 (init.keypoints, init.intervals)

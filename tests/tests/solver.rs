@@ -21,10 +21,7 @@ const SCENARIOS: [&str; 6] = [
 ];
 
 fn init(f: &Fixture, map: &DefaultReachabilityMap) -> Result<(Vec<[f64; 4]>, Vec<f64>), InitError> {
-    let settings = InitSettings {
-        waypoints_per_segment: f.q,
-        ..InitSettings::default()
-    };
+    let settings = InitSettings::for_planning(f.q);
     search(&f.problem(true), map, &settings).map(|i| (i.keypoints.to_vec(), i.intervals.to_vec()))
 }
 

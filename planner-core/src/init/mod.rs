@@ -33,7 +33,9 @@
 //! # Guarantees
 //!
 //! An `Ok` result passed the checker (with `verify`, the default) for the
-//! given `Q`. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
+//! given `Q`; the planning pipelines skip that run
+//! ([`InitSettings::for_planning`]), since they check the SQP's plan
+//! instead. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
 //! unordered input) or [`InitError::Unreachable`] naming the family that
 //! stopped the candidate that got furthest. No panics, no heap; memory: the
 //! map ([`ReachabilityMap::BYTES`], 18 KiB for the default map) and the

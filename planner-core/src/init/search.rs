@@ -117,6 +117,23 @@ impl Default for InitSettings {
     }
 }
 
+impl InitSettings {
+    /// The settings for a start that the SQP refines, with `Q` =
+    /// `waypoints_per_segment`: the defaults without the checker run
+    /// ([`Self::verify`]). The SQP needs no checker-feasible start (its
+    /// penalties repair a violated one) and the plan it returns is checked
+    /// on its own, so the run, about 7 ms of a 90 ms cold plan, buys
+    /// nothing there. On the reference scenarios the verified and the
+    /// unverified search return the same start.
+    pub fn for_planning(waypoints_per_segment: usize) -> Self {
+        Self {
+            waypoints_per_segment,
+            verify: false,
+            ..Self::default()
+        }
+    }
+}
+
 /// Dig shapes: fractions of the chord length `L` from a to b, c and the
 /// rotation point, and their offsets below the chord (scaled by the volume).
 const SHAPES: [([f64; 3], [f64; 3]); 3] = [

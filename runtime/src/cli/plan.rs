@@ -285,8 +285,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
             let map = Box::new(DefaultReachabilityMap::build(&model));
             let settings = InitSettings {
                 swing: p.initial_keypoints.first().map_or(0.0, |k| k[0]),
-                waypoints_per_segment: q,
-                ..InitSettings::default()
+                ..InitSettings::for_planning(q)
             };
             let init = init::search(&problem, &*map, &settings)
                 .map_err(|e| format!("{}: --init search: {e}", sc.name))?;
