@@ -7,7 +7,9 @@
 //!
 //! `cargo run --release -p planner-core --example sqp_sweep -- [on|off|both]`
 //! (pump-flow constraint, default on). `SQP_HISTORY=exp3_hard:paper` also
-//! prints the iteration history of the matching cases.
+//! prints the iteration history of the matching cases;
+//! `SQP_SWEEP_INIT=scenario` starts the cold plans from the scenario's own
+//! initial trajectory (as the IPOPT comparison does) instead of the search.
 use std::time::Instant;
 
 use planner_core::checker::{check, CheckSettings};
@@ -129,6 +131,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(1)
         .max(1);
+    let scenario_init = std::env::var("SQP_SWEEP_INIT").is_ok_and(|v| v == "scenario");
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -156,19 +159,18 @@ fn main() {
                 let mut cold = None;
                 for _ in 0..repeat {
                     let t0 = Instant::now();
-                    let Ok(start) = search(&p, &map, &init) else {
-                        break;
+                    let (keypoints, intervals) = if scenario_init {
+                        let n = sc.initial_keypoints.len().saturating_sub(1);
+                        let t = sc.timing.initial_interval;
+                        (sc.initial_keypoints.to_vec(), vec![t; n])
+                    } else {
+                        let Ok(start) = search(&p, &map, &init) else {
+                            break;
+                        };
+                        (start.keypoints.to_vec(), start.intervals.to_vec())
                     };
                     cold = Some(sqp::solve(
-                        &p,
-                        mode,
-                        q,
-                        &start.keypoints,
-                        &start.intervals,
-                        false,
-                        &settings,
-                        &mut ws,
-                        &NoClock,
+                        &p, mode, q, &keypoints, &intervals, false, &settings, &mut ws, &NoClock,
                     ));
                     c_ms = c_ms.min(t0.elapsed().as_secs_f64() * 1e3);
                 }
