@@ -134,6 +134,24 @@ fn scenarios_give_feasible_initial_trajectories() {
     assert!(checker(&sc, &init.keypoints, &init.intervals).feasible());
 }
 
+/// The planning pipelines skip the checker run (`for_planning`); on the
+/// reference scenarios that must not change the start they get.
+#[test]
+fn planning_settings_give_the_verified_start() {
+    for name in SCENARIOS {
+        let sc = scenario(name);
+        let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+        let verified = InitSettings {
+            waypoints_per_segment: q,
+            ..Default::default()
+        };
+        assert!(verified.verify && !InitSettings::for_planning(q).verify);
+        let a = run_with(&sc, &verified).unwrap();
+        let b = run_with(&sc, &InitSettings::for_planning(q)).unwrap();
+        assert_eq!(a, b, "{name}");
+    }
+}
+
 #[test]
 fn memory() {
     use planner_core::constraints::Workspace;

@@ -122,9 +122,9 @@ impl InitSettings {
     /// `waypoints_per_segment`: the defaults without the checker run
     /// ([`Self::verify`]). The SQP needs no checker-feasible start (its
     /// penalties repair a violated one) and the plan it returns is checked
-    /// on its own, so the run, about 7 ms of a 90 ms cold plan, buys
-    /// nothing there. On the reference scenarios the verified and the
-    /// unverified search return the same start.
+    /// on its own, so the run, about 9 ms of a cold plan, buys nothing
+    /// there. On the reference scenarios the verified and the unverified
+    /// search return the same start (tested).
     pub fn for_planning(waypoints_per_segment: usize) -> Self {
         Self {
             waypoints_per_segment,
