@@ -250,28 +250,23 @@ impl<const P: usize> Terrain<P> {
     }
 
     /// `(height(r), slope(r))` with one segment search instead of two;
-    /// `i` is `self.segment(r)`. The per-element soil forces ask for both
-    /// at every bucket element of every state.
+    /// `i` is `self.segment(r)` and `r` is not NaN (both callers return
+    /// early for it). The per-element soil forces ask for both at every
+    /// bucket element of every state.
     fn height_slope_on(&self, r: f64, i: usize) -> (f64, f64) {
         let first = self.pts[0];
         let last = self.pts[self.len - 1];
-        if r.is_nan() {
-            return (f64::NAN, f64::NAN);
-        }
         if r < first[0] {
             return (first[1], 0.0);
         }
-        if r > last[0] {
-            return (last[1], 0.0);
+        if r >= last[0] {
+            // As `height`: the last point's z itself, and the last
+            // segment's slope at `r_last` (0 beyond it).
+            return (last[1], if r > last[0] { 0.0 } else { self.seg_slope(i) });
         }
-        let height = if r <= first[0] {
-            first[1]
-        } else if r >= last[0] {
-            last[1]
-        } else {
-            let (a, b) = (self.pts[i], self.pts[i + 1]);
-            a[1] + (b[1] - a[1]) * (r - a[0]) / (b[0] - a[0])
-        };
+        // At `r = r_first` (segment 0) the interpolation gives `z_first` exactly.
+        let (a, b) = (self.pts[i], self.pts[i + 1]);
+        let height = a[1] + (b[1] - a[1]) * (r - a[0]) / (b[0] - a[0]);
         (height, self.seg_slope(i))
     }
 
