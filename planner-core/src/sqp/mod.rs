@@ -20,10 +20,11 @@
 //!   see [`crate::qp`]), scaled by `s_r` (the limit for velocity, torque
 //!   and pump flow; 1 for the geometric rows). Rows evaluated at every state
 //!   (velocity, torque, pump flow, smooth-mode joint limits) are **grouped**
-//!   by (family, segment, joint): only the worst state of each group enters the
-//!   QP and the merit, so a 7-keypoint plan with 300 states has about 150 QP
-//!   rows instead of 2 800. Joint limits of keypoints and the interval bounds
-//!   are hard bounds of the QP.
+//!   by (family, segment, joint): only the two worst states of each group
+//!   enter the QP and the merit, so a 7-keypoint plan with about 300 states
+//!   has 228 QP rows (smooth mode, pump limit on) instead of about 5 000.
+//!   Joint limits of keypoints and the interval bounds are hard bounds of
+//!   the QP.
 //! * **Trust region** with accept / reject on the true merit
 //!   `phi = c J + mu sum viol / s` (the same grouping): a step is accepted when
 //!   the actual decrease is at least [`SqpSettings::accept_ratio`] of the
@@ -49,15 +50,23 @@
 //!
 //! # Warm start
 //!
-//! `warm = true` keeps the QP's primal-dual point, the trust radius and the
-//! penalty of the previous solve in the same [`SqpWorkspace`]; start it from
-//! the previous plan moved onto the new terrain by [`shift_onto_terrain`].
+//! `warm = true` keeps the QP's primal-dual point and the penalty of the
+//! previous solve in the same [`SqpWorkspace`] and skips the continuation
+//! levels; the trust radius starts again at its initial value (the radius a
+//! solve converged in is far smaller than the move a new terrain asks for).
+//! Start it from the previous plan moved onto the new terrain by
+//! [`shift_onto_terrain`].
 //!
 //! Files: `settings.rs` (settings, status, outcome, history), `rows.rs`
-//! (row grouping, the QP's rows and the merit), `solve.rs` (the loop),
+//! (row grouping, the QP's rows and the merit), `solve.rs` (the levels of
+//! a solve and its outcome), `level.rs` (one level's loop: convexify,
+//! trust-region steps, penalty increases), `correction.rs` (second-order
+//! correction, restoration), `hessian.rs` (Gauss-Newton and damped BFGS),
 //! `shift.rs` (warm-start shift), `workspace.rs` (memory).
 
+mod correction;
 mod hessian;
+mod level;
 mod rows;
 mod settings;
 mod shift;

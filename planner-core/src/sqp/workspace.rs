@@ -14,7 +14,8 @@ use crate::trajectory::Trajectory;
 /// keypoints) plus two per (family, segment, joint) group (velocity,
 /// torque, pump flow and its three cylinder reversal rows, smooth-mode
 /// joint limits: at most `(4 + 4 + 4 + 4) M` groups, 96 for 6 segments).
-/// The 7-keypoint scenarios use 226 rows in smooth mode, 178 in paper mode.
+/// The 7-keypoint scenarios use 228 rows in smooth mode and 180 in paper
+/// mode with the pump-flow limit (180 and 132 without it).
 pub const SQP_ROWS: usize = 240;
 
 /// The workspace for up to [`crate::params::MAX_KEYPOINTS`] keypoints.
