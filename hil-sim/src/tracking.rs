@@ -196,6 +196,61 @@ fn dist(a: &[f64; 2], b: &[f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
+/// Tip and torque errors of samples against their plan (the module doc's
+/// measures).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingErrors {
+    /// Tip RMS error in the excavation plane, m.
+    pub tip_rms: f64,
+    /// Largest tip error, m.
+    pub tip_max: f64,
+    /// Torque RMS difference per joint, N m.
+    pub torque_rms: [f64; NJ],
+    /// Torque NRMS per joint: `RMS(tau_plant - tau_plan) /
+    /// max(range(tau_plan), 5 % tau_max)`.
+    pub torque_nrms: [f64; NJ],
+}
+
+impl TrackingErrors {
+    /// The errors over `samples` (`tau_max` per joint, N m); all zero
+    /// without samples.
+    pub fn of(samples: &[&TrackSample], tau_max: &[f64; NJ]) -> Self {
+        let n = samples.len().max(1) as f64;
+        let tip_err: Vec<f64> = samples
+            .iter()
+            .map(|s| dist(&s.tip_plan, &s.tip_plant))
+            .collect();
+        let tip_rms = (tip_err.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        let tip_max = tip_err.iter().copied().fold(0.0, f64::max);
+        let mut torque_rms = [0.0; NJ];
+        let mut torque_nrms = [0.0; NJ];
+        for j in 0..NJ {
+            let rms = (samples
+                .iter()
+                .map(|s| (s.tau_plant[j] - s.tau_plan[j]).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt();
+            let hi = samples
+                .iter()
+                .map(|s| s.tau_plan[j])
+                .fold(f64::MIN, f64::max);
+            let lo = samples
+                .iter()
+                .map(|s| s.tau_plan[j])
+                .fold(f64::MAX, f64::min);
+            torque_rms[j] = rms;
+            torque_nrms[j] = rms / (hi - lo).max(0.05 * tau_max[j]);
+        }
+        Self {
+            tip_rms,
+            tip_max,
+            torque_rms,
+            torque_nrms,
+        }
+    }
+}
+
 /// Runs the experiment (see the module doc).
 pub fn track(spec: &TrackingSpec<'_>) -> Result<TrackingReport, TrackingError> {
     let traj = Trajectory::new(spec.mode, 10, spec.keypoints, spec.intervals)
@@ -269,36 +324,16 @@ pub fn track(spec: &TrackingSpec<'_>) -> Result<TrackingReport, TrackingError> {
     // Let the cycle marker arrive and end the cycle.
     ls.run(2)?;
     let plan: Vec<&TrackSample> = samples.iter().filter(|s| s.t <= total + 1e-9).collect();
-    let n = plan.len().max(1) as f64;
-    let tip_err: Vec<f64> = plan
-        .iter()
-        .map(|s| dist(&s.tip_plan, &s.tip_plant))
-        .collect();
-    let tip_rms = (tip_err.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
-    let tip_max = tip_err.iter().cloned().fold(0.0, f64::max);
-    let mut torque_rms = [0.0; NJ];
-    let mut torque_nrms = [0.0; NJ];
-    for j in 0..NJ {
-        let rms = (plan
-            .iter()
-            .map(|s| (s.tau_plant[j] - s.tau_plan[j]).powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt();
-        let hi = plan.iter().map(|s| s.tau_plan[j]).fold(f64::MIN, f64::max);
-        let lo = plan.iter().map(|s| s.tau_plan[j]).fold(f64::MAX, f64::min);
-        torque_rms[j] = rms;
-        torque_nrms[j] = rms / (hi - lo).max(0.05 * tau_max[j]);
-    }
+    let errors = TrackingErrors::of(&plan, &tau_max);
     let rig = &ls.rig;
     let st = rig.plant.stats();
     Ok(TrackingReport {
         samples,
         duration: total,
-        tip_rms,
-        tip_max,
-        torque_nrms,
-        torque_rms,
+        tip_rms: errors.tip_rms,
+        tip_max: errors.tip_max,
+        torque_nrms: errors.torque_nrms,
+        torque_rms: errors.torque_rms,
         torque_ratio_max: ratio,
         arrival_lag: arrival,
         relief_steps: st.relief_steps,
@@ -308,4 +343,40 @@ pub fn track(spec: &TrackingSpec<'_>) -> Result<TrackingReport, TrackingError> {
         volume_dug: rig.cycles.iter().map(|c| c.volume).sum(),
         clamped_setpoints: rig.ecus.iter().map(|e| e.stats().clamped).sum(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(tip_plant: [f64; 2], tau_plan: f64, tau_plant: f64) -> TrackSample {
+        TrackSample {
+            t: 0.0,
+            q_plan: [0.0; NJ],
+            q_plant: [0.0; NJ],
+            tau_plan: [tau_plan; NJ],
+            tau_plant: [tau_plant; NJ],
+            tip_plan: [0.0, 0.0],
+            tip_plant,
+            pump_flow: 0.0,
+        }
+    }
+
+    #[test]
+    fn errors_are_rms_max_and_range_normalised() {
+        // Tip errors 3 and 4 m (a 3-4-5 triangle for the second); torque
+        // errors 10 and 30 N m over a planned range of 100 N m.
+        let a = sample([3.0, 0.0], 0.0, 10.0);
+        let b = sample([0.0, 4.0], 100.0, 130.0);
+        let e = TrackingErrors::of(&[&a, &b], &[1000.0; NJ]);
+        assert!((e.tip_rms - (12.5_f64).sqrt()).abs() < 1e-12);
+        assert_eq!(e.tip_max, 4.0);
+        let rms = (500.0_f64).sqrt();
+        assert!((e.torque_rms[2] - rms).abs() < 1e-12);
+        assert!((e.torque_nrms[2] - rms / 100.0).abs() < 1e-12);
+        // A flat plan is normalised by 5 % of the limit instead of 0.
+        let flat = TrackingErrors::of(&[&a], &[1000.0; NJ]);
+        assert!((flat.torque_nrms[0] - 10.0 / 50.0).abs() < 1e-12);
+        assert_eq!(TrackingErrors::of(&[], &[1000.0; NJ]).tip_rms, 0.0);
+    }
 }

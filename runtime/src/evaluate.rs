@@ -5,7 +5,7 @@
 //! max(range(tau_plan), 5 % tau_max)`, with the planned torque from
 //! `rnea_with_soil` on the terrain the plan was made for.
 
-use hil_sim::tracking::{TrackSample, TrackingReport};
+use hil_sim::tracking::{TrackSample, TrackingErrors, TrackingReport};
 use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
 use planner_core::model::{Data, Model};
 use planner_core::params::NJ;
@@ -83,43 +83,23 @@ pub fn dig_tracking(
     if out.is_empty() {
         return None;
     }
-    let n = out.len() as f64;
-    let err: Vec<f64> = out
-        .iter()
-        .map(|s| (s.tip_plan[0] - s.tip_plant[0]).hypot(s.tip_plan[1] - s.tip_plant[1]))
-        .collect();
-    let tip_rms = (err.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
-    let tip_max = err.iter().copied().fold(0.0, f64::max);
-    let mut torque_rms = [0.0; NJ];
-    let mut torque_nrms = [0.0; NJ];
-    for j in 0..NJ {
-        let rms = (out
-            .iter()
-            .map(|s| (s.tau_plant[j] - s.tau_plan[j]).powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt();
-        let hi = out.iter().map(|s| s.tau_plan[j]).fold(f64::MIN, f64::max);
-        let lo = out.iter().map(|s| s.tau_plan[j]).fold(f64::MAX, f64::min);
-        torque_rms[j] = rms;
-        torque_nrms[j] = rms / (hi - lo).max(0.05 * tau_max[j]);
-    }
+    let errors = TrackingErrors::of(&out.iter().collect::<Vec<_>>(), &tau_max);
     let ratio = core::array::from_fn(|j| {
         out.iter()
             .map(|s| s.tau_plant[j].abs() / tau_max[j])
             .fold(0.0, f64::max)
     });
     Some(DigTracking {
-        tip_rms,
-        tip_max,
-        torque_nrms,
+        tip_rms: errors.tip_rms,
+        tip_max: errors.tip_max,
+        torque_nrms: errors.torque_nrms,
         report: TrackingReport {
             samples: out,
             duration: total,
-            tip_rms,
-            tip_max,
-            torque_nrms,
-            torque_rms,
+            tip_rms: errors.tip_rms,
+            tip_max: errors.tip_max,
+            torque_nrms: errors.torque_nrms,
+            torque_rms: errors.torque_rms,
             torque_ratio_max: ratio,
             arrival_lag: None,
             relief_steps: 0,
