@@ -24,20 +24,25 @@ pub(super) struct Run<'s, C: Clock> {
     pub(super) phase: Phase,
     pub(super) settings: &'s SqpSettings,
     pub(super) clock: &'s C,
+    /// The clock at the solve's start, us.
     pub(super) start_us: u64,
+    /// Convexifications so far, over all levels.
     pub(super) iterations: usize,
     pub(super) qp_solves: usize,
     pub(super) qp_iterations: usize,
+    /// The first QP of the solve started from the workspace's point.
     pub(super) warm_started: bool,
 }
 
 impl<C: Clock> Run<'_, C> {
+    /// The time budget, if any, is used up.
     pub(super) fn out_of_time(&self) -> bool {
         self.settings
             .time_budget_us
             .is_some_and(|b| self.clock.now_us().saturating_sub(self.start_us) >= b)
     }
 
+    /// Every row of `m` is met (within the checker-tolerance fraction).
     pub(super) fn feasible(&self, m: &Measure) -> bool {
         m.max_normalized <= self.settings.feasibility_fraction
     }
