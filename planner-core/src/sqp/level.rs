@@ -30,7 +30,7 @@ pub(super) struct Run<'s, C: Clock> {
     pub(super) iterations: usize,
     pub(super) qp_solves: usize,
     pub(super) qp_iterations: usize,
-    /// The first QP of the solve started from the workspace's point.
+    /// The latest level's first QP started from the workspace's point.
     pub(super) warm_started: bool,
 }
 
