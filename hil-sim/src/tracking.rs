@@ -364,7 +364,7 @@ mod tests {
 
     #[test]
     fn errors_are_rms_max_and_range_normalised() {
-        // Tip errors 3 and 4 m (a 3-4-5 triangle for the second); torque
+        // Tip errors 3 and 4 m (RMS sqrt(12.5), max 4); torque
         // errors 10 and 30 N m over a planned range of 100 N m.
         let a = sample([3.0, 0.0], 0.0, 10.0);
         let b = sample([0.0, 4.0], 100.0, 130.0);
