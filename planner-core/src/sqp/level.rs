@@ -5,13 +5,14 @@
 use super::hessian::QuasiNewton;
 use super::rows::{pass, Measure, PassError, PassScratch, Slots, Target};
 use super::settings::{Clock, IterationRecord, Phase, SqpSettings, SqpStatus, MAX_HISTORY};
-use super::solve::{pass_status, trajectory_field, variable_bounds};
 use super::workspace::SqpWorkspace;
-use crate::constraints::{check_task, Family, Problem, VariableLayout, Workspace, MAX_VARIABLES};
-use crate::params::NJ;
+use crate::constraints::{
+    check_task, ConstraintError, Family, Problem, VariableLayout, Workspace, MAX_VARIABLES,
+};
+use crate::params::{IntervalMode, NJ};
 use crate::qp::{self, QpProblem, QpSettings, QpWorkspace, WarmStart};
 use crate::terrain::Surface;
-use crate::trajectory::{InterpolationMode, Trajectory};
+use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
 
 /// Entries of the stall test's ring of merits (window + 1 at most).
 const MERIT_RING: usize = 8;
@@ -503,9 +504,8 @@ fn iterate<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
             accepted_since_reset = true;
             qp_current = false;
         }
-        let measure = it.measure;
         lv.record(
-            &measure,
+            &it.measure,
             it,
             steps.qp_iterations,
             (steps.accepted, steps.ratio),
@@ -564,5 +564,84 @@ fn iterate<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         accepted_count = 0;
         it.penalty *= settings.penalty_factor;
         it.radius = it.radius.max(settings.initial_trust_radius * 0.1);
+    }
+}
+
+/// The input field a constraint error blames, for `InvalidInput`.
+fn error_field(e: &ConstraintError) -> &'static str {
+    match e {
+        ConstraintError::TaskInfeasible { .. } => "task: volume_min",
+        ConstraintError::TooFewKeypoints { .. } => "keypoints: fewer than 5",
+        ConstraintError::LiftKeypoint { .. } => "scenario: lift_keypoints",
+        ConstraintError::InvalidScenario { what } => what,
+        ConstraintError::Trajectory(_) => "keypoints or intervals",
+        ConstraintError::Terrain(_) => "terrain",
+        ConstraintError::Soil(_) => "soil",
+        ConstraintError::Keypoint { .. } => "keypoints: not finite",
+        ConstraintError::Dynamics { .. } => "keypoints: dynamics overflow",
+    }
+}
+
+/// The input field a trajectory error blames, for `InvalidInput`.
+fn trajectory_field(e: &TrajectoryError) -> &'static str {
+    match e {
+        TrajectoryError::WaypointsPerSegment { .. } => "waypoints_per_segment",
+        TrajectoryError::TooFewKeypoints { .. } | TrajectoryError::TooManyKeypoints { .. } => {
+            "keypoints: count"
+        }
+        TrajectoryError::IntervalCount { .. } => "intervals: count (keypoints - 1)",
+        TrajectoryError::NonFiniteKeypoint { .. } => "keypoints: not finite",
+        TrajectoryError::InvalidInterval { .. } => "intervals: not positive and finite",
+        _ => "keypoints or intervals",
+    }
+}
+
+/// Bounds of the decision variables: joint ranges (swing pinned), interval
+/// bounds (pinned when the scenario's intervals are fixed).
+fn variable_bounds<S: Surface + ?Sized, const E: usize>(
+    problem: &Problem<'_, S, E>,
+    layout: &VariableLayout,
+    x0: &[f64; MAX_VARIABLES],
+) -> ([f64; MAX_VARIABLES], [f64; MAX_VARIABLES]) {
+    let mut lo = [0.0; MAX_VARIABLES];
+    let mut hi = [0.0; MAX_VARIABLES];
+    let limits = &problem.model.limits;
+    for m in 0..layout.n_keypoints() {
+        for j in 0..NJ {
+            let c = layout.keypoint(m, j);
+            if j == 0 {
+                lo[c] = x0[c];
+                hi[c] = x0[c];
+            } else {
+                lo[c] = limits[j].q_min;
+                hi[c] = limits[j].q_max;
+            }
+        }
+    }
+    let timing = &problem.scenario.timing;
+    for l in 0..layout.n_intervals() {
+        let c = layout.interval(l);
+        if timing.mode == IntervalMode::Fixed {
+            lo[c] = x0[c];
+            hi[c] = x0[c];
+        } else {
+            lo[c] = timing.interval_min;
+            hi[c] = timing.interval_max;
+        }
+    }
+    (lo, hi)
+}
+
+/// The status a failed row pass ends the solve with.
+fn pass_status(e: PassError) -> SqpStatus {
+    match e {
+        PassError::Constraints(ConstraintError::TaskInfeasible { family, .. }) => {
+            SqpStatus::Infeasible(family)
+        }
+        PassError::Constraints(e) => SqpStatus::InvalidInput(error_field(&e)),
+        PassError::TooManyRows => {
+            SqpStatus::InvalidInput("keypoints: more constraint rows than the SQP workspace holds")
+        }
+        PassError::Structure => SqpStatus::InvalidInput("scenario: rows changed during the solve"),
     }
 }

@@ -59,8 +59,9 @@
 //!
 //! Files: `settings.rs` (settings, status, outcome, history), `rows.rs`
 //! (row grouping, the QP's rows and the merit), `solve.rs` (the levels of
-//! a solve and its outcome), `level.rs` (one level's loop: convexify,
-//! trust-region steps, penalty increases), `correction.rs` (second-order
+//! a solve and its outcome), `level.rs` (one level: set-up, variable
+//! bounds, convexify, trust-region steps, penalty increases, the error
+//! statuses), `correction.rs` (second-order
 //! correction, restoration), `hessian.rs` (Gauss-Newton and damped BFGS),
 //! `shift.rs` (warm-start shift), `workspace.rs` (memory).
 

@@ -3,76 +3,12 @@
 //! and the outcome with the best plan found.
 
 use super::level::{solve_level, Run};
-use super::rows::PassError;
 use super::settings::{Clock, Phase, SqpOutcome, SqpSettings, SqpStatus};
 use super::workspace::SqpWorkspace;
-use crate::constraints::{ConstraintError, Problem, Settings, VariableLayout, MAX_VARIABLES};
-use crate::params::{IntervalMode, NJ};
+use crate::constraints::{Problem, Settings, VariableLayout};
+use crate::params::NJ;
 use crate::terrain::Surface;
-use crate::trajectory::{InterpolationMode, TrajectoryError};
-
-fn error_field(e: &ConstraintError) -> &'static str {
-    match e {
-        ConstraintError::TaskInfeasible { .. } => "task: volume_min",
-        ConstraintError::TooFewKeypoints { .. } => "keypoints: fewer than 5",
-        ConstraintError::LiftKeypoint { .. } => "scenario: lift_keypoints",
-        ConstraintError::InvalidScenario { what } => what,
-        ConstraintError::Trajectory(_) => "keypoints or intervals",
-        ConstraintError::Terrain(_) => "terrain",
-        ConstraintError::Soil(_) => "soil",
-        ConstraintError::Keypoint { .. } => "keypoints: not finite",
-        ConstraintError::Dynamics { .. } => "keypoints: dynamics overflow",
-    }
-}
-
-pub(super) fn trajectory_field(e: &TrajectoryError) -> &'static str {
-    match e {
-        TrajectoryError::WaypointsPerSegment { .. } => "waypoints_per_segment",
-        TrajectoryError::TooFewKeypoints { .. } | TrajectoryError::TooManyKeypoints { .. } => {
-            "keypoints: count"
-        }
-        TrajectoryError::IntervalCount { .. } => "intervals: count (keypoints - 1)",
-        TrajectoryError::NonFiniteKeypoint { .. } => "keypoints: not finite",
-        TrajectoryError::InvalidInterval { .. } => "intervals: not positive and finite",
-        _ => "keypoints or intervals",
-    }
-}
-
-/// Bounds of the decision variables: joint ranges (swing pinned), interval
-/// bounds (pinned when the scenario's intervals are fixed).
-pub(super) fn variable_bounds<S: Surface + ?Sized, const E: usize>(
-    problem: &Problem<'_, S, E>,
-    layout: &VariableLayout,
-    x0: &[f64; MAX_VARIABLES],
-) -> ([f64; MAX_VARIABLES], [f64; MAX_VARIABLES]) {
-    let mut lo = [0.0; MAX_VARIABLES];
-    let mut hi = [0.0; MAX_VARIABLES];
-    let limits = &problem.model.limits;
-    for m in 0..layout.n_keypoints() {
-        for j in 0..NJ {
-            let c = layout.keypoint(m, j);
-            if j == 0 {
-                lo[c] = x0[c];
-                hi[c] = x0[c];
-            } else {
-                lo[c] = limits[j].q_min;
-                hi[c] = limits[j].q_max;
-            }
-        }
-    }
-    let timing = &problem.scenario.timing;
-    for l in 0..layout.n_intervals() {
-        let c = layout.interval(l);
-        if timing.mode == IntervalMode::Fixed {
-            lo[c] = x0[c];
-            hi[c] = x0[c];
-        } else {
-            lo[c] = timing.interval_min;
-            hi[c] = timing.interval_max;
-        }
-    }
-    (lo, hi)
-}
+use crate::trajectory::InterpolationMode;
 
 /// Plans from `keypoints` (rad) and `intervals` (s): see the module
 /// documentation for the method. `waypoints_per_segment` is `Q`; `warm`
@@ -226,17 +162,4 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     out.warm_started = warm && run.warm_started;
     out.solve_time_us = clock.now_us().saturating_sub(start_us);
     out
-}
-
-pub(super) fn pass_status(e: PassError) -> SqpStatus {
-    match e {
-        PassError::Constraints(ConstraintError::TaskInfeasible { family, .. }) => {
-            SqpStatus::Infeasible(family)
-        }
-        PassError::Constraints(e) => SqpStatus::InvalidInput(error_field(&e)),
-        PassError::TooManyRows => {
-            SqpStatus::InvalidInput("keypoints: more constraint rows than the SQP workspace holds")
-        }
-        PassError::Structure => SqpStatus::InvalidInput("scenario: rows changed during the solve"),
-    }
 }
