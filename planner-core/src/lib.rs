@@ -28,6 +28,7 @@ pub mod constraints;
 pub mod derivatives;
 pub mod dynamics;
 pub mod error;
+pub mod fork;
 pub mod init;
 pub mod kinematics;
 pub mod linkage;

@@ -74,8 +74,10 @@ impl core::fmt::Display for TerrainError {
 /// A ground surface as the soil model sees it: height and slope at a radius.
 ///
 /// Implemented by [`Terrain`] (the true piecewise-linear profile) and by
-/// [`SmoothedTerrain`] (its C1 rounding for the solver).
-pub trait Surface {
+/// [`SmoothedTerrain`] (its C1 rounding for the solver). `Sync`: the SQP
+/// may evaluate two halves of a trajectory on two threads
+/// ([`crate::fork::Fork`]).
+pub trait Surface: Sync {
     /// `(s(r), ds/dr(r))`, m and m/m.
     fn height_slope(&self, r: f64) -> (f64, f64);
 

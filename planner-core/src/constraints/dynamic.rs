@@ -192,6 +192,7 @@ fn unit(j: usize) -> [f64; NJ] {
 pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
     problem: &Problem<'_, S, E>,
     trajectory: &Trajectory,
+    states: core::ops::Range<usize>,
     layout: &VariableLayout,
     ws: &mut Workspace,
     jacobians: Jacobians,
@@ -201,7 +202,7 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
     let jac = jacobians == Jacobians::Yes;
     let smooth = trajectory.mode() == InterpolationMode::Smooth;
     let zero = [0.0; NJ];
-    for index in 0..trajectory.n_states() {
+    for index in states.start..states.end.min(trajectory.n_states()) {
         // State, its coefficients and (with Jacobians) the torque Jacobian.
         let tau = if jac {
             state_torque(problem, trajectory, index, ws)?.tau

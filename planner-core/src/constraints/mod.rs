@@ -713,16 +713,75 @@ pub fn evaluate<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
     jacobians: Jacobians,
     mut visit: F,
 ) -> Result<(), ConstraintError> {
+    let layout = prepare(problem, trajectory, ws, jacobians)?;
+    kinematic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit);
+    let all = 0..trajectory.n_states();
+    state_rows(
+        problem,
+        trajectory,
+        &layout,
+        ws,
+        jacobians,
+        [all, 0..0],
+        visit,
+    )
+}
+
+/// The first part of [`evaluate`]: the sanity checks and the keypoint
+/// geometry (kept in `ws`). After it, [`keypoint_rows`] and [`state_rows`]
+/// may run in any split, each half on its own workspace (the keypoint rows
+/// on this one).
+pub(crate) fn prepare<S: Surface + ?Sized, const E: usize>(
+    problem: &Problem<'_, S, E>,
+    trajectory: &Trajectory,
+    ws: &mut Workspace,
+    jacobians: Jacobians,
+) -> Result<VariableLayout, ConstraintError> {
     validate(problem, trajectory)?;
-    let layout = VariableLayout::new(trajectory.n_keypoints());
-    // Values only: the shared row's Jacobian is zeroed once here and no
-    // family writes it (a per-row fill cost a tenth of a values pass).
+    clear_row_jacobian(ws, jacobians);
+    geometry::compute_all(problem, trajectory, ws)?;
+    Ok(VariableLayout::new(trajectory.n_keypoints()))
+}
+
+/// Values only: the shared row's Jacobian is zeroed once per call and no
+/// family writes it (a per-row fill cost a tenth of a values pass).
+fn clear_row_jacobian(ws: &mut Workspace, jacobians: Jacobians) {
     if jacobians == Jacobians::No {
         ws.row.jacobian.fill(0.0);
     }
-    geometry::compute_all(problem, trajectory, ws)?;
-    kinematic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit);
-    dynamic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit)
+}
+
+/// The keypoint families' rows, on the geometry [`prepare`] left in `ws`.
+pub(crate) fn keypoint_rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
+    problem: &Problem<'_, S, E>,
+    trajectory: &Trajectory,
+    layout: &VariableLayout,
+    ws: &mut Workspace,
+    jacobians: Jacobians,
+    mut visit: F,
+) {
+    kinematic::rows(problem, trajectory, layout, ws, jacobians, &mut visit);
+}
+
+/// The per-state rows (velocity, torque, pump flow, smooth-mode joint
+/// limits) of the states in `states` (two index ranges, in that order).
+/// Needs no [`prepare`] on `ws`: it touches only its dynamics scratch.
+pub(crate) fn state_rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
+    problem: &Problem<'_, S, E>,
+    trajectory: &Trajectory,
+    layout: &VariableLayout,
+    ws: &mut Workspace,
+    jacobians: Jacobians,
+    states: [core::ops::Range<usize>; 2],
+    mut visit: F,
+) -> Result<(), ConstraintError> {
+    clear_row_jacobian(ws, jacobians);
+    for range in states {
+        dynamic::rows(
+            problem, trajectory, range, layout, ws, jacobians, &mut visit,
+        )?;
+    }
+    Ok(())
 }
 
 /// The worst row of a family.

@@ -3,12 +3,13 @@
 //! restoration when the merit has converged with rows still violated.
 
 use super::hessian::QuasiNewton;
-use super::rows::{pass, Measure, PassError, PassScratch, Slots, Target};
+use super::rows::{pass, HalfScratch, Measure, PassError, PassScratch, Slots, Target};
 use super::settings::{Clock, IterationRecord, Phase, SqpSettings, SqpStatus, MAX_HISTORY};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{
     check_task, ConstraintError, Family, Problem, VariableLayout, Workspace, MAX_VARIABLES,
 };
+use crate::fork::Fork;
 use crate::params::{IntervalMode, NJ};
 use crate::qp::{self, QpProblem, QpSettings, QpWorkspace, WarmStart};
 use crate::terrain::Surface;
@@ -33,6 +34,8 @@ pub(super) struct Run<'s, C: Clock> {
     pub(super) qp_iterations: usize,
     /// The latest level's first QP started from the workspace's point.
     pub(super) warm_started: bool,
+    /// Runs the two halves of each pass.
+    pub(super) fork: &'s dyn Fork,
 }
 
 impl<C: Clock> Run<'_, C> {
@@ -83,6 +86,9 @@ pub(super) struct Level<'a, 'p, S: Surface + ?Sized, const E: usize, const M: us
     pub(super) qp: &'a mut QpProblem<MAX_VARIABLES, M>,
     pub(super) qp_ws: &'a mut QpWorkspace<MAX_VARIABLES, M>,
     pub(super) rows: &'a mut Workspace,
+    /// The second half's scratch of each pass.
+    pub(super) half: &'a mut HalfScratch<MAX_VARIABLES>,
+    pub(super) fork: &'a dyn Fork,
     /// The iterate's trajectory.
     pub(super) traj: &'a mut Trajectory,
     /// The trial point's trajectory.
@@ -119,6 +125,8 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             self.problem,
             self.trial,
             self.rows,
+            self.half,
+            self.fork,
             self.slots,
             self.scratch,
             self.margin,
@@ -138,6 +146,8 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             self.problem,
             self.traj,
             self.rows,
+            self.half,
+            self.fork,
             self.slots,
             self.scratch,
             self.margin,
@@ -374,6 +384,7 @@ pub(super) fn solve_level<S: Surface + ?Sized, const E: usize, const M: usize, C
         qp: qp_data,
         qp_ws,
         rows,
+        half,
         traj,
         trial,
         slots,
@@ -394,6 +405,8 @@ pub(super) fn solve_level<S: Surface + ?Sized, const E: usize, const M: usize, C
         problem,
         traj,
         rows,
+        half,
+        run.fork,
         slots,
         scratch,
         margin,
@@ -434,6 +447,8 @@ pub(super) fn solve_level<S: Surface + ?Sized, const E: usize, const M: usize, C
         qp: qp_data,
         qp_ws,
         rows,
+        half,
+        fork: run.fork,
         traj,
         trial,
         slots,

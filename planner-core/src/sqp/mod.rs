@@ -48,6 +48,18 @@
 //! One convexification costs one evaluation of every row with Jacobians; one
 //! trial step costs one evaluation of the values.
 //!
+//! # Two cores
+//!
+//! Those evaluations are most of a solve's time, and the states are
+//! independent of each other: every pass after the first of a level takes
+//! the states of the first half of the segments and those of the second
+//! half separately, each half with its own scratch and its own QP rows, and
+//! adds the second half's cost, gradient and Gauss-Newton matrix to the
+//! first's. [`solve_forked`] hands the halves to a [`crate::fork::Fork`],
+//! which may run them on two threads; [`solve`] runs them one after the
+//! other. The split and the order of the sums do not depend on the `Fork`,
+//! so the plan is the same bit for bit.
+//!
 //! # Warm start
 //!
 //! `warm = true` keeps the QP's primal-dual point and the penalty of the
@@ -58,7 +70,7 @@
 //! [`shift_onto_terrain`].
 //!
 //! Files: `settings.rs` (settings, status, outcome, history), `rows.rs`
-//! (row grouping, the QP's rows and the merit), `solve.rs` (the levels of
+//! (row grouping, the QP's rows and the merit, the split in halves), `solve.rs` (the levels of
 //! a solve and its outcome), `level.rs` (one level: set-up, variable
 //! bounds, convexify, trust-region steps, penalty increases, the error
 //! statuses), `correction.rs` (second-order
@@ -79,5 +91,5 @@ pub use settings::{
     MAX_HISTORY,
 };
 pub use shift::{dug_profile, shift_onto_terrain, ShiftError, CUT_BIN, MAX_CUT_POINTS};
-pub use solve::solve;
+pub use solve::{solve, solve_forked};
 pub use workspace::{DefaultSqpWorkspace, SqpWorkspace, SQP_ROWS};

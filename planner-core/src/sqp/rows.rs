@@ -7,11 +7,20 @@
 //! state only, to the QP and to the merit alike, so the QP model and the
 //! merit it is judged by agree at `d = 0`. Joint limits of keypoints and the
 //! interval bounds are bounds of the QP, not rows.
+//!
+//! A pass takes its rows through a [`Sink`]; after the first pass of a
+//! level it uses two, one per half of the states ([`split`]), which a
+//! [`Fork`] may run at the same time: their QP rows are disjoint slices
+//! (slots are assigned in state order), and the second half's sums are
+//! added to the first's once both are done.
+
+use core::ops::Range;
 
 use crate::constraints::{
-    evaluate, ConstraintError, ConstraintRow, Family, Jacobians, Problem, VariableLayout,
-    Workspace, MAX_VARIABLES, N_FAMILIES,
+    keypoint_rows, prepare, state_rows, ConstraintError, ConstraintRow, Family, Jacobians, Problem,
+    VariableLayout, Workspace, MAX_VARIABLES, N_FAMILIES,
 };
+use crate::fork::Fork;
 use crate::params::NJ;
 use crate::qp::QpProblem;
 use crate::terrain::Surface;
@@ -27,6 +36,9 @@ const GROUPED: [Family; 4] = [
 
 const NO_SLOT: u16 = u16::MAX;
 
+/// The slot map of a half that gets no rows (the assigning pass has one).
+static EMPTY_SLOTS: Slots = Slots::new();
+
 /// QP rows per group: its worst states. One is not enough: where a limit is
 /// active over a stretch of a segment (pump flow, a velocity plateau), the
 /// state that is worst changes with the step and a single row lets the
@@ -38,7 +50,7 @@ pub(crate) const GROUP_ROWS: usize = 2;
 /// which is up to ~20 x the row value for the shortest segments.
 const ANGLE_STRICTNESS: f64 = 50.0;
 
-/// Where each row goes in the QP; built on the first pass of a solve.
+/// Where each row goes in the QP; built on the first pass of a level.
 #[derive(Debug, Clone)]
 pub(crate) struct Slots {
     group: [[[u16; NJ]; MAX_SEGMENTS]; GROUPED.len()],
@@ -47,16 +59,19 @@ pub(crate) struct Slots {
     /// Slots in use.
     pub len: usize,
     /// Family of each slot's row.
-    pub family: [Family; 256],
+    pub family: [Family; Slots::CAPACITY],
 }
 
 impl Slots {
+    /// Most slots.
+    pub const CAPACITY: usize = 256;
+
     pub const fn new() -> Self {
         Self {
             group: [[[NO_SLOT; NJ]; MAX_SEGMENTS]; GROUPED.len()],
             keypoint_rows: 0,
             len: 0,
-            family: [Family::SweptVolume; 256],
+            family: [Family::SweptVolume; Slots::CAPACITY],
         }
     }
 
@@ -253,7 +268,7 @@ pub(crate) enum PassError {
     Constraints(ConstraintError),
     /// More rows than the QP holds.
     TooManyRows,
-    /// The rows differ from the first pass of this solve.
+    /// The rows differ from the first pass of this level.
     Structure,
 }
 
@@ -279,71 +294,145 @@ pub(crate) enum Target<'a, const N: usize, const M: usize> {
     },
 }
 
-/// Evaluates every row at `traj` and returns the merit's parts; with
-/// [`Target::Qp`] also fills the QP's cost model and rows (bounds are left to
-/// the caller). On the first pass of a solve (`slots.len == 0`) the slots are
-/// assigned.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M: usize>(
-    problem: &Problem<'_, S, E>,
-    traj: &Trajectory,
-    ws: &mut Workspace,
-    slots: &mut Slots,
-    scratch: &mut PassScratch<M>,
-    margin: f64,
-    mut target: Target<'_, N, M>,
-) -> Result<Measure, PassError> {
-    let layout = VariableLayout::new(traj.n_keypoints());
-    let n = layout.len();
-    let assign = slots.len == 0;
-    if assign {
-        slots.clear();
-    }
-    let jac = match target {
-        Target::Merit => Jacobians::No,
-        Target::Qp { .. } => Jacobians::Yes,
-    };
-    if let Target::Qp { ref mut qp, .. } = target {
-        qp.reset(n, slots.len.min(M));
-    }
-    scratch.score.fill(f64::NEG_INFINITY);
-    let mut m = Measure::new();
-    let mut keypoint_ordinal = 0usize;
-    let mut state: Option<(usize, TrajectoryState)> = None;
-    let mut failure: Option<PassError> = None;
-    let mut nz = [0usize; MAX_VARIABLES];
-    let mut dr = [0.0; MAX_VARIABLES];
+/// What the second half of a split pass owns: its own constraint scratch
+/// and its own cost model, added to the first half's after both ran.
+#[derive(Clone)]
+pub(crate) struct HalfScratch<const N: usize> {
+    rows: Workspace,
+    gradient: [f64; N],
+    hessian: [[f64; N]; N],
+}
 
-    evaluate(problem, traj, ws, jac, |row| {
-        if failure.is_some() {
-            return;
+impl<const N: usize> HalfScratch<N> {
+    pub fn new(model: &crate::model::Model) -> Self {
+        Self {
+            rows: Workspace::new(model),
+            gradient: [0.0; N],
+            hessian: [[0.0; N]; N],
         }
-        if let Some(i) = row.location.state {
-            if state.map(|(k, _)| k) != Some(i) {
-                state = traj.state(i).ok().map(|st| (i, st));
+    }
+}
+
+/// How a pass divides the states: the first half (with the keypoint rows)
+/// takes the segments below `M / 2`, the second the rest, each with its own
+/// QP slots (`first_slot` on). In paper mode the junction-incoming states,
+/// which follow the waypoints, go with the half of their segment.
+struct Split {
+    first: [Range<usize>; 2],
+    second: [Range<usize>; 2],
+    first_slot: usize,
+}
+
+/// The split of `traj`'s states by segment, or `None` where the slots do not
+/// divide there (they are assigned in state order, so they always do once
+/// assigned; fewer than two segments are not split).
+fn split(traj: &Trajectory, slots: &Slots) -> Option<Split> {
+    let segments = traj.n_segments();
+    if segments < 2 || slots.len == 0 {
+        return None;
+    }
+    let half = segments / 2;
+    let (mut below_max, mut above_min) = (None::<usize>, usize::MAX);
+    for code in &slots.group {
+        for (seg, joints) in code.iter().enumerate() {
+            for &cell in joints.iter().filter(|c| **c != NO_SLOT) {
+                let cell = cell as usize;
+                if seg < half {
+                    below_max = Some(below_max.map_or(cell, |m: usize| m.max(cell)));
+                } else {
+                    above_min = above_min.min(cell);
+                }
             }
         }
-        let st = match (row.location.state, state.as_ref()) {
-            (Some(i), Some((k, st))) if *k == i => Some(st),
+    }
+    if above_min == usize::MAX
+        || above_min < slots.keypoint_rows
+        || below_max.is_some_and(|m| m + GROUP_ROWS > above_min)
+    {
+        return None;
+    }
+    let q = traj.waypoints_per_segment();
+    let (waypoints, states) = (traj.n_waypoints(), traj.n_states());
+    // Junction-incoming state of keypoint i: segment max(i - 1, 0).
+    let junction = (waypoints + half + 1).min(states);
+    Some(Split {
+        first: [0..half * q, waypoints.min(states)..junction],
+        second: [half * q..waypoints, junction..states],
+        first_slot: above_min,
+    })
+}
+
+/// The QP part one half of a pass writes: its slots `[base, base + len)`
+/// and a cost model to add to.
+struct QpPart<'a, const N: usize> {
+    rows: &'a mut [[f64; N]],
+    row_lower: &'a mut [f64],
+    row_upper: &'a mut [f64],
+    row_penalty: &'a mut [f64],
+    gradient: &'a mut [f64; N],
+    hessian: &'a mut [[f64; N]; N],
+    cost_scale: f64,
+    penalty: f64,
+    gauss_newton: bool,
+}
+
+/// The slot map: assigned by the first pass of a level, read by the rest.
+enum SlotMap<'a> {
+    Assign(&'a mut Slots),
+    Fixed(&'a Slots),
+}
+
+/// One half of a pass: takes the rows of its states one at a time.
+struct Sink<'a, const N: usize> {
+    traj: &'a Trajectory,
+    layout: VariableLayout,
+    margin: f64,
+    slots: SlotMap<'a>,
+    /// First slot of `score` (and of the QP part's rows).
+    base: usize,
+    /// Rows the QP and the slot map hold.
+    capacity: usize,
+    score: &'a mut [f64],
+    /// Keypoint rows' scaled values (the first half only).
+    value: &'a mut [f64],
+    qp: Option<QpPart<'a, N>>,
+    measure: Measure,
+    keypoint_ordinal: usize,
+    state: Option<(usize, TrajectoryState)>,
+    failure: Option<PassError>,
+    /// A torque row's nonzero columns and their entries.
+    nz: [usize; MAX_VARIABLES],
+    dr: [f64; MAX_VARIABLES],
+}
+
+impl<const N: usize> Sink<'_, N> {
+    fn visit(&mut self, row: &ConstraintRow) {
+        if self.failure.is_some() {
+            return;
+        }
+        let traj = self.traj;
+        if let Some(i) = row.location.state {
+            if self.state.map(|(k, _)| k) != Some(i) {
+                self.state = traj.state(i).ok().map(|st| (i, st));
+            }
+        }
+        let st = match (row.location.state, self.state.as_ref()) {
+            (Some(i), Some((k, st))) if *k == i => Some(*st),
             _ => None,
         };
-        let sc = scaled(row, margin);
+        let sc = scaled(row, self.margin);
+        let n = self.layout.len();
 
         // Torque cost and its Gauss-Newton model on r = sqrt(w) tau.
         if row.family == Family::Torque {
             if let Some(st) = st.filter(|s| s.weight > 0.0) {
                 let w = st.weight;
                 let tau = row.value;
-                m.cost += w * tau * tau;
-                if let Target::Qp {
-                    ref mut qp,
-                    cost_scale,
-                    gauss_newton,
-                    ..
-                } = target
-                {
+                self.measure.cost += w * tau * tau;
+                if let Some(part) = self.qp.as_mut() {
+                    let (nz, dr) = (&mut self.nz, &mut self.dr);
                     let sw = libm::sqrt(w);
-                    let t_col = layout.interval(st.segment);
+                    let t_col = self.layout.interval(st.segment);
                     let mut k = 0;
                     for c in 0..n {
                         let mut v = sw * row.jacobian[c];
@@ -358,12 +447,13 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
                         }
                     }
                     let r = sw * tau;
+                    let c2 = 2.0 * part.cost_scale;
                     for a in 0..k {
                         let ca = nz[a];
-                        qp.gradient[ca] += 2.0 * cost_scale * r * dr[a];
-                        if gauss_newton {
+                        part.gradient[ca] += c2 * r * dr[a];
+                        if part.gauss_newton {
                             for b in 0..k {
-                                qp.hessian[ca][nz[b]] += 2.0 * cost_scale * dr[a] * dr[b];
+                                part.hessian[ca][nz[b]] += c2 * dr[a] * dr[b];
                             }
                         }
                     }
@@ -371,81 +461,266 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
             }
         }
 
-        let (slot, grouped) = match kind(row, st) {
+        let (slot, grouped) = match kind(row, st.as_ref()) {
             Kind::Bound => return,
             Kind::Keypoint => {
-                let s = keypoint_ordinal;
-                keypoint_ordinal += 1;
-                if assign {
-                    slots.keypoint_rows = keypoint_ordinal;
-                } else if s >= slots.keypoint_rows {
-                    failure = Some(PassError::Structure);
-                    return;
+                let s = self.keypoint_ordinal;
+                self.keypoint_ordinal += 1;
+                match &mut self.slots {
+                    SlotMap::Assign(slots) => slots.keypoint_rows = self.keypoint_ordinal,
+                    SlotMap::Fixed(slots) if s >= slots.keypoint_rows => {
+                        self.failure = Some(PassError::Structure);
+                        return;
+                    }
+                    SlotMap::Fixed(_) => {}
                 }
                 (s, false)
             }
-            Kind::Group(code, seg, joint) => {
-                let cell = &mut slots.group[code][seg][joint];
-                if *cell == NO_SLOT {
-                    if !assign {
-                        failure = Some(PassError::Structure);
+            Kind::Group(code, seg, joint) => match &mut self.slots {
+                SlotMap::Assign(slots) => {
+                    let next = slots.keypoint_rows.max(slots.len);
+                    let cell = &mut slots.group[code][seg][joint];
+                    if *cell == NO_SLOT {
+                        *cell = next as u16;
+                    }
+                    (*cell as usize, true)
+                }
+                SlotMap::Fixed(slots) => match slots.group[code][seg][joint] {
+                    NO_SLOT => {
+                        self.failure = Some(PassError::Structure);
                         return;
                     }
-                    let next = slots.keypoint_rows.max(slots.len);
-                    *cell = next as u16;
-                }
-                (*cell as usize, true)
-            }
+                    cell => (cell as usize, true),
+                },
+            },
         };
         let width = if grouped { GROUP_ROWS } else { 1 };
-        if slot + width > M || slot + width > slots.family.len() {
-            failure = Some(PassError::TooManyRows);
+        if slot + width > self.capacity {
+            self.failure = Some(PassError::TooManyRows);
             return;
         }
-        if assign {
+        if slot < self.base || slot + width > self.base + self.score.len() {
+            // Not this half's slot: the split does not match the slot map.
+            self.failure = Some(PassError::Structure);
+            return;
+        }
+        if let SlotMap::Assign(slots) = &mut self.slots {
             slots.len = slots.len.max(slot + width);
             for f in &mut slots.family[slot..slot + width] {
                 *f = row.family;
             }
         }
-        m.record(row, &sc);
+        self.measure.record(row, &sc);
         let score = (row.value - sc.upper).max(sc.lower - row.value) / sc.scale;
         let score = if score.is_nan() { f64::INFINITY } else { score };
+        let local = slot - self.base;
         // A group keeps its GROUP_ROWS worst states (in no order): a worse
         // state replaces the least bad one in place.
         let at = if grouped {
-            let weakest = (slot..slot + width)
-                .min_by(|&a, &b| scratch.score[a].total_cmp(&scratch.score[b]))
-                .unwrap_or(slot);
-            if score <= scratch.score[weakest] {
+            let weakest = (local..local + width)
+                .min_by(|&a, &b| self.score[a].total_cmp(&self.score[b]))
+                .unwrap_or(local);
+            if score <= self.score[weakest] {
                 return;
             }
             weakest
         } else {
-            m.violation += dist(row.value, sc.lower, sc.upper) / sc.scale;
-            scratch.value[slot] = row.value / sc.scale;
-            slot
+            self.measure.violation += dist(row.value, sc.lower, sc.upper) / sc.scale;
+            if let Some(v) = self.value.get_mut(slot) {
+                *v = row.value / sc.scale;
+            }
+            local
         };
-        scratch.score[at] = score;
-        if let Target::Qp {
-            ref mut qp,
-            penalty,
-            ..
-        } = target
-        {
+        self.score[at] = score;
+        if let Some(part) = self.qp.as_mut() {
             let inv = 1.0 / sc.scale;
             for c in 0..n {
-                qp.rows[at][c] = row.jacobian[c] * inv;
+                part.rows[at][c] = row.jacobian[c] * inv;
             }
-            qp.row_lower[at] = (sc.lower - row.value) * inv;
-            qp.row_upper[at] = (sc.upper - row.value) * inv;
-            qp.row_penalty[at] = penalty;
+            part.row_lower[at] = (sc.lower - row.value) * inv;
+            part.row_upper[at] = (sc.upper - row.value) * inv;
+            part.row_penalty[at] = part.penalty;
         }
-    })?;
-    if let Some(e) = failure {
+    }
+}
+
+impl Measure {
+    /// Adds the measure of the states after this one's, as if their rows
+    /// had been recorded here in order.
+    fn merge(&mut self, later: &Measure) {
+        self.cost += later.cost;
+        self.violation += later.violation;
+        for (mine, theirs) in self.family_max.iter_mut().zip(later.family_max) {
+            if theirs > *mine || theirs.is_nan() {
+                *mine = theirs;
+            }
+        }
+        // `record` lets every NaN replace the worst, and anything larger.
+        if later.max_normalized.is_nan()
+            || (!self.max_normalized.is_nan() && later.max_normalized > self.max_normalized)
+        {
+            self.max_normalized = later.max_normalized;
+            self.worst = later.worst;
+        }
+    }
+}
+
+/// The QP parts of the two halves: rows `[0, at)` and the QP's own cost
+/// model for the first, rows `[at, M)` and the given cost model (zeroed
+/// here) for the second.
+#[allow(clippy::type_complexity)]
+fn qp_parts<'a, const N: usize, const M: usize>(
+    target: &'a mut Target<'_, N, M>,
+    gradient: &'a mut [f64; N],
+    hessian: &'a mut [[f64; N]; N],
+    at: usize,
+    n: usize,
+) -> (Option<QpPart<'a, N>>, Option<QpPart<'a, N>>) {
+    let Target::Qp {
+        qp,
+        cost_scale,
+        penalty,
+        gauss_newton,
+    } = target
+    else {
+        return (None, None);
+    };
+    let (cost_scale, penalty, gauss_newton) = (*cost_scale, *penalty, *gauss_newton);
+    gradient[..n].fill(0.0);
+    if gauss_newton {
+        for r in &mut hessian[..n] {
+            r[..n].fill(0.0);
+        }
+    }
+    let (rows_a, rows_b) = qp.rows.split_at_mut(at);
+    let (lower_a, lower_b) = qp.row_lower.split_at_mut(at);
+    let (upper_a, upper_b) = qp.row_upper.split_at_mut(at);
+    let (penalty_a, penalty_b) = qp.row_penalty.split_at_mut(at);
+    let first = QpPart {
+        rows: rows_a,
+        row_lower: lower_a,
+        row_upper: upper_a,
+        row_penalty: penalty_a,
+        gradient: &mut qp.gradient,
+        hessian: &mut qp.hessian,
+        cost_scale,
+        penalty,
+        gauss_newton,
+    };
+    let second = QpPart {
+        rows: rows_b,
+        row_lower: lower_b,
+        row_upper: upper_b,
+        row_penalty: penalty_b,
+        gradient,
+        hessian,
+        cost_scale,
+        penalty,
+        gauss_newton,
+    };
+    (Some(first), Some(second))
+}
+
+/// Evaluates every row at `traj` and returns the merit's parts; with
+/// [`Target::Qp`] also fills the QP's cost model and rows (bounds are left to
+/// the caller). On the first pass of a level (`slots.len == 0`) the slots are
+/// assigned, in one sweep over the states; later passes take the states in
+/// two halves ([`split`]) through `fork`, the second on `half`'s scratch,
+/// and add the second's sums to the first's.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M: usize>(
+    problem: &Problem<'_, S, E>,
+    traj: &Trajectory,
+    ws: &mut Workspace,
+    half: &mut HalfScratch<N>,
+    fork: &dyn Fork,
+    slots: &mut Slots,
+    scratch: &mut PassScratch<M>,
+    margin: f64,
+    mut target: Target<'_, N, M>,
+) -> Result<Measure, PassError> {
+    let jac = match target {
+        Target::Merit => Jacobians::No,
+        Target::Qp { .. } => Jacobians::Yes,
+    };
+    let layout = prepare(problem, traj, ws, jac)?;
+    let n = layout.len();
+    let assign = slots.len == 0;
+    if assign {
+        slots.clear();
+    }
+    if let Target::Qp { ref mut qp, .. } = target {
+        qp.reset(n, slots.len.min(M));
+    }
+    scratch.score.fill(f64::NEG_INFINITY);
+    let halves = if assign { None } else { split(traj, slots) };
+    let all = [0..traj.n_states(), 0..0];
+    let (first_states, second_states, at) = match &halves {
+        Some(h) => (h.first.clone(), h.second.clone(), h.first_slot.min(M)),
+        None => (all, [0..0, 0..0], M),
+    };
+    let (score_a, score_b) = scratch.score.split_at_mut(at);
+    let (part_a, part_b) = qp_parts(&mut target, &mut half.gradient, &mut half.hessian, at, n);
+    let (map_a, map_b) = if assign {
+        (SlotMap::Assign(slots), SlotMap::Fixed(&EMPTY_SLOTS))
+    } else {
+        (SlotMap::Fixed(&*slots), SlotMap::Fixed(&*slots))
+    };
+    let sink = |slots, base, score, value, qp| Sink {
+        traj,
+        layout,
+        margin,
+        slots,
+        base,
+        capacity: M.min(Slots::CAPACITY),
+        score,
+        value,
+        qp,
+        measure: Measure::new(),
+        keypoint_ordinal: 0,
+        state: None,
+        failure: None,
+        nz: [0; MAX_VARIABLES],
+        dr: [0.0; MAX_VARIABLES],
+    };
+    let mut a = sink(map_a, 0, score_a, &mut scratch.value[..], part_a);
+    let mut b = sink(map_b, at, score_b, &mut [][..], part_b);
+    let (mut result_a, mut result_b) = (Ok(()), Ok(()));
+    let mut first = || {
+        keypoint_rows(problem, traj, &layout, ws, jac, |r| a.visit(r));
+        result_a = state_rows(problem, traj, &layout, ws, jac, first_states.clone(), |r| {
+            a.visit(r)
+        });
+    };
+    if halves.is_some() {
+        let rows_b = &mut half.rows;
+        let mut second = || {
+            result_b = state_rows(
+                problem,
+                traj,
+                &layout,
+                rows_b,
+                jac,
+                second_states.clone(),
+                |r| b.visit(r),
+            );
+        };
+        fork.join(&mut first, &mut second);
+    } else {
+        first();
+    }
+    // Errors in row order: the first half's rows come first.
+    result_a?;
+    if let Some(e) = a.failure {
         return Err(e);
     }
-    if !assign && keypoint_ordinal != slots.keypoint_rows {
+    result_b?;
+    if let Some(e) = b.failure {
+        return Err(e);
+    }
+    let mut m = a.measure;
+    m.merge(&b.measure);
+    if !assign && a.keypoint_ordinal != slots.keypoint_rows {
         return Err(PassError::Structure);
     }
     for s in slots.keypoint_rows..slots.len {
@@ -453,7 +728,22 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
             m.violation += scratch.score[s];
         }
     }
-    if let Target::Qp { qp, .. } = target {
+    if let Target::Qp {
+        qp, gauss_newton, ..
+    } = target
+    {
+        if halves.is_some() {
+            for c in 0..n {
+                qp.gradient[c] += half.gradient[c];
+            }
+            if gauss_newton {
+                for (r, h) in qp.hessian[..n].iter_mut().zip(&half.hessian[..n]) {
+                    for c in 0..n {
+                        r[c] += h[c];
+                    }
+                }
+            }
+        }
         qp.m = slots.len;
         // Grouped rows far inside their bounds are left out of this QP (free
         // rows cost nothing in its factorisation); the trust region and the

@@ -6,6 +6,7 @@ use super::level::{solve_level, Run};
 use super::settings::{Clock, Phase, SqpOutcome, SqpSettings, SqpStatus};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{Problem, Settings, VariableLayout};
+use crate::fork::{Fork, Sequential};
 use crate::params::NJ;
 use crate::terrain::Surface;
 use crate::trajectory::InterpolationMode;
@@ -20,6 +21,9 @@ use crate::trajectory::InterpolationMode;
 /// Never panics and never allocates; every outcome carries the best plan
 /// found (for `InvalidInput`, the input), the per-iteration history stays in
 /// `ws` ([`SqpWorkspace::history`]).
+///
+/// One thread; [`solve_forked`] evaluates the two halves of each pass
+/// through a [`Fork`] (the same plan, bit for bit).
 #[allow(clippy::too_many_arguments)]
 pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     problem: &Problem<'_, S, E>,
@@ -31,6 +35,36 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
     settings: &SqpSettings,
     ws: &mut SqpWorkspace<M>,
     clock: &C,
+) -> SqpOutcome {
+    solve_forked(
+        problem,
+        mode,
+        waypoints_per_segment,
+        keypoints,
+        intervals,
+        warm,
+        settings,
+        ws,
+        clock,
+        &Sequential,
+    )
+}
+
+/// [`solve`], with every evaluation pass over the trajectory's states split
+/// in two halves that `fork` may run at the same time (on a host, one of
+/// them on a second thread). The plan does not depend on the `Fork`.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_forked<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
+    problem: &Problem<'_, S, E>,
+    mode: InterpolationMode,
+    waypoints_per_segment: usize,
+    keypoints: &[[f64; NJ]],
+    intervals: &[f64],
+    warm: bool,
+    settings: &SqpSettings,
+    ws: &mut SqpWorkspace<M>,
+    clock: &C,
+    fork: &dyn Fork,
 ) -> SqpOutcome {
     let start_us = clock.now_us();
     ws.history.clear();
@@ -52,6 +86,7 @@ pub fn solve<S: Surface + ?Sized, const E: usize, const M: usize, C: Clock>(
         qp_solves: 0,
         qp_iterations: 0,
         warm_started: false,
+        fork,
     };
     let mut out = SqpOutcome {
         status: SqpStatus::InvalidInput(""),

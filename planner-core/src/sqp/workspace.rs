@@ -3,7 +3,7 @@
 use core::mem::size_of;
 
 use super::hessian::QuasiNewton;
-use super::rows::{PassScratch, Slots};
+use super::rows::{HalfScratch, PassScratch, Slots};
 use super::settings::{IterationRecord, MAX_HISTORY};
 use crate::constraints::{Workspace, MAX_VARIABLES};
 use crate::model::Model;
@@ -23,8 +23,9 @@ pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
 
 /// The SQP's memory for QPs of up to `M` rows (and
 /// [`MAX_VARIABLES`] columns): the QP data and its interior-point workspace,
-/// the constraint evaluator's scratch, two trajectories (iterate and trial),
-/// the row map and the iteration history. [`SqpWorkspace::BYTES`] is its
+/// the constraint evaluator's scratch (twice: the second half of each pass
+/// has its own, with its own gradient and Gauss-Newton matrix), two
+/// trajectories (iterate and trial), the row map and the iteration history. [`SqpWorkspace::BYTES`] is its
 /// exact size; nothing else is allocated during a solve (the stack holds a
 /// few kilobytes).
 ///
@@ -36,6 +37,8 @@ pub struct SqpWorkspace<const M: usize> {
     pub(crate) qp: QpProblem<MAX_VARIABLES, M>,
     pub(crate) qp_ws: QpWorkspace<MAX_VARIABLES, M>,
     pub(crate) rows: Workspace,
+    /// The second half of each pass ([`crate::fork::Fork`]).
+    pub(crate) half: HalfScratch<MAX_VARIABLES>,
     pub(crate) traj: Option<Trajectory>,
     pub(crate) trial: Option<Trajectory>,
     pub(crate) slots: Slots,
@@ -57,6 +60,7 @@ impl<const M: usize> SqpWorkspace<M> {
             qp: QpProblem::zeroed(),
             qp_ws: QpWorkspace::new(),
             rows: Workspace::new(model),
+            half: HalfScratch::new(model),
             traj: None,
             trial: None,
             slots: Slots::new(),
