@@ -125,6 +125,9 @@ pub struct PlannerSettings {
     pub warm_max_iterations: usize,
     /// Warm replans: time budget, s.
     pub warm_time_budget: f64,
+    /// Threads a solve uses: 1, or 2 (each evaluation pass split in two
+    /// halves; the same plan, in less time).
+    pub threads: usize,
 }
 
 /// `[cycle]`.
@@ -220,6 +223,7 @@ struct RawPlanner {
     cold_time_budget_ms: f64,
     warm_max_iterations: i64,
     warm_time_budget_ms: f64,
+    threads: i64,
 }
 
 #[derive(Deserialize)]
@@ -395,6 +399,7 @@ pub fn parse_runtime(
         1,
         10_000,
     )?;
+    let threads = c.int_within("planner.threads", p.threads, 1, 2)?;
     let cold_ms = c.within(
         "planner.cold_time_budget_ms",
         p.cold_time_budget_ms,
@@ -471,6 +476,7 @@ pub fn parse_runtime(
             cold_time_budget: cold_ms * 1e-3,
             warm_max_iterations: warm_it as usize,
             warm_time_budget: warm_ms * 1e-3,
+            threads: threads as usize,
         },
         cycle: CycleSettings {
             dump_pose,

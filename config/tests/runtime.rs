@@ -48,6 +48,7 @@ fn shipped_runtime_toml_loads() {
     assert_eq!(rt.stream.period_ns(), 10_000_000);
     assert_eq!(rt.supervisor.feedback_timeout, 0.1);
     assert_eq!(rt.planner.mode, PlanMode::Smooth);
+    assert_eq!(rt.planner.threads, 2);
     assert_eq!(rt.ipc.state_service, "excavator/state");
 }
 
@@ -162,6 +163,7 @@ fn out_of_range_values_name_key_value_and_range() {
             "planner.cold_time_budget_ms",
             "[1, 600000]",
         ),
+        ("planner", "threads", "3", "planner.threads", "[1, 2]"),
         (
             "cycle",
             "dump_pose",

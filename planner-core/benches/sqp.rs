@@ -1,14 +1,17 @@
 //! Cold plans (reachability-map search, then the SQP to convergence) and
 //! warm replans (after the terrain was lowered by the cold plan's cut) for
 //! every scenario, in smooth mode (the onboard default) and paper mode,
-//! pump flow on. Medians and the slowest of N runs; the warm / cold ratio
-//! is measured in the same run.
+//! pump flow on. Medians and the slowest of N runs on two threads (the
+//! solve inside a two-thread rayon pool, each evaluation pass split in
+//! halves, as `excavator` runs it), and the medians on one thread; the warm
+//! / cold and two / one thread ratios are measured in the same run.
 //!
 //! `cargo bench -p planner-core --bench sqp` (N = 100) or
 //! `SQP_BENCH_RUNS=10 cargo bench -p planner-core --bench sqp` for a quick look.
 use std::time::Instant;
 
 use planner_core::constraints::{Problem, Settings};
+use planner_core::fork::{Fork, Sequential};
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
@@ -35,6 +38,14 @@ fn stats(mut v: Vec<f64>) -> (f64, f64) {
 }
 
 fn main() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(run);
+}
+
+fn run() {
     let runs: usize = std::env::var("SQP_BENCH_RUNS")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -50,8 +61,10 @@ fn main() {
         DefaultSqpWorkspace::BYTES,
         DefaultReachabilityMap::BYTES
     );
-    println!("| scenario | mode | cold median (ms) | cold max (ms) | cold its | warm median (ms) | warm max (ms) | warm its | warm / cold |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| scenario | mode | cold median (ms) | cold max (ms) | cold its | warm median (ms) | warm max (ms) | warm its | warm / cold | cold, 1 thread (ms) | warm, 1 thread (ms) | 2 / 1 threads, cold | 2 / 1 threads, warm |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    // Each run times both thread counts, alternating which goes first.
+    let forks: [&dyn Fork; 2] = [&RayonJoin, &Sequential];
     for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
         for name in SCENARIOS {
             let sc = cfg.scenario(name).unwrap().params;
@@ -61,58 +74,75 @@ fn main() {
             let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
             let init_settings = InitSettings::for_planning(q);
             let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
-            let mut cold_t = Vec::new();
-            let mut cold_its = 0;
+            let mut cold_t = [Vec::new(), Vec::new()];
+            let mut cold_its = [0; 2];
             let mut plan = None;
-            for _ in 0..runs {
-                let t0 = Instant::now();
-                let p = problem_on(&model, &sc, &terrain, &soil, &elements, &linkage);
-                let start = search(&p, &map, &init_settings).unwrap();
-                let out = sqp::solve(
-                    &p,
-                    mode,
-                    q,
-                    &start.keypoints,
-                    &start.intervals,
-                    false,
-                    &settings,
-                    &mut ws,
-                    &NoClock,
-                );
-                cold_t.push(t0.elapsed().as_secs_f64() * 1e3);
-                cold_its = out.iterations;
-                plan = Some(out);
+            for run in 0..runs {
+                for f in [run % 2, 1 - run % 2] {
+                    let t0 = Instant::now();
+                    let p = problem_on(&model, &sc, &terrain, &soil, &elements, &linkage);
+                    let start = search(&p, &map, &init_settings).unwrap();
+                    let out = sqp::solve_forked(
+                        &p,
+                        mode,
+                        q,
+                        &start.keypoints,
+                        &start.intervals,
+                        false,
+                        &settings,
+                        &mut ws,
+                        &NoClock,
+                        forks[f],
+                    );
+                    cold_t[f].push(t0.elapsed().as_secs_f64() * 1e3);
+                    cold_its[f] = out.iterations;
+                    plan = Some(out);
+                }
             }
+            // The same plan with either thread count.
+            assert_eq!(cold_its[0], cold_its[1], "{name}: thread counts disagree");
             let plan = plan.unwrap();
             let saved = ws.clone();
             let traj = Trajectory::new(mode, q, &plan.keypoints, &plan.intervals).unwrap();
             let cut = dug_profile(&model, &mut data, &traj).unwrap();
             let mut lowered = terrain;
             lowered.lower(&cut).unwrap();
-            let mut warm_t = Vec::new();
-            let mut warm_its = 0;
-            for _ in 0..runs {
-                ws.clone_from(&saved);
-                let t0 = Instant::now();
-                let k = shift_onto_terrain(&model, &mut data, &terrain, &lowered, &plan.keypoints)
-                    .unwrap();
-                let out = sqp::solve(
-                    &problem_on(&model, &sc, &lowered, &soil, &elements, &linkage),
-                    mode,
-                    q,
-                    &k,
-                    &plan.intervals,
-                    true,
-                    &settings,
-                    &mut ws,
-                    &NoClock,
-                );
-                warm_t.push(t0.elapsed().as_secs_f64() * 1e3);
-                warm_its = out.iterations;
+            let mut warm_t = [Vec::new(), Vec::new()];
+            let mut warm_its = [0; 2];
+            for run in 0..runs {
+                for f in [run % 2, 1 - run % 2] {
+                    ws.clone_from(&saved);
+                    let t0 = Instant::now();
+                    let k =
+                        shift_onto_terrain(&model, &mut data, &terrain, &lowered, &plan.keypoints)
+                            .unwrap();
+                    let out = sqp::solve_forked(
+                        &problem_on(&model, &sc, &lowered, &soil, &elements, &linkage),
+                        mode,
+                        q,
+                        &k,
+                        &plan.intervals,
+                        true,
+                        &settings,
+                        &mut ws,
+                        &NoClock,
+                        forks[f],
+                    );
+                    warm_t[f].push(t0.elapsed().as_secs_f64() * 1e3);
+                    warm_its[f] = out.iterations;
+                }
             }
-            let (cm, cx) = stats(cold_t);
-            let (wm, wx) = stats(warm_t);
-            println!("| {name} | {mode:?} | {cm:.1} | {cx:.1} | {cold_its} | {wm:.1} | {wx:.1} | {warm_its} | {:.2} |", wm / cm);
+            assert_eq!(warm_its[0], warm_its[1], "{name}: thread counts disagree");
+            let [(cm, cx), (cm1, _)] = cold_t.map(stats);
+            let [(wm, wx), (wm1, _)] = warm_t.map(stats);
+            println!(
+                "| {name} | {mode:?} | {cm:.1} | {cx:.1} | {} | {wm:.1} | {wx:.1} | {} | {:.2} | {cm1:.1} | {wm1:.1} | {:.2} | {:.2} |",
+                cold_its[0],
+                warm_its[0],
+                wm / cm,
+                cm / cm1,
+                wm / wm1
+            );
         }
     }
 }
@@ -137,5 +167,15 @@ fn problem_on<'a>(
             distinct_velocity_rows_only: true,
             ..Settings::default()
         },
+    }
+}
+
+/// The two halves of each pass as a rayon join (the solve runs inside the
+/// pool; `runtime`'s `PlanThreads` does the same).
+struct RayonJoin;
+
+impl Fork for RayonJoin {
+    fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
+        rayon::join(a, b);
     }
 }

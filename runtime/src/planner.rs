@@ -11,6 +11,8 @@
 use std::time::Instant;
 
 use excavator_config::{PlanMode, PlannerSettings};
+
+use crate::plan_threads::PlanThreads;
 use planner_core::checker::{check, CheckSettings};
 use planner_core::constraints::{Family, Problem, Settings};
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
@@ -117,6 +119,7 @@ pub struct SqpPlanner {
     map: Box<DefaultReachabilityMap>,
     settings: PlannerSettings,
     mode: InterpolationMode,
+    threads: PlanThreads,
 }
 
 impl core::fmt::Debug for SqpPlanner {
@@ -124,6 +127,7 @@ impl core::fmt::Debug for SqpPlanner {
         f.debug_struct("SqpPlanner")
             .field("mode", &self.mode)
             .field("settings", &self.settings)
+            .field("threads", &self.threads.threads())
             .finish_non_exhaustive()
     }
 }
@@ -140,7 +144,9 @@ impl SqpPlanner {
             .map_err(|e| format!("soil: {e}"))?;
         let ws = Box::new(DefaultSqpWorkspace::new(&model));
         let map = Box::new(DefaultReachabilityMap::build(&model));
+        let threads = PlanThreads::new(settings.threads)?;
         Ok(Self {
+            threads,
             data: Data::new(&model),
             linkage: Linkage::new(&machine.hydraulics),
             model,
@@ -228,17 +234,12 @@ impl CyclePlanner for SqpPlanner {
         };
         let settings = self.sqp_settings(warm);
         let clock = Wall(Instant::now());
-        let out = sqp::solve(
-            &problem,
-            self.mode,
-            q,
-            &keypoints,
-            &intervals,
-            warm,
-            &settings,
-            &mut self.ws,
-            &clock,
-        );
+        let (mode, ws) = (self.mode, &mut self.ws);
+        let out = self.threads.run(|fork| {
+            sqp::solve_forked(
+                &problem, mode, q, &keypoints, &intervals, warm, &settings, ws, &clock, fork,
+            )
+        });
         if let SqpStatus::InvalidInput(what) = out.status {
             return Err(fail("invalid input", format!("SQP: invalid input: {what}")));
         }

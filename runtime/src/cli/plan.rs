@@ -26,6 +26,7 @@ use serde_json::{json, Map, Value};
 
 use super::check::{Mode, Switch};
 use super::plot_plan;
+use crate::plan_threads::{PlanThreads, PLAN_STACK};
 
 /// Where the solver starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -83,6 +84,10 @@ pub struct PlanArgs {
     /// SQP iterations (convexifications) at most.
     #[arg(long)]
     max_iterations: Option<usize>,
+    /// Threads of the solve: 1, or 2 (each evaluation pass split over two
+    /// cores; the same plan).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
     /// Wall-clock budget of the solve, ms.
     #[arg(long)]
     time_budget_ms: Option<u64>,
@@ -113,6 +118,8 @@ pub struct PlanOptions {
     pub waypoints: Option<usize>,
     /// Solver settings.
     pub settings: SqpSettings,
+    /// Threads of the solve (1 or 2).
+    pub threads: usize,
 }
 
 /// The plan's own waypoints, evaluated on the true terrain.
@@ -295,17 +302,21 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
     };
     let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
     let clock = Wall(Instant::now());
-    let outcome = sqp::solve(
-        &problem,
-        o.mode,
-        q,
-        &k0,
-        &t0,
-        false,
-        &o.settings,
-        &mut ws,
-        &clock,
-    );
+    let threads = PlanThreads::new(o.threads)?;
+    let outcome = threads.run(|fork| {
+        sqp::solve_forked(
+            &problem,
+            o.mode,
+            q,
+            &k0,
+            &t0,
+            false,
+            &o.settings,
+            &mut ws,
+            &clock,
+            fork,
+        )
+    });
     let history = ws.history().to_vec();
     drop(ws);
 
@@ -490,6 +501,7 @@ pub fn plan_json(r: &PlanResult) -> Value {
     out.insert("qp_solves".into(), json!(o.qp_solves));
     out.insert("qp_iterations".into(), json!(o.qp_iterations));
     out.insert("solve_time_us".into(), json!(o.solve_time_us));
+    out.insert("threads".into(), json!(r.options.threads));
     out.insert(
         "max_violation_normalized".into(),
         json!(num(o.max_violation)),
@@ -570,11 +582,16 @@ pub fn summary(r: &PlanResult) -> String {
         "solve time",
         match r.init_time_us {
             Some(us) => format!(
-                "{:.1} ms (initial-trajectory search {:.1} ms)",
+                "{:.1} ms on {} thread(s) (initial-trajectory search {:.1} ms)",
                 o.solve_time_us as f64 / 1e3,
+                r.options.threads,
                 us as f64 / 1e3
             ),
-            None => format!("{:.1} ms", o.solve_time_us as f64 / 1e3),
+            None => format!(
+                "{:.1} ms on {} thread(s)",
+                o.solve_time_us as f64 / 1e3,
+                r.options.threads
+            ),
         },
     );
     if let Ok(rep) = &r.report {
@@ -610,6 +627,9 @@ fn options(a: &PlanArgs) -> Result<PlanOptions, String> {
     settings
         .validate()
         .map_err(|w| format!("solver settings: {w} is out of range"))?;
+    if !(1..=2).contains(&a.threads) {
+        return Err(format!("--threads {}: must be 1 or 2", a.threads));
+    }
     if let Some(q) = a.waypoints {
         if q == 0 || q > planner_core::trajectory::MAX_WAYPOINTS_PER_SEGMENT {
             return Err(format!(
@@ -627,6 +647,7 @@ fn options(a: &PlanArgs) -> Result<PlanOptions, String> {
         init: a.init,
         waypoints: a.waypoints,
         settings,
+        threads: a.threads,
     })
 }
 
@@ -695,10 +716,6 @@ fn compare(config: &Config, which: Compare, o: &PlanOptions, a: &PlanArgs) -> Re
     }
     Ok(())
 }
-
-/// Stack of the planning thread: the SQP and checker workspaces are large
-/// fixed-size values (built on the stack before they are boxed in debug builds).
-const PLAN_STACK: usize = 64 << 20;
 
 /// Runs `plan` on a thread with a [`PLAN_STACK`] stack.
 pub fn run(config: &Config, a: PlanArgs) -> Result<(), String> {
