@@ -714,7 +714,7 @@ pub fn evaluate<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)>(
     mut visit: F,
 ) -> Result<(), ConstraintError> {
     let layout = prepare(problem, trajectory, ws, jacobians)?;
-    kinematic::rows(problem, trajectory, &layout, ws, jacobians, &mut visit);
+    keypoint_rows(problem, trajectory, &layout, ws, jacobians, &mut visit);
     let all = 0..trajectory.n_states();
     state_rows(
         problem,

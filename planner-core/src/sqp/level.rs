@@ -88,6 +88,7 @@ pub(super) struct Level<'a, 'p, S: Surface + ?Sized, const E: usize, const M: us
     pub(super) rows: &'a mut Workspace,
     /// The second half's scratch of each pass.
     pub(super) half: &'a mut HalfScratch<MAX_VARIABLES>,
+    /// The solve's [`Run::fork`].
     pub(super) fork: &'a dyn Fork,
     /// The iterate's trajectory.
     pub(super) traj: &'a mut Trajectory,

@@ -25,9 +25,9 @@ pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
 /// [`MAX_VARIABLES`] columns): the QP data and its interior-point workspace,
 /// the constraint evaluator's scratch (twice: the second half of each pass
 /// has its own, with its own gradient and Gauss-Newton matrix), two
-/// trajectories (iterate and trial), the row map and the iteration history. [`SqpWorkspace::BYTES`] is its
-/// exact size; nothing else is allocated during a solve (the stack holds a
-/// few kilobytes).
+/// trajectories (iterate and trial), the row map and the iteration
+/// history. [`SqpWorkspace::BYTES`] is its exact size; nothing else is
+/// allocated during a solve (the stack holds a few kilobytes).
 ///
 /// It is large (about 0.5 MB for `M` = 240): on a host, build it once with
 /// `Box::new(SqpWorkspace::new(&model))` and reuse it for every solve; warm
