@@ -9,7 +9,9 @@
 //! (pump-flow constraint, default on). `SQP_HISTORY=exp3_hard:paper` also
 //! prints the iteration history of the matching cases;
 //! `SQP_SWEEP_INIT=scenario` starts the cold plans from the scenario's own
-//! initial trajectory (as the IPOPT comparison does) instead of the search.
+//! initial trajectory (as the IPOPT comparison does) instead of the search;
+//! `SQP_SWEEP_Q=20` plans with that many waypoints per segment (the onboard
+//! `planner.waypoints_per_segment`) instead of a 0.02 s step.
 use std::time::Instant;
 
 use planner_core::checker::{check, CheckSettings};
@@ -132,6 +134,10 @@ fn main() {
         .unwrap_or(1)
         .max(1);
     let scenario_init = std::env::var("SQP_SWEEP_INIT").is_ok_and(|v| v == "scenario");
+    // The onboard Q (config/runtime.toml) instead of the 0.02 s step.
+    let fixed_q: Option<usize> = std::env::var("SQP_SWEEP_Q")
+        .ok()
+        .map(|v| v.parse().expect("SQP_SWEEP_Q: waypoints per segment"));
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -150,7 +156,9 @@ fn main() {
                     .params;
                 let (soil, elements) =
                     bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
-                let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+                let q = fixed_q.unwrap_or_else(|| {
+                    waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap()
+                });
                 let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
                 let init = InitSettings::for_planning(q);
 
