@@ -11,8 +11,6 @@
 use std::time::Instant;
 
 use excavator_config::{PlanMode, PlannerSettings};
-
-use crate::plan_threads::PlanThreads;
 use planner_core::checker::{check, CheckSettings};
 use planner_core::constraints::{Family, Problem, Settings};
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
@@ -25,6 +23,8 @@ use planner_core::sqp::{
 };
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{InterpolationMode, MAX_SEGMENTS};
+
+use crate::plan_threads::PlanThreads;
 
 /// A planned dig, checked.
 #[derive(Debug, Clone, PartialEq)]

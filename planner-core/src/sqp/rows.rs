@@ -566,8 +566,8 @@ impl Measure {
 }
 
 /// The QP parts of the two halves: rows `[0, at)` and the QP's own cost
-/// model for the first, rows `[at, M)` and the given cost model (zeroed
-/// here) for the second.
+/// model for the first; for a split pass (`split`) rows `[at, M)` and the
+/// given cost model (zeroed here) for the second.
 #[allow(clippy::type_complexity)]
 fn qp_parts<'a, const N: usize, const M: usize>(
     target: &'a mut Target<'_, N, M>,
@@ -575,6 +575,7 @@ fn qp_parts<'a, const N: usize, const M: usize>(
     hessian: &'a mut [[f64; N]; N],
     at: usize,
     n: usize,
+    split: bool,
 ) -> (Option<QpPart<'a, N>>, Option<QpPart<'a, N>>) {
     let Target::Qp {
         qp,
@@ -586,10 +587,12 @@ fn qp_parts<'a, const N: usize, const M: usize>(
         return (None, None);
     };
     let (cost_scale, penalty, gauss_newton) = (*cost_scale, *penalty, *gauss_newton);
-    gradient[..n].fill(0.0);
-    if gauss_newton {
-        for r in &mut hessian[..n] {
-            r[..n].fill(0.0);
+    if split {
+        gradient[..n].fill(0.0);
+        if gauss_newton {
+            for r in &mut hessian[..n] {
+                r[..n].fill(0.0);
+            }
         }
     }
     let (rows_a, rows_b) = qp.rows.split_at_mut(at);
@@ -607,7 +610,7 @@ fn qp_parts<'a, const N: usize, const M: usize>(
         penalty,
         gauss_newton,
     };
-    let second = QpPart {
+    let second = split.then_some(QpPart {
         rows: rows_b,
         row_lower: lower_b,
         row_upper: upper_b,
@@ -617,8 +620,8 @@ fn qp_parts<'a, const N: usize, const M: usize>(
         cost_scale,
         penalty,
         gauss_newton,
-    };
-    (Some(first), Some(second))
+    });
+    (Some(first), second)
 }
 
 /// Evaluates every row at `traj` and returns the merit's parts; with
@@ -660,7 +663,14 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
         None => (all, [0..0, 0..0], M),
     };
     let (score_a, score_b) = scratch.score.split_at_mut(at);
-    let (part_a, part_b) = qp_parts(&mut target, &mut half.gradient, &mut half.hessian, at, n);
+    let (part_a, part_b) = qp_parts(
+        &mut target,
+        &mut half.gradient,
+        &mut half.hessian,
+        at,
+        n,
+        halves.is_some(),
+    );
     let (map_a, map_b) = if assign {
         (SlotMap::Assign(slots), SlotMap::Fixed(&EMPTY_SLOTS))
     } else {
