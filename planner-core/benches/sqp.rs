@@ -8,6 +8,10 @@
 //!
 //! `cargo bench -p planner-core --bench sqp` (N = 100) or
 //! `SQP_BENCH_RUNS=10 cargo bench -p planner-core --bench sqp` for a quick look.
+//! The trajectories have `Q` waypoints per segment for a 0.02 s step
+//! (problem.md's default, 50 at the scenarios' 1 s intervals);
+//! `SQP_BENCH_Q=20` times the onboard `Q` (`planner.waypoints_per_segment`
+//! in `config/runtime.toml`) instead.
 use std::time::Instant;
 
 use planner_core::constraints::{Problem, Settings};
@@ -21,7 +25,9 @@ use planner_core::sqp::{
     self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpSettings,
 };
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
+use planner_core::trajectory::{
+    waypoints_for_step, InterpolationMode, Trajectory, MAX_WAYPOINTS_PER_SEGMENT,
+};
 
 const SCENARIOS: [&str; 6] = [
     "exp1_constraint_satisfaction",
@@ -50,6 +56,18 @@ fn run() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100);
+    let fixed_q: Option<usize> = match std::env::var("SQP_BENCH_Q") {
+        Ok(v) => match v.parse() {
+            Ok(q) if (1..=MAX_WAYPOINTS_PER_SEGMENT).contains(&q) => Some(q),
+            _ => {
+                eprintln!(
+                    "SQP_BENCH_Q={v:?}: expected waypoints per segment, 1..={MAX_WAYPOINTS_PER_SEGMENT}"
+                );
+                std::process::exit(2);
+            }
+        },
+        Err(_) => None,
+    };
     let cfg = excavator_config::Config::load_default().unwrap();
     let model = Model::new(&cfg.machine).unwrap();
     let linkage = Linkage::new(&cfg.machine.hydraulics);
@@ -57,9 +75,10 @@ fn run() {
     let mut data = Data::new(&model);
     let settings = SqpSettings::default();
     println!(
-        "SQP workspace {} bytes, reachability map {} bytes, {runs} runs each",
+        "SQP workspace {} bytes, reachability map {} bytes, {runs} runs each, Q = {}",
         DefaultSqpWorkspace::BYTES,
-        DefaultReachabilityMap::BYTES
+        DefaultReachabilityMap::BYTES,
+        fixed_q.map_or("0.02 s step".to_string(), |q| q.to_string())
     );
     println!("| scenario | mode | cold median (ms) | cold max (ms) | cold its | warm median (ms) | warm max (ms) | warm its | warm / cold | cold, 1 thread (ms) | warm, 1 thread (ms) | 2 / 1 threads, cold | 2 / 1 threads, warm |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
@@ -70,7 +89,8 @@ fn run() {
             let sc = cfg.scenario(name).unwrap().params;
             let (soil, elements) =
                 bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
-            let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+            let q = fixed_q
+                .unwrap_or_else(|| waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap());
             let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
             let init_settings = InitSettings::for_planning(q);
             let mut ws = Box::new(DefaultSqpWorkspace::new(&model));
