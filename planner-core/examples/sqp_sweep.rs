@@ -25,7 +25,9 @@ use planner_core::sqp::{
     self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpOutcome, SqpSettings,
 };
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
+use planner_core::trajectory::{
+    waypoints_for_step, InterpolationMode, Trajectory, MAX_WAYPOINTS_PER_SEGMENT,
+};
 
 struct Machine {
     model: Model,
@@ -135,9 +137,18 @@ fn main() {
         .max(1);
     let scenario_init = std::env::var("SQP_SWEEP_INIT").is_ok_and(|v| v == "scenario");
     // The onboard Q (config/runtime.toml) instead of the 0.02 s step.
-    let fixed_q: Option<usize> = std::env::var("SQP_SWEEP_Q")
-        .ok()
-        .map(|v| v.parse().expect("SQP_SWEEP_Q: waypoints per segment"));
+    let fixed_q: Option<usize> = match std::env::var("SQP_SWEEP_Q") {
+        Ok(v) => match v.parse() {
+            Ok(q) if (1..=MAX_WAYPOINTS_PER_SEGMENT).contains(&q) => Some(q),
+            _ => {
+                eprintln!(
+                    "SQP_SWEEP_Q={v:?}: expected waypoints per segment, 1..={MAX_WAYPOINTS_PER_SEGMENT}"
+                );
+                std::process::exit(2);
+            }
+        },
+        Err(_) => None,
+    };
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
