@@ -146,6 +146,56 @@ fn warm_replan_after_a_cycle_needs_fewer_iterations_than_cold() {
     }
 }
 
+/// Smooth mode tries a rejected step scaled back to the shrunk region
+/// before it solves the QP again: over the scenarios the plans need fewer
+/// QP solves and stay feasible. Paper mode (second-order correction
+/// instead) is the same plan bit for bit with the switch on or off.
+#[test]
+fn backtracking_saves_qp_solves_in_smooth_mode_only() {
+    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
+    let on = SqpSettings::default();
+    assert!(on.backtrack_rejected_steps, "on by default");
+    let off = SqpSettings {
+        backtrack_rejected_steps: false,
+        ..on
+    };
+    let (mut qps_on, mut qps_off) = (0, 0);
+    for name in SCENARIOS {
+        let f = Fixture::new(name);
+        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
+        let smooth = InterpolationMode::Smooth;
+        let a = f.plan_from(smooth, true, &k, &t, false, &on, &mut ws);
+        let b = f.plan_from(smooth, true, &k, &t, false, &off, &mut ws);
+        assert!(a.report.feasible(), "{name}: backtracking plan infeasible");
+        qps_on += a.outcome.qp_solves;
+        qps_off += b.outcome.qp_solves;
+        println!(
+            "{name} smooth: {} QPs / {} iterations J {:.4e} with backtracking, {} / {} J {:.4e} without",
+            a.outcome.qp_solves,
+            a.outcome.iterations,
+            a.outcome.torque_cost,
+            b.outcome.qp_solves,
+            b.outcome.iterations,
+            b.outcome.torque_cost
+        );
+        let paper = InterpolationMode::Paper;
+        let a = f.plan_from(paper, true, &k, &t, false, &on, &mut ws);
+        let b = f.plan_from(paper, true, &k, &t, false, &off, &mut ws);
+        assert_eq!(a.outcome.keypoints, b.outcome.keypoints, "{name} paper");
+        assert_eq!(a.outcome.qp_solves, b.outcome.qp_solves, "{name} paper");
+        assert_eq!(
+            a.outcome.torque_cost.to_bits(),
+            b.outcome.torque_cost.to_bits(),
+            "{name} paper"
+        );
+    }
+    assert!(
+        qps_on * 10 < qps_off * 9,
+        "smooth mode: {qps_on} QP solves with backtracking, {qps_off} without"
+    );
+}
+
 #[test]
 fn garbage_gets_a_named_status() {
     let f = Fixture::new("exp1_constraint_satisfaction");

@@ -44,6 +44,48 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
         (xt, step)
     }
 
+    /// The rejected trial point `xt` (a step of `step` radius units from
+    /// the iterate) scaled back to the shrunk region `it.radius`:
+    /// `x + alpha (xt - x)` with `alpha = it.radius / step`, its measure and
+    /// its actual / predicted merit decrease, the prediction being the QP
+    /// model's value at the scaled step (for this convex model at least
+    /// `alpha` times the full step's). `None` when the scaled step is
+    /// predicted to gain too little or its trajectory cannot be evaluated.
+    /// Costs one values pass where solving the QP again would cost an
+    /// interior-point solve and the same pass.
+    pub(super) fn backtrack(
+        &mut self,
+        it: &Iterate,
+        xt: &[f64; MAX_VARIABLES],
+        step: f64,
+        model_zero: f64,
+        phi: f64,
+        settings: &SqpSettings,
+    ) -> Option<([f64; MAX_VARIABLES], Measure, f64)> {
+        if step.is_nan() || step <= 0.0 {
+            return None;
+        }
+        let n = self.layout.len();
+        let alpha = (it.radius / step).min(1.0);
+        let mut d = [0.0; MAX_VARIABLES];
+        let mut xs = it.x;
+        for c in 0..n {
+            // Between x and the clamped xt: inside the variable bounds.
+            d[c] = alpha * (xt[c] - it.x[c]);
+            xs[c] = it.x[c] + d[c];
+        }
+        let predicted = model_zero - self.qp.objective(&d[..n]);
+        let enough = predicted > settings.improvement_tolerance * (1.0 + libm::fabs(phi));
+        if !enough {
+            return None;
+        }
+        let m = self
+            .trial_measure(&xs)
+            .filter(|m| m.cost.is_finite() && m.violation.is_finite())?;
+        let ratio = (phi - m.merit(self.cost_scale, it.penalty)) / predicted;
+        Some((xs, m, ratio))
+    }
+
     /// Second-order correction (Nocedal & Wright 18.3): when a step `d`
     /// loses to the curvature of the keypoint rows (the swept volume, the
     /// surface contact), solve the QP again with those rows shifted by what

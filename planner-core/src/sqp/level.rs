@@ -170,6 +170,28 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
         it.measure = m;
     }
 
+    /// Accepts the trial point `xt` (measure `m`; the merit falls from
+    /// `phi` to `phi_t`): the quasi-Newton pair, the iterate, and the stall
+    /// test at a feasible point.
+    fn take<C: Clock>(
+        &mut self,
+        it: &mut Iterate,
+        xt: [f64; MAX_VARIABLES],
+        m: Measure,
+        (phi, phi_t): (f64, f64),
+        run: &Run<'_, C>,
+        out: &mut Steps,
+    ) {
+        self.quasi.accepted(self.qp_ws.row_multipliers());
+        self.accept(it, xt, m);
+        out.accepted = true;
+        if phi - phi_t <= run.settings.improvement_tolerance * (1.0 + libm::fabs(phi))
+            && run.feasible(&it.measure)
+        {
+            out.converged = true;
+        }
+    }
+
     /// Appends a history record for the measure `m` (the newest records are
     /// dropped once the history is full).
     pub(super) fn record(
@@ -303,18 +325,12 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             }
             out.ratio = ratio;
             if ratio > settings.accept_ratio {
-                self.quasi.accepted(self.qp_ws.row_multipliers());
-                self.accept(it, xt, tm);
-                out.accepted = true;
-                if ratio > 0.75 && step > 0.9 * it.radius {
-                    it.radius = (it.radius * 2.0).min(settings.max_trust_radius);
+                let radius = it.radius;
+                self.take(it, xt, tm, (phi, phi_t), run, &mut out);
+                if ratio > 0.75 && step > 0.9 * radius {
+                    it.radius = (radius * 2.0).min(settings.max_trust_radius);
                 } else if ratio < 0.25 {
-                    it.radius *= 0.5;
-                }
-                if phi - phi_t <= settings.improvement_tolerance * (1.0 + libm::fabs(phi))
-                    && run.feasible(&it.measure)
-                {
-                    out.converged = true;
+                    it.radius = 0.5 * radius;
                 }
                 break;
             }
@@ -337,6 +353,28 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             if it.radius < settings.min_trust_radius {
                 out.converged = true;
                 break;
+            }
+            if !(settings.backtrack_rejected_steps
+                && self.mode == InterpolationMode::Smooth
+                && !run.out_of_time())
+            {
+                continue;
+            }
+            if let Some((xs, ms, ratio_s)) =
+                self.backtrack(it, &xt, step, model_zero, phi, settings)
+            {
+                out.ratio = ratio_s;
+                if ratio_s > settings.accept_ratio {
+                    let phi_s = ms.merit(self.cost_scale, it.penalty);
+                    self.take(it, xs, ms, (phi, phi_s), run, &mut out);
+                    break;
+                }
+                // Rejected too: the next QP gets a region below this step.
+                it.radius *= 0.3;
+                if it.radius < settings.min_trust_radius {
+                    out.converged = true;
+                    break;
+                }
             }
         }
         out

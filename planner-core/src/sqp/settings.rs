@@ -103,6 +103,15 @@ pub struct SqpSettings {
     /// iterations on half the scenarios but led Exp II without the pump
     /// limit into a 12 % worse local optimum.
     pub second_order_correction: bool,
+    /// Smooth mode: before the QP is solved again in a region shrunk
+    /// after a rejected step, try the rejected step itself scaled back to
+    /// that region (x + alpha d, judged against the QP model's value at
+    /// alpha d). It is the smooth-mode counterpart of the second-order
+    /// correction: a values pass instead of a QP solve per rejection,
+    /// which cut the QP solves of cold smooth-mode plans by about a
+    /// quarter. In paper mode (not applied there) it took warm replans
+    /// 40-90 % more iterations.
+    pub backtrack_rejected_steps: bool,
 }
 
 impl Default for SqpSettings {
@@ -129,6 +138,7 @@ impl Default for SqpSettings {
             stall_tolerance: 1e-3,
             quasi_newton: true,
             second_order_correction: true,
+            backtrack_rejected_steps: true,
         }
     }
 }
