@@ -108,9 +108,9 @@ pub struct SqpSettings {
     /// that region (x + alpha d, judged against the QP model's value at
     /// alpha d). It is the smooth-mode counterpart of the second-order
     /// correction: a values pass instead of a QP solve per rejection,
-    /// which cut the QP solves of cold smooth-mode plans by about a
-    /// quarter. In paper mode (not applied there) it took warm replans
-    /// 40-90 % more iterations.
+    /// which cut the QP solves of cold smooth-mode plans by about a fifth.
+    /// In paper mode (not applied there) it took the warm replans 30 %
+    /// more iterations.
     pub backtrack_rejected_steps: bool,
 }
 
