@@ -26,7 +26,7 @@ use planner_core::sqp::{
 };
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{
-    waypoints_for_step, InterpolationMode, Trajectory, MAX_WAYPOINTS_PER_SEGMENT,
+    check_waypoints_per_segment, waypoints_for_step, InterpolationMode, Trajectory,
 };
 
 const SCENARIOS: [&str; 6] = [
@@ -56,18 +56,15 @@ fn run() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100);
-    let fixed_q: Option<usize> = match std::env::var("SQP_BENCH_Q") {
-        Ok(v) => match v.parse() {
-            Ok(q) if (1..=MAX_WAYPOINTS_PER_SEGMENT).contains(&q) => Some(q),
-            _ => {
-                eprintln!(
-                    "SQP_BENCH_Q={v:?}: expected waypoints per segment, 1..={MAX_WAYPOINTS_PER_SEGMENT}"
-                );
-                std::process::exit(2);
-            }
-        },
-        Err(_) => None,
-    };
+    let fixed_q: Option<usize> = std::env::var("SQP_BENCH_Q").ok().map(|v| {
+        match v.parse().map(check_waypoints_per_segment) {
+            Ok(Ok(q)) => q,
+            Ok(Err(e)) => fail(&format!("SQP_BENCH_Q={v:?}: {e}")),
+            Err(_) => fail(&format!(
+                "SQP_BENCH_Q={v:?}: expected waypoints per segment"
+            )),
+        }
+    });
     let cfg = excavator_config::Config::load_default().unwrap();
     let model = Model::new(&cfg.machine).unwrap();
     let linkage = Linkage::new(&cfg.machine.hydraulics);
@@ -198,4 +195,10 @@ impl Fork for RayonJoin {
     fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
         rayon::join(a, b);
     }
+}
+
+/// Prints `message` and exits with status 2 (a bad environment variable).
+fn fail(message: &str) -> ! {
+    eprintln!("{message}");
+    std::process::exit(2);
 }

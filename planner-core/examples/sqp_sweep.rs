@@ -26,7 +26,7 @@ use planner_core::sqp::{
 };
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{
-    waypoints_for_step, InterpolationMode, Trajectory, MAX_WAYPOINTS_PER_SEGMENT,
+    check_waypoints_per_segment, waypoints_for_step, InterpolationMode, Trajectory,
 };
 
 struct Machine {
@@ -137,18 +137,15 @@ fn main() {
         .max(1);
     let scenario_init = std::env::var("SQP_SWEEP_INIT").is_ok_and(|v| v == "scenario");
     // The onboard Q (config/runtime.toml) instead of the 0.02 s step.
-    let fixed_q: Option<usize> = match std::env::var("SQP_SWEEP_Q") {
-        Ok(v) => match v.parse() {
-            Ok(q) if (1..=MAX_WAYPOINTS_PER_SEGMENT).contains(&q) => Some(q),
-            _ => {
-                eprintln!(
-                    "SQP_SWEEP_Q={v:?}: expected waypoints per segment, 1..={MAX_WAYPOINTS_PER_SEGMENT}"
-                );
-                std::process::exit(2);
-            }
-        },
-        Err(_) => None,
-    };
+    let fixed_q: Option<usize> = std::env::var("SQP_SWEEP_Q").ok().map(|v| {
+        match v.parse().map(check_waypoints_per_segment) {
+            Ok(Ok(q)) => q,
+            Ok(Err(e)) => fail(&format!("SQP_SWEEP_Q={v:?}: {e}")),
+            Err(_) => fail(&format!(
+                "SQP_SWEEP_Q={v:?}: expected waypoints per segment"
+            )),
+        }
+    });
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -260,4 +257,10 @@ fn main() {
         }
     }
     println!("total: cold {cold_ms:.0} ms, {cold_its} iterations; warm {warm_ms:.0} ms, {warm_its} iterations");
+}
+
+/// Prints `message` and exits with status 2 (a bad environment variable).
+fn fail(message: &str) -> ! {
+    eprintln!("{message}");
+    std::process::exit(2);
 }

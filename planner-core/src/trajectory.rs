@@ -497,6 +497,18 @@ impl Shape {
     }
 }
 
+/// `Ok(q)` when `q` waypoints per segment is a valid `Q`
+/// (`1 ..= MAX_WAYPOINTS_PER_SEGMENT`), else
+/// [`TrajectoryError::WaypointsPerSegment`]: the one range check behind
+/// [`Trajectory::new`] and every tool that takes a `Q` from its user.
+pub fn check_waypoints_per_segment(q: usize) -> Result<usize, TrajectoryError> {
+    if (1..=MAX_WAYPOINTS_PER_SEGMENT).contains(&q) {
+        Ok(q)
+    } else {
+        Err(TrajectoryError::WaypointsPerSegment { value: q })
+    }
+}
+
 impl Trajectory {
     /// Builds a trajectory from `keypoints` (rad, `2 ..= MAX_KEYPOINTS`) and
     /// `intervals` (s, one fewer, each positive and finite) with
@@ -509,11 +521,7 @@ impl Trajectory {
         keypoints: &[[f64; NJ]],
         intervals: &[f64],
     ) -> Result<Self, TrajectoryError> {
-        if waypoints_per_segment == 0 || waypoints_per_segment > MAX_WAYPOINTS_PER_SEGMENT {
-            return Err(TrajectoryError::WaypointsPerSegment {
-                value: waypoints_per_segment,
-            });
-        }
+        check_waypoints_per_segment(waypoints_per_segment)?;
         validate(keypoints, intervals)?;
         let mut t = Self {
             mode,

@@ -79,9 +79,7 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
         if !enough {
             return None;
         }
-        let m = self
-            .trial_measure(&xs)
-            .filter(|m| m.cost.is_finite() && m.violation.is_finite())?;
+        let m = self.trial_measure(&xs)?;
         let ratio = (phi - m.merit(self.cost_scale, it.penalty)) / predicted;
         Some((xs, m, ratio))
     }
@@ -130,7 +128,7 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
         run.qp_iterations += sol.iterations;
         let (xt, step) = self.take_step(x, run.settings);
         let m = self.trial_measure(&xt)?;
-        (m.cost.is_finite() && m.violation.is_finite()).then_some((xt, m, step))
+        Some((xt, m, step))
     }
 
     /// Restoration: near a solution the rows are smooth but the cost (the

@@ -118,7 +118,8 @@ struct Steps {
 
 impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M> {
     /// The merit's parts at `xt`, evaluated on the trial trajectory; `None`
-    /// when `xt` makes no trajectory or the pass fails.
+    /// when `xt` makes no trajectory, the pass fails or its cost or
+    /// violation is not finite (a step to such a point is rejected).
     pub(super) fn trial_measure(&mut self, xt: &[f64; MAX_VARIABLES]) -> Option<Measure> {
         let (kt, tt) = self.layout.unpack(&xt[..self.layout.len()]);
         self.trial.update(&kt, &tt).ok()?;
@@ -134,6 +135,7 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             Target::<MAX_VARIABLES, M>::Merit,
         )
         .ok()
+        .filter(|m| m.cost.is_finite() && m.violation.is_finite())
     }
 
     /// Builds the QP at the iterate for `penalty` and returns the merit's
@@ -285,10 +287,7 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
                 break;
             }
             let (mut xt, mut step) = self.take_step(&it.x, settings);
-            let Some(mut tm) = self
-                .trial_measure(&xt)
-                .filter(|m| m.cost.is_finite() && m.violation.is_finite())
-            else {
+            let Some(mut tm) = self.trial_measure(&xt) else {
                 it.radius *= 0.3;
                 continue;
             };

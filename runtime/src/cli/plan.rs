@@ -631,12 +631,8 @@ fn options(a: &PlanArgs) -> Result<PlanOptions, String> {
         return Err(format!("--threads {}: must be 1 or 2", a.threads));
     }
     if let Some(q) = a.waypoints {
-        if q == 0 || q > planner_core::trajectory::MAX_WAYPOINTS_PER_SEGMENT {
-            return Err(format!(
-                "--waypoints {q}: must be 1 ..= {}",
-                planner_core::trajectory::MAX_WAYPOINTS_PER_SEGMENT
-            ));
-        }
+        planner_core::trajectory::check_waypoints_per_segment(q)
+            .map_err(|e| format!("--waypoints {q}: {e}"))?;
     }
     Ok(PlanOptions {
         mode: match a.mode {
