@@ -12,6 +12,9 @@
 //! (problem.md's default, 50 at the scenarios' 1 s intervals);
 //! `SQP_BENCH_Q=20` times the onboard `Q` (`planner.waypoints_per_segment`
 //! in `config/runtime.toml`) instead.
+#[path = "../examples/common/mod.rs"]
+mod common;
+
 use std::time::Instant;
 
 use planner_core::constraints::{Problem, Settings};
@@ -25,9 +28,7 @@ use planner_core::sqp::{
     self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpSettings,
 };
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{
-    check_waypoints_per_segment, waypoints_for_step, InterpolationMode, Trajectory,
-};
+use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
 
 const SCENARIOS: [&str; 6] = [
     "exp1_constraint_satisfaction",
@@ -52,19 +53,8 @@ fn main() {
 }
 
 fn run() {
-    let runs: usize = std::env::var("SQP_BENCH_RUNS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(100);
-    let fixed_q: Option<usize> = std::env::var("SQP_BENCH_Q").ok().map(|v| {
-        match v.parse().map(check_waypoints_per_segment) {
-            Ok(Ok(q)) => q,
-            Ok(Err(e)) => fail(&format!("SQP_BENCH_Q={v:?}: {e}")),
-            Err(_) => fail(&format!(
-                "SQP_BENCH_Q={v:?}: expected waypoints per segment"
-            )),
-        }
-    });
+    let runs = common::count_from_env("SQP_BENCH_RUNS", 100);
+    let fixed_q: Option<usize> = common::waypoints_from_env("SQP_BENCH_Q");
     let cfg = excavator_config::Config::load_default().unwrap();
     let model = Model::new(&cfg.machine).unwrap();
     let linkage = Linkage::new(&cfg.machine.hydraulics);
@@ -195,10 +185,4 @@ impl Fork for RayonJoin {
     fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
         rayon::join(a, b);
     }
-}
-
-/// Prints `message` and exits with status 2 (a bad environment variable).
-fn fail(message: &str) -> ! {
-    eprintln!("{message}");
-    std::process::exit(2);
 }

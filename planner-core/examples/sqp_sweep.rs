@@ -12,6 +12,8 @@
 //! initial trajectory (as the IPOPT comparison does) instead of the search;
 //! `SQP_SWEEP_Q=20` plans with that many waypoints per segment (the onboard
 //! `planner.waypoints_per_segment`) instead of a 0.02 s step.
+mod common;
+
 use std::time::Instant;
 
 use planner_core::checker::{check, CheckSettings};
@@ -25,9 +27,7 @@ use planner_core::sqp::{
     self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpOutcome, SqpSettings,
 };
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{
-    check_waypoints_per_segment, waypoints_for_step, InterpolationMode, Trajectory,
-};
+use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory};
 
 struct Machine {
     model: Model,
@@ -126,26 +126,23 @@ fn main() {
     let pumps: &[bool] = match std::env::args().nth(1).as_deref() {
         Some("off") => &[false],
         Some("both") => &[true, false],
-        _ => &[true],
+        None | Some("on") => &[true],
+        Some(other) => common::fail(&format!(
+            "{other:?}: expected the pump-flow constraint on, off or both"
+        )),
     };
     let history = std::env::var("SQP_HISTORY").ok();
     // Each solve this many times, the fastest counted (a noisy machine).
-    let repeat: usize = std::env::var("SQP_SWEEP_REPEAT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1)
-        .max(1);
-    let scenario_init = std::env::var("SQP_SWEEP_INIT").is_ok_and(|v| v == "scenario");
+    let repeat = common::count_from_env("SQP_SWEEP_REPEAT", 1);
+    let scenario_init = match std::env::var("SQP_SWEEP_INIT").as_deref() {
+        Err(_) | Ok("search") => false,
+        Ok("scenario") => true,
+        Ok(other) => common::fail(&format!(
+            "SQP_SWEEP_INIT={other:?}: expected scenario or search"
+        )),
+    };
     // The onboard Q (config/runtime.toml) instead of the 0.02 s step.
-    let fixed_q: Option<usize> = std::env::var("SQP_SWEEP_Q").ok().map(|v| {
-        match v.parse().map(check_waypoints_per_segment) {
-            Ok(Ok(q)) => q,
-            Ok(Err(e)) => fail(&format!("SQP_SWEEP_Q={v:?}: {e}")),
-            Err(_) => fail(&format!(
-                "SQP_SWEEP_Q={v:?}: expected waypoints per segment"
-            )),
-        }
-    });
+    let fixed_q: Option<usize> = common::waypoints_from_env("SQP_SWEEP_Q");
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -257,10 +254,4 @@ fn main() {
         }
     }
     println!("total: cold {cold_ms:.0} ms, {cold_its} iterations; warm {warm_ms:.0} ms, {warm_its} iterations");
-}
-
-/// Prints `message` and exits with status 2 (a bad environment variable).
-fn fail(message: &str) -> ! {
-    eprintln!("{message}");
-    std::process::exit(2);
 }

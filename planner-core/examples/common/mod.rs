@@ -1,0 +1,34 @@
+//! What the survey examples and the benchmarks share (included by path).
+
+use planner_core::trajectory::check_waypoints_per_segment;
+
+/// `Q` from the environment variable `var` (waypoints per segment), `None`
+/// when it is unset; exits with status 2 and a message naming the variable
+/// when it is not a valid `Q`.
+pub fn waypoints_from_env(var: &str) -> Option<usize> {
+    let v = std::env::var(var).ok()?;
+    match v.parse().map(check_waypoints_per_segment) {
+        Ok(Ok(q)) => Some(q),
+        Ok(Err(e)) => fail(&format!("{var}={v:?}: {e}")),
+        Err(_) => fail(&format!("{var}={v:?}: expected waypoints per segment")),
+    }
+}
+
+/// A count of at least 1 from the environment variable `var`, `default`
+/// when it is unset; exits with status 2 when it is not such a count.
+pub fn count_from_env(var: &str, default: usize) -> usize {
+    match std::env::var(var) {
+        Err(_) => default,
+        Ok(v) => match v.parse() {
+            Ok(n) if n >= 1 => n,
+            _ => fail(&format!("{var}={v:?}: expected a count of at least 1")),
+        },
+    }
+}
+
+/// Prints `message` and exits with status 2 (bad input from the environment
+/// or the command line).
+pub fn fail(message: &str) -> ! {
+    eprintln!("{message}");
+    std::process::exit(2);
+}
