@@ -11,7 +11,10 @@
 //! `SQP_SWEEP_INIT=scenario` starts the cold plans from the scenario's own
 //! initial trajectory (as the IPOPT comparison does) instead of the search;
 //! `SQP_SWEEP_Q=20` plans with that many waypoints per segment (the onboard
-//! `planner.waypoints_per_segment`) instead of a 0.02 s step.
+//! `planner.waypoints_per_segment`) instead of a 0.02 s step;
+//! `SQP_SWEEP_REPLAN_COLD=1` also plans each lowered terrain cold from the
+//! search (the replan a warm start replaces) and counts the cases where the
+//! warm replan was checker-feasible in fewer iterations and less time.
 mod common;
 
 use std::time::Instant;
@@ -143,6 +146,13 @@ fn main() {
     };
     // The onboard Q (config/runtime.toml) instead of the 0.02 s step.
     let fixed_q: Option<usize> = common::waypoints_from_env("SQP_SWEEP_Q");
+    let replan_cold = match std::env::var("SQP_SWEEP_REPLAN_COLD").as_deref() {
+        Err(_) | Ok("0") => false,
+        Ok("1") => true,
+        Ok(other) => common::fail(&format!("SQP_SWEEP_REPLAN_COLD={other:?}: expected 0 or 1")),
+    };
+    // Time (ms), iterations, cases the warm replan beat, cases.
+    let mut replan_totals = (0.0, 0, 0, 0);
     let scenarios = cfg.scenario_paths().expect("config/scenarios lists");
     let mut ws = Box::new(DefaultSqpWorkspace::new(&m.model));
     let (mut cold_ms, mut warm_ms, mut cold_its, mut warm_its) = (0.0, 0.0, 0, 0);
@@ -234,8 +244,64 @@ fn main() {
                     print_history(&ws, "warm");
                 }
                 let warm_verdict = verdict(&m, &sc_lowered, &warm, mode, q, pump);
+                // What the warm start saves: a cold plan from the search on
+                // the lowered terrain, the one a replan without it makes.
+                let replan = if replan_cold {
+                    let lowered_p = problem(&m, &sc_lowered, &lowered, &soil, &elements, pump);
+                    let mut r_ms = f64::INFINITY;
+                    let mut out = Err(String::new());
+                    for _ in 0..repeat {
+                        let t2 = Instant::now();
+                        let start = match search(&lowered_p, &map, &init) {
+                            Ok(start) => start,
+                            Err(e) => {
+                                out = Err(e.to_string());
+                                break;
+                            }
+                        };
+                        out = Ok((
+                            start.relaxed,
+                            sqp::solve(
+                                &lowered_p,
+                                mode,
+                                q,
+                                &start.keypoints,
+                                &start.intervals,
+                                false,
+                                &settings,
+                                &mut ws,
+                                &NoClock,
+                            ),
+                        ));
+                        r_ms = r_ms.min(t2.elapsed().as_secs_f64() * 1e3);
+                    }
+                    match out {
+                        Ok((relaxed, r)) => {
+                            let v = verdict(&m, &sc_lowered, &r, mode, q, pump);
+                            replan_totals.0 += r_ms;
+                            replan_totals.1 += r.iterations;
+                            replan_totals.2 += usize::from(
+                                warm_verdict == "feasible"
+                                    && warm.iterations < r.iterations
+                                    && w_ms < r_ms,
+                            );
+                            replan_totals.3 += 1;
+                            format!(
+                                " | cold on the lowered terrain {:?} {} its {} QPs {r_ms:.0} ms J {:.6e} {v}{}",
+                                r.status,
+                                r.iterations,
+                                r.qp_solves,
+                                r.torque_cost,
+                                if relaxed { " (relaxed start)" } else { "" }
+                            )
+                        }
+                        Err(e) => format!(" | cold on the lowered terrain: {e}"),
+                    }
+                } else {
+                    String::new()
+                };
                 println!(
-                    "{name:28} {mode_name:6} pump {:3} | cold {:?} {} its {} QPs {c_ms:.0} ms J {:.6e} {cold_verdict} | warm {:?} {} its {} QPs {w_ms:.0} ms J {:.6e} {warm_verdict}",
+                    "{name:28} {mode_name:6} pump {:3} | cold {:?} {} its {} QPs {c_ms:.0} ms J {:.6e} {cold_verdict} | warm {:?} {} its {} QPs {w_ms:.0} ms J {:.6e} {warm_verdict}{replan}",
                     if pump { "on" } else { "off" },
                     cold.status,
                     cold.iterations,
@@ -254,4 +320,10 @@ fn main() {
         }
     }
     println!("total: cold {cold_ms:.0} ms, {cold_its} iterations; warm {warm_ms:.0} ms, {warm_its} iterations");
+    if replan_cold {
+        let (ms, its, faster, cases) = replan_totals;
+        println!(
+            "cold on the lowered terrains: {ms:.0} ms, {its} iterations; the warm replan was feasible in fewer iterations and less time on {faster} of {cases}"
+        );
+    }
 }

@@ -574,3 +574,127 @@ mod props {
         }
     }
 }
+
+/// Where the limits stop every candidate, the planning settings search once
+/// more with 1.3 x the speed, pump and torque fractions: more random
+/// terrains get a start, each marked relaxed, and a relaxed start breaks
+/// only those limits (the geometry is the strict pass's).
+#[test]
+fn planning_search_relaxes_the_limits_only_where_they_stop_it() {
+    let mut rng = common::Rng(0x5eed);
+    let n = 150;
+    let (mut strict_ok, mut relaxed_ok) = (0, 0);
+    let dynamic = [Family::Velocity, Family::PumpFlow, Family::Torque];
+    for _ in 0..n {
+        let sc = random_scenario(&mut rng);
+        let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+        let planning = InitSettings::for_planning(q);
+        let strict = run_with(
+            &sc,
+            &InitSettings {
+                dynamic_relaxation: 1.0,
+                ..planning
+            },
+        );
+        let res = run_with(&sc, &planning);
+        match (&strict, &res) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a, b, "the strict pass decides where it finds a start");
+                assert!(!a.relaxed);
+                strict_ok += 1;
+            }
+            (Err(InitError::Unreachable { family }), Ok(b)) => {
+                assert!(dynamic.contains(family), "relaxed after {family:?}");
+                assert!(b.relaxed);
+                let r = checker(&sc, &b.keypoints, &b.intervals);
+                let broken: Vec<_> = r
+                    .violated()
+                    .map(|(_, f)| f.family)
+                    .filter(|f| !dynamic.contains(f))
+                    .collect();
+                assert!(broken.is_empty(), "geometry broken: {broken:?}");
+                relaxed_ok += 1;
+            }
+            (Err(a), Err(b)) => assert_eq!(a, b, "the strict pass's error"),
+            (Ok(_), Err(e)) => panic!("strict start lost: {e:?}"),
+            (Err(e), Ok(_)) => panic!("relaxed after {e:?}"),
+        }
+    }
+    eprintln!(
+        "random terrains, planning search: {strict_ok} strict starts, {relaxed_ok} relaxed, of {n}"
+    );
+    assert!(relaxed_ok > 0, "the relaxed pass found nothing");
+}
+
+/// The point of a relaxed start: the SQP repairs it. Every start the
+/// planning search gives on the random terrains, strict or relaxed, plans
+/// into a checker-feasible trajectory in smooth mode (the onboard mode)
+/// with the pump limit, bar a tenth of the relaxed ones.
+#[test]
+fn planning_search_starts_plan_feasible_on_random_terrains() {
+    use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings};
+    use planner_core::trajectory::InterpolationMode;
+    let m = model();
+    let mut rng = common::Rng(0x5eed);
+    let mut ws = Box::new(DefaultSqpWorkspace::new(m));
+    let mut data = Data::new(m);
+    let linkage = Linkage::new(&m.params.hydraulics);
+    // (starts, feasible plans) from strict and from relaxed starts.
+    let (mut strict, mut relaxed) = ((0, 0), (0, 0));
+    for _ in 0..150 {
+        let sc = random_scenario(&mut rng);
+        let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+        let Ok(start) = run_with(&sc, &InitSettings::for_planning(q)) else {
+            continue;
+        };
+        let (soil, elements) = bucket_soil(&m.params, sc.soil, SoilSmoothing::default()).unwrap();
+        let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
+        let problem = Problem {
+            model: m,
+            scenario: &sc,
+            surface: &terrain,
+            soil: &soil,
+            elements: &elements,
+            linkage: &linkage,
+            settings: Settings {
+                pump_flow: true,
+                distinct_velocity_rows_only: true,
+                ..Settings::default()
+            },
+        };
+        let mode = InterpolationMode::Smooth;
+        let out = sqp::solve(
+            &problem,
+            mode,
+            q,
+            &start.keypoints,
+            &start.intervals,
+            false,
+            &SqpSettings::default(),
+            &mut ws,
+            &NoClock,
+        );
+        let cs = CheckSettings {
+            pump_flow: true,
+            ..CheckSettings::new(mode, q)
+        };
+        let feasible = check(m, &mut data, &sc, &out.keypoints, &out.intervals, &cs)
+            .is_ok_and(|r| r.feasible());
+        let tally = if start.relaxed {
+            &mut relaxed
+        } else {
+            &mut strict
+        };
+        tally.0 += 1;
+        tally.1 += usize::from(feasible);
+    }
+    eprintln!(
+        "random terrains, smooth plans from the planning search: strict starts {} (feasible {}), relaxed {} (feasible {}), of 150",
+        strict.0, strict.1, relaxed.0, relaxed.1
+    );
+    assert!(strict.1 * 10 >= strict.0 * 9, "strict: {strict:?}");
+    assert!(
+        relaxed.0 > 0 && relaxed.1 * 10 >= relaxed.0 * 9,
+        "relaxed: {relaxed:?}"
+    );
+}

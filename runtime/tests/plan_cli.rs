@@ -286,6 +286,8 @@ fn init_search_starts_from_the_searched_trajectory() {
     let v = read_json(&json);
     assert_eq!(v["init"], "search");
     assert!(v["init_time_us"].as_u64().is_some());
+    // The reference scenario's start meets the limits: the strict pass.
+    assert_eq!(v["init_relaxed"], false);
     assert_eq!(v["feasible"], true, "{stdout}");
     let vol = v["swept_volume"].as_f64().unwrap();
     assert!((0.8..=1.0).contains(&vol), "swept volume {vol}");

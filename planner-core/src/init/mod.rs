@@ -35,7 +35,10 @@
 //! An `Ok` result passed the checker (with `verify`, the default) for the
 //! given `Q`; the planning pipelines skip that run
 //! ([`InitSettings::for_planning`]), since they check the SQP's plan
-//! instead. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
+//! instead, and where the speed, pump and torque limits stopped every
+//! candidate they search once more at 1.6 x those limits
+//! ([`InitSettings::dynamic_relaxation`], the start marked
+//! [`InitialTrajectory::relaxed`]) for the SQP to repair. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
 //! unordered input) or [`InitError::Unreachable`] naming the family that
 //! stopped the candidate that got furthest. No panics, no heap; memory: the
 //! map ([`ReachabilityMap::BYTES`], 18 KiB for the default map) and the

@@ -26,6 +26,10 @@ pub struct InitialTrajectory {
     pub keypoints: heapless::Vec<[f64; NJ], MAX_KEYPOINTS>,
     /// `T_0 .. T_5`, s.
     pub intervals: heapless::Vec<f64, MAX_SEGMENTS>,
+    /// Found by the relaxed second pass ([`InitSettings::dynamic_relaxation`]):
+    /// the geometry is met, but joint speeds, pump flow or torques may
+    /// exceed their limits by up to that factor, for the SQP to repair.
+    pub relaxed: bool,
 }
 
 /// Why no initial trajectory was returned.
@@ -94,6 +98,14 @@ pub struct InitSettings {
     pub verify: bool,
     /// Most checker runs.
     pub max_verifications: usize,
+    /// When no candidate meets the speed, pump-flow and torque fractions
+    /// (the candidate that got furthest met every geometric check), search
+    /// once more with those fractions multiplied by this factor, `1 ..= 2`
+    /// (1: no second pass). Only without [`Self::verify`]: such a start
+    /// breaks the limits, which the SQP's penalties repair. It matters on
+    /// ground a cycle has already dug, where the next cut must reach
+    /// further within the same intervals.
+    pub dynamic_relaxation: f64,
 }
 
 impl Default for InitSettings {
@@ -113,6 +125,7 @@ impl Default for InitSettings {
             max_dynamic_checks: 24,
             verify: true,
             max_verifications: 4,
+            dynamic_relaxation: 1.0,
         }
     }
 }
@@ -124,15 +137,28 @@ impl InitSettings {
     /// penalties repair a violated one) and the plan it returns is checked
     /// on its own, so the run, about 9 ms of a cold plan, buys nothing
     /// there. On the reference scenarios the verified and the unverified
-    /// search return the same start (tested).
+    /// search return the same start (tested). Where the limits stop every
+    /// candidate, a second pass allows 1.6 x them
+    /// ([`Self::dynamic_relaxation`]).
     pub fn for_planning(waypoints_per_segment: usize) -> Self {
         Self {
             waypoints_per_segment,
             verify: false,
+            dynamic_relaxation: PLANNING_RELAXATION,
             ..Self::default()
         }
     }
 }
+
+/// [`InitSettings::dynamic_relaxation`] of [`InitSettings::for_planning`].
+/// On the 150 random terrains of `planner-core/tests/init.rs` (68 strict
+/// starts) 1.3, 1.45, 1.6, 1.8 and 2 found 24, 38, 40, 45 and 46 relaxed
+/// starts, of which the SQP made 24, 38, 40, 41 and 41 feasible in smooth
+/// mode (24, 33, 35, 36, 36 in paper mode). On the lowered terrains of
+/// `sqp_sweep` (`SQP_SWEEP_REPLAN_COLD=1`) 1.1 found a start on one of the
+/// four the strict search gave up on, 1.3 and 1.6 on all four, each planned
+/// feasible.
+const PLANNING_RELAXATION: f64 = 1.6;
 
 /// Dig shapes: fractions of the chord length `L` from a to b, c and the
 /// rotation point, and their offsets below the chord (scaled by the volume).
@@ -321,6 +347,9 @@ fn validate(
     if margins.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
         return bad("settings");
     }
+    if !(1.0..=2.0).contains(&s.dynamic_relaxation) {
+        return bad("settings.dynamic_relaxation");
+    }
     Ok(())
 }
 
@@ -333,7 +362,10 @@ fn validate(
 /// `problem.soil` and `problem.elements` for the torques. Errors:
 /// [`InitError::InvalidInput`] for NaN, empty or unordered inputs,
 /// [`InitError::Unreachable`] naming the family no candidate could meet
-/// (a `volume_min` above 1.25 x the bucket capacity: swept volume).
+/// (a `volume_min` above 1.25 x the bucket capacity: swept volume). When
+/// the limits stopped every candidate and [`InitSettings::dynamic_relaxation`]
+/// allows it, the relaxed pass's start (marked
+/// [`InitialTrajectory::relaxed`]) or the strict pass's error.
 pub fn search<
     S: Surface + ?Sized,
     const E: usize,
@@ -345,12 +377,47 @@ pub fn search<
     map: &ReachabilityMap<NR, NZ, NH>,
     settings: &InitSettings,
 ) -> Result<InitialTrajectory, InitError> {
+    let strict = search_pass(problem, map, settings, 1.0);
+    let relax = settings.dynamic_relaxation;
+    match strict {
+        Err(InitError::Unreachable { family })
+            if relax > 1.0
+                && !settings.verify
+                && matches!(family, Family::Velocity | Family::PumpFlow | Family::Torque) =>
+        {
+            search_pass(problem, map, settings, relax)
+                .map_err(|_| InitError::Unreachable { family })
+        }
+        other => other,
+    }
+}
+
+/// One pass of [`search`] with the speed, pump-flow and torque fractions
+/// multiplied by `relax` (1: as set).
+fn search_pass<
+    S: Surface + ?Sized,
+    const E: usize,
+    const NR: usize,
+    const NZ: usize,
+    const NH: usize,
+>(
+    problem: &Problem<'_, S, E>,
+    map: &ReachabilityMap<NR, NZ, NH>,
+    settings: &InitSettings,
+    relax: f64,
+) -> Result<InitialTrajectory, InitError> {
     let sc = problem.scenario;
     let model = problem.model;
     let width = model.bucket.width;
     let ter = DefaultTerrain::new(&sc.terrain)
         .map_err(|_| InitError::InvalidInput { field: "terrain" })?;
     validate(sc, settings, width)?;
+    let settings = &InitSettings {
+        velocity_fraction: relax * settings.velocity_fraction,
+        pump_fraction: relax * settings.pump_fraction,
+        torque_fraction: relax * settings.torque_fraction,
+        ..*settings
+    };
     check_task(model, sc).map_err(|_| InitError::Unreachable {
         family: Family::SweptVolume,
     })?;
@@ -699,6 +766,7 @@ pub fn search<
                             return Ok(InitialTrajectory {
                                 keypoints,
                                 intervals,
+                                relaxed: relax > 1.0,
                             });
                         }
                     }

@@ -197,6 +197,10 @@ pub struct PlanResult {
     pub smoothing: SoilSmoothing,
     /// Time of the initial-trajectory search, us (`--init search`).
     pub init_time_us: Option<u64>,
+    /// The search's start came from its relaxed pass (joint speeds, pump
+    /// flow or torques above their limits for the SQP to repair;
+    /// `--init search`).
+    pub init_relaxed: Option<bool>,
 }
 
 impl PlanResult {
@@ -282,6 +286,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
             .map_err(|e| format!("{}: initial_interval {interval} s: {e}", sc.name))?,
     };
     let mut init_time_us = None;
+    let mut init_relaxed = None;
     let (k0, t0): (Vec<[f64; NJ]>, Vec<f64>) = match o.init {
         Init::Scenario => (
             p.initial_keypoints.to_vec(),
@@ -297,6 +302,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
             let init = init::search(&problem, &*map, &settings)
                 .map_err(|e| format!("{}: --init search: {e}", sc.name))?;
             init_time_us = Some(t.elapsed().as_micros() as u64);
+            init_relaxed = Some(init.relaxed);
             (init.keypoints.to_vec(), init.intervals.to_vec())
         }
     };
@@ -389,6 +395,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
         pump_flow_max: linkage.pump_flow_max,
         smoothing,
         init_time_us,
+        init_relaxed,
     })
 }
 
@@ -448,6 +455,7 @@ pub fn plan_json(r: &PlanResult) -> Value {
     out.insert("pump_flow".into(), json!(r.options.pump_flow));
     out.insert("init".into(), json!(r.options.init.name()));
     out.insert("init_time_us".into(), json!(r.init_time_us));
+    out.insert("init_relaxed".into(), json!(r.init_relaxed));
     out.insert("status".into(), json!(o.status.name()));
     out.insert("infeasible_family".into(), json!(family));
     out.insert("invalid_input_field".into(), json!(field));
@@ -582,10 +590,15 @@ pub fn summary(r: &PlanResult) -> String {
         "solve time",
         match r.init_time_us {
             Some(us) => format!(
-                "{:.1} ms on {} thread(s) (initial-trajectory search {:.1} ms)",
+                "{:.1} ms on {} thread(s) (initial-trajectory search {:.1} ms{})",
                 o.solve_time_us as f64 / 1e3,
                 r.options.threads,
-                us as f64 / 1e3
+                us as f64 / 1e3,
+                if r.init_relaxed == Some(true) {
+                    ", relaxed: its start exceeds speed, pump or torque limits"
+                } else {
+                    ""
+                }
             ),
             None => format!(
                 "{:.1} ms on {} thread(s)",
