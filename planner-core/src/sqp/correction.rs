@@ -136,7 +136,8 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
     /// linearised rows with a unit proximal term instead of the cost, at
     /// most [`RESTORATION_STEPS`] times, keeping a step only if it lowers
     /// the worst violation without raising the cost by more than
-    /// [`RESTORATION_COST_SLACK`]. Every step is recorded in the history.
+    /// [`RESTORATION_COST_SLACK`]. Every step whose trial point has a finite
+    /// merit is recorded in the history (one without ends the restoration).
     pub(super) fn restore<C: Clock>(
         &mut self,
         it: &mut Iterate,
