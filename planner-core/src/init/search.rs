@@ -98,10 +98,10 @@ pub struct InitSettings {
     pub verify: bool,
     /// Most checker runs.
     pub max_verifications: usize,
-    /// When no candidate meets the speed, pump-flow and torque fractions
-    /// (the candidate that got furthest met every geometric check), search
-    /// once more with those fractions multiplied by this factor, `1 ..= 2`
-    /// (1: no second pass). Only without [`Self::verify`]: such a start
+    /// When the candidate that got furthest was stopped by the speed,
+    /// pump-flow or torque fraction, search once more with those fractions
+    /// multiplied by this factor, `1 ..= 2` (1: no second pass); its start
+    /// still passes every geometric check. Only without [`Self::verify`]: such a start
     /// breaks the limits, which the SQP's penalties repair. It matters on
     /// ground a cycle has already dug, where the next cut must reach
     /// further within the same intervals.
