@@ -450,7 +450,7 @@ fn monotonic_rotation_clockwise_and_counter_clockwise() {
     let d = run_drawn(&f, &t);
     let r = rows_of(&d, Family::TranslationMonotonic);
     let (ta, tb) = ([6.79 - 7.37, -0.28], [6.24 - 6.79, -0.70 + 0.28]);
-    let expected = ta[0] * tb[1] - ta[1] * tb[0];
+    let expected = turn_row(ta, tb);
     assert!(expected > 0.0);
     assert!(
         (r[0].value - expected).abs() < 1e-9,
@@ -458,6 +458,43 @@ fn monotonic_rotation_clockwise_and_counter_clockwise() {
         r[0].value
     );
     assert!(!d.report.get(Family::TranslationMonotonic).satisfied());
+}
+
+/// The monotonic-translation row by its definition (constraints/mod.rs):
+/// `a x b`, times `1 + u^2 / (1 - u)` for an obtuse turn, `u = -a . b / P`,
+/// `P = sqrt((|a|^2 + eps^2) (|b|^2 + eps^2))`, eps = 0.1 mm.
+fn turn_row(a: [f64; 2], b: [f64; 2]) -> f64 {
+    let c = a[0] * b[1] - a[1] * b[0];
+    let d = a[0] * b[0] + a[1] * b[1];
+    if d >= 0.0 {
+        return c;
+    }
+    let p = ((a[0] * a[0] + a[1] * a[1] + 1e-8) * (b[0] * b[0] + b[1] * b[1] + 1e-8)).sqrt();
+    let u = -d / p;
+    c * (1.0 + u * u / (1.0 - u))
+}
+
+#[test]
+fn a_reversal_of_the_tip_path_violates_the_translation_row_as_the_checker_says() {
+    let f = reference_fixture();
+    // b -> c runs back up the penetration path, turned by pi - 1e-6 from
+    // it (counter-clockwise): the cross product alone is 5e-7 m^2 there,
+    // inside its 1e-6 tolerance, while the checker's angle is pi.
+    let mut t = REF;
+    let ab = [6.75 - 7.37, -0.75];
+    let (s, co) = (core::f64::consts::PI - 1e-6).sin_cos();
+    t[2].1 = [
+        6.75 + 0.5 * (co * ab[0] - s * ab[1]),
+        -0.75 + 0.5 * (s * ab[0] + co * ab[1]),
+    ];
+    let d = run_drawn(&f, &t);
+    let r = rows_of(&d, Family::TranslationMonotonic);
+    // The factor 1 + u^2 / (1 - u) is bounded by the 0.1 mm that
+    // regularises P, about 4e7 here: the row is some 18 m^2.
+    assert!(r[0].value > 1.0, "{:?}", r[0]);
+    assert!(!r[0].satisfied());
+    let c = d.report.get(Family::TranslationMonotonic);
+    assert!(!c.satisfied() && c.max_violation() > 3.0, "{c:?}");
 }
 
 #[test]
@@ -471,7 +508,7 @@ fn a_turn_back_across_a_still_tip_violates_the_row_across_it() {
     let d = run_drawn(&f, &t);
     let r = rows_of(&d, Family::TranslationMonotonic);
     let (ta, tc) = ([6.22 - 6.75, -0.40 + 0.75], [5.39 - 6.22, 0.40]);
-    let expected = ta[0] * tc[1] - ta[1] * tc[0];
+    let expected = turn_row(ta, tc);
     assert!(expected > 0.0);
     // The consecutive rows through the still translation are about zero...
     assert!(r[1].value.abs() < 1e-6 && r[2].value.abs() < 1e-6, "{r:?}");

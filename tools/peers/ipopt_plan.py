@@ -429,6 +429,22 @@ def paper_states(K, T, Q):
 # The NLP
 
 
+TURN_EPS = 1e-4  # m, as planner-core's constraints/kinematic.rs
+
+
+def translation_turn_row(ta, tb):
+    """planner-core's monotonic-translation row (m^2): the cross product
+    `ta x tb`, times `1 + u^2 / (1 - u)` where the turn is obtuse, `u = -ta . tb
+    / P`, `P = sqrt((|ta|^2 + eps^2) (|tb|^2 + eps^2))`. The factor is 1 up to a
+    right angle and unbounded towards a reversal, which the cross product
+    alone lets pass (see README, findings)."""
+    c = ta[0] * tb[1] - ta[1] * tb[0]
+    d = ca.dot(ta, tb)
+    p = ca.sqrt((ca.dot(ta, ta) + TURN_EPS ** 2) * (ca.dot(tb, tb) + TURN_EPS ** 2))
+    u = -d / p
+    return ca.if_else(d < 0, c * (1 + u * u / (1 - u)), c)
+
+
 def cone_normals(u, alpha):
     """n1 = R90 Rot(alpha) u, n2 = -R90 Rot(-alpha) u (constraints/kinematic.rs)."""
     def rot(x, a):
@@ -562,7 +578,7 @@ class Problem:
             add(ca.dot(G[i + 1][3], r90(G[i][3])), -inf, 0, "heading_monotonic")
         for i in range(3):
             ta, tb = tip[i + 1] - tip[i], tip[i + 2] - tip[i + 1]
-            add(ca.dot(tb, r90(ta)), -inf, 0, "translation_monotonic")
+            add(translation_turn_row(ta, tb), -inf, 0, "translation_monotonic")
         # 8 velocity: every state's qd is some v_i (or 0), so the distinct rows suffice
         for i in range(self.M):
             add(v[i][1:], -m.v_max[1:], m.v_max[1:], "velocity")

@@ -31,6 +31,46 @@ fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
+/// Regularising length of [`translation_turn_row`]'s norms, m (far below
+/// the checker's 1 mm `STILL_TIP`).
+const TURN_EPS: f64 = 1e-4;
+
+/// The monotonic-translation row of the pair `(a, b)` and its gradients
+/// with respect to `a` and `b`, m^2: the cross product `a x b`, times
+/// `f(u) = 1 + u^2 / (1 - u)` where the turn is obtuse, `u = -a . b / P`,
+/// `P = sqrt((|a|^2 + eps^2) (|b|^2 + eps^2))` (so `u` is about
+/// `-cos(theta)` and below 1); `f = 1` elsewhere.
+///
+/// Why not `a x b` alone: it is zero at a reversal too (`theta = pi`,
+/// which the checker's angle rejects), so a plan that runs its tip back
+/// along its path met that row (IPOPT's Exp II plan; one random task in a
+/// thousand for this solver). `f` grows without bound towards the reversal
+/// (bounded by `eps`, which keeps `u < 1`), and is 1 with a zero slope at
+/// a right angle, so every turn up to 90 deg keeps exactly the cross
+/// product's row and Jacobian.
+pub(crate) fn translation_turn_row(a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], [f64; 2]) {
+    let c = a[0] * b[1] - a[1] * b[0];
+    let d = dot(a, b);
+    let (mut ga, mut gb) = ([b[1], -b[0]], [-a[1], a[0]]);
+    if d >= 0.0 {
+        return (c, ga, gb);
+    }
+    let e2 = TURN_EPS * TURN_EPS;
+    let (a2, b2) = (dot(a, a) + e2, dot(b, b) + e2);
+    let p = libm::sqrt(a2 * b2);
+    let u = -d / p;
+    let f = 1.0 + u * u / (1.0 - u);
+    let df = u * (2.0 - u) / ((1.0 - u) * (1.0 - u));
+    // du/da = (-b + d b2 a / P^2) / P, du/db = (-a + d a2 b / P^2) / P.
+    let (sa, sb) = (d * b2 / (p * p), d * a2 / (p * p));
+    let k = c * df / p;
+    for i in 0..2 {
+        ga[i] = f * ga[i] + k * (sa * a[i] - b[i]);
+        gb[i] = f * gb[i] + k * (sb * b[i] - a[i]);
+    }
+    (c * f, ga, gb)
+}
+
 /// The cone hyperplane normals `(n1, n2)` of half-angle `alpha` around `u`.
 pub(crate) fn cone_normals(u: [f64; 2], alpha: f64) -> ([f64; 2], [f64; 2]) {
     let n1 = r90(rot(u, alpha));
@@ -226,29 +266,27 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
         );
     }
     // Monotonic translation inside the soil, t_k = p(k_{k+1}) - p(k_k),
-    // k = 0..3: the pair (t_i, t_j) gives `t_j . R90 t_i <= upper`.
+    // k = 0..3: the pair (t_i, t_j) gives `(t_i x t_j) f <= upper`, with
+    // `f` 1 up to a right angle and unbounded towards a reversal
+    // ([`translation_turn_row`]).
     let mut translation_turn = |i: usize, j: usize, upper: f64| {
         let t = |k: usize| {
             let (a, b) = (&g[k].tip, &g[k + 1].tip);
             [b.r - a.r, b.z - a.z]
         };
-        let (ta, tb) = (t(i), t(j));
-        let (ra, rb) = (r90(ta), r90(tb));
+        let (value, ga, gb) = translation_turn_row(t(i), t(j));
         out.emit(
             row,
             Family::TranslationMonotonic,
             Location::keypoint(i, times[i], Part::Tip),
-            (dot(tb, ra), -INF, upper),
+            (value, -INF, upper),
             |jac| {
-                // dg/dt_j = R90 t_i, dg/dt_i = -R90 t_j.
-                add(jac, &l, j + 1, &g[j + 1].tip, ra[0], ra[1]);
-                if j == i + 1 {
-                    add(jac, &l, j, &g[j].tip, -ra[0] - rb[0], -ra[1] - rb[1]);
-                } else {
-                    add(jac, &l, j, &g[j].tip, -ra[0], -ra[1]);
-                    add(jac, &l, i + 1, &g[i + 1].tip, -rb[0], -rb[1]);
-                }
-                add(jac, &l, i, &g[i].tip, rb[0], rb[1]);
+                // t_i = p_{i+1} - p_i, t_j = p_{j+1} - p_j (`add` accumulates
+                // where j = i + 1 shares a keypoint).
+                add(jac, &l, j + 1, &g[j + 1].tip, gb[0], gb[1]);
+                add(jac, &l, j, &g[j].tip, -gb[0], -gb[1]);
+                add(jac, &l, i + 1, &g[i + 1].tip, ga[0], ga[1]);
+                add(jac, &l, i, &g[i].tip, -ga[0], -ga[1]);
             },
         );
     };
