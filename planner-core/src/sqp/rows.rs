@@ -119,7 +119,7 @@ struct Scaled {
     upper: f64,
 }
 
-fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
+fn scaled(row: &ConstraintRow, margin: f64, joint_margin: f64) -> Scaled {
     if row.family.is_dynamic() {
         let limit = [row.lower, row.upper]
             .iter()
@@ -136,8 +136,8 @@ fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
         // waypoints by about qdd h^2 / 8, which the 1 ms checker sees.
         Scaled {
             scale: 1.0,
-            lower: row.lower + JOINT_MARGIN,
-            upper: row.upper - JOINT_MARGIN,
+            lower: row.lower + joint_margin,
+            upper: row.upper - joint_margin,
         }
     } else {
         Scaled {
@@ -152,8 +152,29 @@ fn scaled(row: &ConstraintRow, margin: f64) -> Scaled {
 /// fraction of its scale (the limit) of its bounds.
 const ACTIVE_BAND: f64 = 0.25;
 
-/// Margin on the joint ranges of the waypoints (smooth mode), rad.
+/// Margin on the joint ranges of the waypoints (smooth mode) at a waypoint
+/// step of [`JOINT_MARGIN_STEP`] or less, rad.
 const JOINT_MARGIN: f64 = 2e-4;
+
+/// Waypoint step up to which [`JOINT_MARGIN`] holds, s. The spline bulges
+/// between two waypoints by up to about `|qdd| h^2 / 8`; beyond this step
+/// the margin grows as `h^2` ([`joint_margin`]).
+const JOINT_MARGIN_STEP: f64 = 0.02;
+
+/// The joint-range margin at waypoint step `h` (s), rad: [`JOINT_MARGIN`]
+/// times `max(1, (h / JOINT_MARGIN_STEP)^2)`, i.e. the bulge `|qdd| h^2 /
+/// 8` of the accelerations (4 rad/s^2) that the fixed margin covers at
+/// the default 0.02 s step. At the onboard `Q = 20` and 1 s intervals
+/// (`h` = 0.05 s) it is 1.25e-3 rad: with 2e-4 rad there, converged plans
+/// overshot a joint limit between waypoints by up to 1e-4 rad.
+fn joint_margin(h: f64) -> f64 {
+    let x = h / JOINT_MARGIN_STEP;
+    if x > 1.0 {
+        JOINT_MARGIN * x * x
+    } else {
+        JOINT_MARGIN
+    }
+}
 
 fn dist(v: f64, lo: f64, hi: f64) -> f64 {
     if v < lo {
@@ -420,7 +441,11 @@ impl<const N: usize> Sink<'_, N> {
             (Some(i), Some((k, st))) if *k == i => Some(*st),
             _ => None,
         };
-        let sc = scaled(row, self.margin);
+        let step = st.map_or(0.0, |s| {
+            let t = traj.intervals().get(s.segment).copied().unwrap_or(0.0);
+            t / traj.waypoints_per_segment() as f64
+        });
+        let sc = scaled(row, self.margin, joint_margin(step));
         let n = self.layout.len();
 
         // Torque cost and its Gauss-Newton model on r = sqrt(w) tau.
@@ -767,4 +792,17 @@ pub(crate) fn pass<S: Surface + ?Sized, const E: usize, const N: usize, const M:
         }
     }
     Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::joint_margin;
+
+    #[test]
+    fn the_joint_margin_grows_with_the_square_of_the_waypoint_step_beyond_20_ms() {
+        assert_eq!(joint_margin(0.01), 2e-4);
+        assert_eq!(joint_margin(0.02), 2e-4);
+        assert!((joint_margin(0.05) - 1.25e-3).abs() < 1e-15);
+        assert!((joint_margin(0.04) - 8e-4).abs() < 1e-15);
+    }
 }
