@@ -17,7 +17,6 @@ mod common;
 
 use std::time::Instant;
 
-use planner_core::constraints::{Problem, Settings};
 use planner_core::fork::{Fork, Sequential};
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
@@ -87,7 +86,9 @@ fn run() {
             for run in 0..runs {
                 for f in [run % 2, 1 - run % 2] {
                     let t0 = Instant::now();
-                    let p = problem_on(&model, &sc, &terrain, &soil, &elements, &linkage);
+                    let p = common::planning_problem(
+                        &model, &sc, &terrain, &soil, &elements, &linkage, true,
+                    );
                     let start = search(&p, &map, &init_settings).unwrap();
                     let out = sqp::solve_forked(
                         &p,
@@ -124,7 +125,9 @@ fn run() {
                         shift_onto_terrain(&model, &mut data, &terrain, &lowered, &plan.keypoints)
                             .unwrap();
                     let out = sqp::solve_forked(
-                        &problem_on(&model, &sc, &lowered, &soil, &elements, &linkage),
+                        &common::planning_problem(
+                            &model, &sc, &lowered, &soil, &elements, &linkage, true,
+                        ),
                         mode,
                         q,
                         &k,
@@ -151,29 +154,6 @@ fn run() {
                 wm / wm1
             );
         }
-    }
-}
-
-fn problem_on<'a>(
-    model: &'a Model,
-    sc: &'a planner_core::params::ScenarioParams,
-    terrain: &'a DefaultTerrain,
-    soil: &'a planner_core::soil::SoilModel,
-    elements: &'a planner_core::soil::DefaultBucketElements,
-    linkage: &'a Linkage,
-) -> Problem<'a, DefaultTerrain, 40> {
-    Problem {
-        model,
-        scenario: sc,
-        surface: terrain,
-        soil,
-        elements,
-        linkage,
-        settings: Settings {
-            pump_flow: true,
-            distinct_velocity_rows_only: true,
-            ..Settings::default()
-        },
     }
 }
 

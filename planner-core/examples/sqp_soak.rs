@@ -18,7 +18,6 @@
 mod common;
 
 use planner_core::checker::{check, CheckSettings};
-use planner_core::constraints::{Problem, Settings};
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
@@ -116,19 +115,8 @@ fn main() {
         let mut before = terrain;
         let mut previous: Option<SqpOutcome> = None;
         for cycle in 0..cycles {
-            let problem = Problem {
-                model: &model,
-                scenario: &sc,
-                surface: &terrain,
-                soil: &soil,
-                elements: &elements,
-                linkage: &linkage,
-                settings: Settings {
-                    pump_flow: pump,
-                    distinct_velocity_rows_only: true,
-                    ..Settings::default()
-                },
-            };
+            let problem =
+                common::planning_problem(&model, &sc, &terrain, &soil, &elements, &linkage, pump);
             let (keypoints, intervals, warm) = match &previous {
                 Some(p) => {
                     match shift_onto_terrain(&model, &mut data, &before, &terrain, &p.keypoints) {

@@ -20,12 +20,12 @@ mod common;
 use std::time::Instant;
 
 use planner_core::checker::{check, CheckSettings};
-use planner_core::constraints::{Family, Problem, Settings};
+use planner_core::constraints::Family;
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
 use planner_core::params::{ScenarioParams, SoilSmoothing};
-use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
+use planner_core::soil::bucket_soil;
 use planner_core::sqp::{
     self, dug_profile, shift_onto_terrain, DefaultSqpWorkspace, NoClock, SqpOutcome, SqpSettings,
 };
@@ -35,29 +35,6 @@ use planner_core::trajectory::{waypoints_for_step, InterpolationMode, Trajectory
 struct Machine {
     model: Model,
     linkage: Linkage,
-}
-
-fn problem<'a>(
-    m: &'a Machine,
-    sc: &'a ScenarioParams,
-    terrain: &'a DefaultTerrain,
-    soil: &'a SoilModel,
-    elements: &'a DefaultBucketElements,
-    pump_flow: bool,
-) -> Problem<'a, DefaultTerrain, 40> {
-    Problem {
-        model: &m.model,
-        scenario: sc,
-        surface: terrain,
-        soil,
-        elements,
-        linkage: &m.linkage,
-        settings: Settings {
-            pump_flow,
-            distinct_velocity_rows_only: true,
-            ..Settings::default()
-        },
-    }
 }
 
 /// The checker's verdict: "feasible" or the violated families.
@@ -177,7 +154,9 @@ fn main() {
                 let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
                 let init = InitSettings::for_planning(q);
 
-                let p = problem(&m, &sc, &terrain, &soil, &elements, pump);
+                let p = common::planning_problem(
+                    &m.model, &sc, &terrain, &soil, &elements, &m.linkage, pump,
+                );
                 let mut c_ms = f64::INFINITY;
                 let mut cold = None;
                 for _ in 0..repeat {
@@ -212,6 +191,15 @@ fn main() {
                 lowered.lower(&cut).unwrap();
                 let mut sc_lowered = sc.clone();
                 sc_lowered.terrain = lowered.points().iter().copied().collect();
+                let lowered_p = common::planning_problem(
+                    &m.model,
+                    &sc_lowered,
+                    &lowered,
+                    &soil,
+                    &elements,
+                    &m.linkage,
+                    pump,
+                );
                 let saved = ws.clone();
                 let mut w_ms = f64::INFINITY;
                 let mut warm = None;
@@ -227,7 +215,7 @@ fn main() {
                     )
                     .unwrap();
                     warm = Some(sqp::solve(
-                        &problem(&m, &sc_lowered, &lowered, &soil, &elements, pump),
+                        &lowered_p,
                         mode,
                         q,
                         &k,
@@ -247,7 +235,6 @@ fn main() {
                 // What the warm start saves: a cold plan from the search on
                 // the lowered terrain, the one a replan without it makes.
                 let replan = if replan_cold {
-                    let lowered_p = problem(&m, &sc_lowered, &lowered, &soil, &elements, pump);
                     let mut r_ms = f64::INFINITY;
                     let mut out = Err(String::new());
                     for _ in 0..repeat {

@@ -1,6 +1,38 @@
 //! What the survey examples and the benchmarks share (included by path).
 
+use planner_core::constraints::{Problem, Settings};
+use planner_core::linkage::Linkage;
+use planner_core::model::Model;
+use planner_core::params::ScenarioParams;
+use planner_core::soil::{DefaultBucketElements, SoilModel};
+use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::check_waypoints_per_segment;
+
+/// The scenario's task on `terrain` as the runtime poses it (one velocity
+/// row per distinct velocity), with or without the pump limit.
+pub fn planning_problem<'a>(
+    model: &'a Model,
+    scenario: &'a ScenarioParams,
+    terrain: &'a DefaultTerrain,
+    soil: &'a SoilModel,
+    elements: &'a DefaultBucketElements,
+    linkage: &'a Linkage,
+    pump_flow: bool,
+) -> Problem<'a, DefaultTerrain, 40> {
+    Problem {
+        model,
+        scenario,
+        surface: terrain,
+        soil,
+        elements,
+        linkage,
+        settings: Settings {
+            pump_flow,
+            distinct_velocity_rows_only: true,
+            ..Settings::default()
+        },
+    }
+}
 
 /// `Q` from the environment variable `var` (waypoints per segment), `None`
 /// when it is unset; exits with status 2 and a message naming the variable
