@@ -441,11 +441,16 @@ impl<const N: usize> Sink<'_, N> {
             (Some(i), Some((k, st))) if *k == i => Some(*st),
             _ => None,
         };
-        let step = st.map_or(0.0, |s| {
-            let t = traj.intervals().get(s.segment).copied().unwrap_or(0.0);
-            t / traj.waypoints_per_segment() as f64
-        });
-        let sc = scaled(row, self.margin, joint_margin(step));
+        // Only the per-waypoint joint-limit rows need the waypoint step (a
+        // division per row on the hot path otherwise).
+        let joint = match st {
+            Some(s) if row.family == Family::JointLimits => {
+                let t = traj.intervals().get(s.segment).copied().unwrap_or(0.0);
+                joint_margin(t / traj.waypoints_per_segment() as f64)
+            }
+            _ => JOINT_MARGIN,
+        };
+        let sc = scaled(row, self.margin, joint);
         let n = self.layout.len();
 
         // Torque cost and its Gauss-Newton model on r = sqrt(w) tau.
