@@ -48,7 +48,7 @@ const TURN_EPS: f64 = 1e-4;
 /// (bounded by `eps`, which keeps `u < 1`), and is 1 with a zero slope at
 /// a right angle, so every turn up to 90 deg keeps exactly the cross
 /// product's row and Jacobian.
-pub(crate) fn translation_turn_row(a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], [f64; 2]) {
+fn translation_turn_row(a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], [f64; 2]) {
     let c = a[0] * b[1] - a[1] * b[0];
     let d = dot(a, b);
     let (mut ga, mut gb) = ([b[1], -b[0]], [-a[1], a[0]]);
