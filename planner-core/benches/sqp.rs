@@ -12,6 +12,8 @@
 //! (problem.md's default, 50 at the scenarios' 1 s intervals);
 //! `SQP_BENCH_Q=20` times the onboard `Q` (`planner.waypoints_per_segment`
 //! in `config/runtime.toml`) instead.
+// The bench checks no plans, so it leaves the verdict helper unused.
+#[allow(dead_code)]
 #[path = "../examples/common/mod.rs"]
 mod common;
 

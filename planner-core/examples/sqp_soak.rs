@@ -164,14 +164,7 @@ fn main() {
                 t.converged += 1;
                 if !feasible {
                     t.disagreements += 1;
-                    let verdict = match &report {
-                        Ok(r) => r
-                            .violated()
-                            .map(|(n, f)| format!("{n} {:.2e}", f.max_violation()))
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        Err(e) => format!("checker error: {e}"),
-                    };
+                    let verdict = common::verdict_text(&report);
                     println!(
                         "task {task} cycle {cycle} ({name}, {mode:?}, pump {}, Q {q}, {}): Converged, checker: {verdict}",
                         if pump { "on" } else { "off" },

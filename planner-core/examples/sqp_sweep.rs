@@ -51,22 +51,14 @@ fn verdict(
         pump_flow,
         ..CheckSettings::new(mode, q)
     };
-    match check(
+    common::verdict_text(&check(
         &m.model,
         &mut data,
         sc,
         &out.keypoints,
         &out.intervals,
         &settings,
-    ) {
-        Ok(r) if r.feasible() => "feasible".into(),
-        Ok(r) => r
-            .violated()
-            .map(|(name, f)| format!("{name} {:.2e}", f.max_violation()))
-            .collect::<Vec<_>>()
-            .join(", "),
-        Err(e) => format!("checker error: {e:?}"),
-    }
+    ))
 }
 
 fn print_history(ws: &DefaultSqpWorkspace, what: &str) {

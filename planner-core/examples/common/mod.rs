@@ -1,5 +1,6 @@
 //! What the survey examples and the benchmarks share (included by path).
 
+use planner_core::checker::{CheckError, CheckReport};
 use planner_core::constraints::{Problem, Settings};
 use planner_core::linkage::Linkage;
 use planner_core::model::Model;
@@ -31,6 +32,20 @@ pub fn planning_problem<'a>(
             distinct_velocity_rows_only: true,
             ..Settings::default()
         },
+    }
+}
+
+/// The checker's verdict as text: "feasible", the violated families with
+/// their largest violation, or the checker's error.
+pub fn verdict_text(report: &Result<CheckReport, CheckError>) -> String {
+    match report {
+        Ok(r) if r.feasible() => "feasible".into(),
+        Ok(r) => r
+            .violated()
+            .map(|(name, f)| format!("{name} {:.2e}", f.max_violation()))
+            .collect::<Vec<_>>()
+            .join(", "),
+        Err(e) => format!("checker error: {e}"),
     }
 }
 
