@@ -280,15 +280,17 @@ fn main() {
                     String::new()
                 };
                 println!(
-                    "{name:28} {mode_name:6} pump {:3} | cold {:?} {} its {} QPs {c_ms:.0} ms J {:.6e} {cold_verdict} | warm {:?} {} its {} QPs {w_ms:.0} ms J {:.6e} {warm_verdict}{replan}",
+                    "{name:28} {mode_name:6} pump {:3} | cold {:?} {} its {} QPs {} IPM {c_ms:.0} ms J {:.6e} {cold_verdict} | warm {:?} {} its {} QPs {} IPM {w_ms:.0} ms J {:.6e} {warm_verdict}{replan}",
                     if pump { "on" } else { "off" },
                     cold.status,
                     cold.iterations,
                     cold.qp_solves,
+                    cold.qp_iterations,
                     cold.torque_cost,
                     warm.status,
                     warm.iterations,
                     warm.qp_solves,
+                    warm.qp_iterations,
                     warm.torque_cost,
                 );
                 cold_ms += c_ms;
