@@ -128,6 +128,9 @@ pub struct PlannerSettings {
     /// Threads a solve uses: 1, or 2 (each evaluation pass split in two
     /// halves; the same plan, in less time).
     pub threads: usize,
+    /// After a valid warm replan, also plan cold from the search on the
+    /// same ground and run the cheaper valid plan of the two.
+    pub compare_cold: bool,
 }
 
 /// `[cycle]`.
@@ -224,6 +227,7 @@ struct RawPlanner {
     warm_max_iterations: i64,
     warm_time_budget_ms: f64,
     threads: i64,
+    compare_cold: bool,
 }
 
 #[derive(Deserialize)]
@@ -477,6 +481,7 @@ pub fn parse_runtime(
             warm_max_iterations: warm_it as usize,
             warm_time_budget: warm_ms * 1e-3,
             threads: threads as usize,
+            compare_cold: p.compare_cold,
         },
         cycle: CycleSettings {
             dump_pose,

@@ -49,6 +49,7 @@ fn shipped_runtime_toml_loads() {
     assert_eq!(rt.supervisor.feedback_timeout, 0.1);
     assert_eq!(rt.planner.mode, PlanMode::Smooth);
     assert_eq!(rt.planner.threads, 2);
+    assert!(rt.planner.compare_cold);
     assert_eq!(rt.ipc.state_service, "excavator/state");
 }
 
@@ -215,4 +216,9 @@ fn unknown_and_missing_keys_are_parse_errors_naming_the_key() {
     let t = text().replace("lock_memory = true", "");
     let e = parse_runtime(&t, "runtime.toml", &cfg.machine).unwrap_err();
     assert!(e.to_string().contains("lock_memory"), "{e}");
+    // A flag of the wrong type names its key too.
+    let t = text().replace("compare_cold = true", "compare_cold = \"yes\"");
+    assert_ne!(t, text());
+    let e = parse_runtime(&t, "runtime.toml", &cfg.machine).unwrap_err();
+    assert!(e.to_string().contains("compare_cold"), "{e}");
 }

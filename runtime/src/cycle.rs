@@ -340,7 +340,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let fallback = last_valid.is_some();
             let chosen = match result {
                 Ok(p) => {
-                    self.shared.planner.record(p.warm, p.plan_time_us);
+                    self.shared.planner.record(p.warm_replan(), p.plan_time_us);
                     log::info!(
                         target: "runtime::planner",
                         "cycle {k}: {} plan {} feasible={} J={:.4e} {} iterations {:.1} ms",

@@ -7,6 +7,15 @@
 //! ([`shift_onto_terrain`]) and the SQP restarts from it with its QP state.
 //! Every plan is then checked by the independent 1 ms checker on the true
 //! terrain; its verdict decides whether the plan may run.
+//!
+//! With `planner.compare_cold`, a valid warm replan is followed by a cold
+//! plan from the search on the same ground, and the cheaper valid plan of
+//! the two runs. The two are different local optima and either can be the
+//! cheaper: over three replans per scenario on the ground each plan's cut
+//! leaves (these settings, one thread) the cold plan won 1 of 13 valid
+//! comparisons in smooth mode (15 % cheaper) and 8 of 13 in paper mode
+//! (0.5-11 % cheaper). A compared replan took 83-369 ms in all there, of
+//! a dig cycle's 15-20 s.
 
 use std::time::Instant;
 
@@ -61,9 +70,28 @@ pub struct CyclePlan {
     pub solve_time_us: u64,
     /// The terrain it was planned on.
     pub terrain: DefaultTerrain,
+    /// After a compared replan (`planner.compare_cold`), the plan of the
+    /// two that was not kept; `None` when no comparison ran.
+    pub alternative: Option<Alternative>,
+}
+
+/// The other plan of a compared replan.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Alternative {
+    /// It planned; the kept plan is valid and no dearer if this one is valid.
+    Planned(Box<CyclePlan>),
+    /// The cold plan did not come out (e.g. no initial trajectory); the
+    /// warm replan was kept.
+    Failed(PlanFailure),
 }
 
 impl CyclePlan {
+    /// This cycle's planning was a warm replan: the kept plan is warm, or
+    /// it is the cold plan a comparison preferred.
+    pub fn warm_replan(&self) -> bool {
+        self.warm || self.alternative.is_some()
+    }
+
     /// Usable: converged or stopped by a budget with a feasible plan.
     pub fn valid(&self) -> bool {
         self.feasible
@@ -106,8 +134,8 @@ impl Clock for Wall {
     }
 }
 
-/// The SQP planner (see the module doc). Allocates its workspace (~0.4 MB)
-/// and the reachability map once.
+/// The SQP planner (see the module doc). Allocates its workspace (~0.5 MB;
+/// a second one for `planner.compare_cold`) and the reachability map once.
 pub struct SqpPlanner {
     model: Model,
     data: Data,
@@ -116,6 +144,10 @@ pub struct SqpPlanner {
     elements: DefaultBucketElements,
     linkage: Linkage,
     ws: Box<DefaultSqpWorkspace>,
+    /// The comparison's cold plan runs here, so that the workspace of the
+    /// kept plan (its QP point and penalty) is the one the next warm
+    /// replan starts from: the two are swapped when the cold plan wins.
+    spare: Option<Box<DefaultSqpWorkspace>>,
     map: Box<DefaultReachabilityMap>,
     settings: PlannerSettings,
     mode: InterpolationMode,
@@ -143,6 +175,9 @@ impl SqpPlanner {
         let (soil, elements) = bucket_soil(machine, scenario.soil, SoilSmoothing::default())
             .map_err(|e| format!("soil: {e}"))?;
         let ws = Box::new(DefaultSqpWorkspace::new(&model));
+        let spare = settings
+            .compare_cold
+            .then(|| Box::new(DefaultSqpWorkspace::new(&model)));
         let map = Box::new(DefaultReachabilityMap::build(&model));
         let threads = PlanThreads::new(settings.threads)?;
         Ok(Self {
@@ -154,6 +189,7 @@ impl SqpPlanner {
             soil,
             elements,
             ws,
+            spare,
             map,
             mode: match settings.mode {
                 PlanMode::Paper => InterpolationMode::Paper,
@@ -189,6 +225,75 @@ impl CyclePlanner for SqpPlanner {
         cycle: u32,
         terrain: &DefaultTerrain,
         previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        let t0 = Instant::now();
+        let first = self.plan_in(cycle, terrain, previous, false)?;
+        if !(first.warm && first.valid() && self.spare.is_some()) {
+            return Ok(first);
+        }
+        let cold = self.plan_in(cycle, terrain, None, true);
+        let mut kept = self.keep_cheaper(cycle, first, cold);
+        // The cycle's planning time: both plans.
+        kept.plan_time_us = t0.elapsed().as_micros() as u64;
+        Ok(kept)
+    }
+}
+
+impl SqpPlanner {
+    /// Of a valid warm replan and the cold plan on the same ground, the
+    /// cheaper valid one, carrying the other as its `alternative`.
+    fn keep_cheaper(
+        &mut self,
+        cycle: u32,
+        mut warm: CyclePlan,
+        cold: Result<CyclePlan, PlanFailure>,
+    ) -> CyclePlan {
+        match cold {
+            Ok(mut cold) if cold.valid() && cold.torque_cost < warm.torque_cost => {
+                log::info!(
+                    target: "runtime::planner",
+                    "cycle {cycle}: cold plan J={:.4e} below the warm replan's J={:.4e}: running the cold plan",
+                    cold.torque_cost,
+                    warm.torque_cost
+                );
+                if let Some(spare) = self.spare.as_mut() {
+                    std::mem::swap(&mut self.ws, spare);
+                }
+                cold.alternative = Some(Alternative::Planned(Box::new(warm)));
+                cold
+            }
+            Ok(cold) => {
+                log::info!(
+                    target: "runtime::planner",
+                    "cycle {cycle}: warm replan J={:.4e} kept (cold plan {} feasible={} J={:.4e})",
+                    warm.torque_cost,
+                    cold.status,
+                    cold.feasible,
+                    cold.torque_cost
+                );
+                warm.alternative = Some(Alternative::Planned(Box::new(cold)));
+                warm
+            }
+            Err(f) => {
+                log::warn!(
+                    target: "runtime::planner",
+                    "cycle {cycle}: no cold plan to compare ({}): warm replan kept",
+                    f.message
+                );
+                warm.alternative = Some(Alternative::Failed(f));
+                warm
+            }
+        }
+    }
+
+    /// One plan: warm from `previous` if it can be moved onto `terrain`,
+    /// else cold from the search; solved in the spare workspace if `spare`.
+    fn plan_in(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+        spare: bool,
     ) -> Result<CyclePlan, PlanFailure> {
         let t0 = Instant::now();
         let fail = |reason: &'static str, message: String| PlanFailure {
@@ -242,7 +347,11 @@ impl CyclePlanner for SqpPlanner {
         };
         let settings = self.sqp_settings(warm);
         let clock = Wall(Instant::now());
-        let (mode, ws) = (self.mode, &mut self.ws);
+        let mode = self.mode;
+        let ws = match (spare, self.spare.as_mut()) {
+            (true, Some(s)) => s,
+            _ => &mut self.ws,
+        };
         let out = self.threads.run(|fork| {
             sqp::solve_forked(
                 &problem, mode, q, &keypoints, &intervals, warm, &settings, ws, &clock, fork,
@@ -286,6 +395,138 @@ impl CyclePlanner for SqpPlanner {
             plan_time_us: t0.elapsed().as_micros() as u64,
             solve_time_us: out.solve_time_us,
             terrain: *terrain,
+            alternative: None,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use excavator_config::Config;
+    use planner_core::sqp::dug_profile;
+    use planner_core::trajectory::Trajectory;
+
+    struct Setup {
+        config: Config,
+        scenario: ScenarioParams,
+        settings: PlannerSettings,
+        terrain: DefaultTerrain,
+    }
+
+    /// The shipped runtime.toml's scenario and planner, on one thread.
+    fn setup() -> Setup {
+        let config = Config::load_default().expect("config");
+        let rt = config.runtime().expect("runtime.toml");
+        let scenario = config.scenario(&rt.planner.scenario).expect("scenario");
+        let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
+        Setup {
+            scenario: scenario.params.clone(),
+            settings: PlannerSettings {
+                threads: 1,
+                ..rt.planner.clone()
+            },
+            config,
+            terrain,
+        }
+    }
+
+    fn planner(s: &Setup, compare_cold: bool) -> SqpPlanner {
+        let settings = PlannerSettings {
+            compare_cold,
+            ..s.settings.clone()
+        };
+        SqpPlanner::new(&s.config.machine, s.scenario.clone(), settings).expect("planner")
+    }
+
+    /// The ground after `plan`'s dig.
+    fn lowered(s: &Setup, plan: &CyclePlan) -> DefaultTerrain {
+        let model = Model::new(&s.config.machine).expect("model");
+        let mut data = Data::new(&model);
+        let traj = Trajectory::new(
+            plan.mode,
+            plan.waypoints_per_segment,
+            &plan.keypoints,
+            &plan.intervals,
+        )
+        .expect("trajectory");
+        let cut = dug_profile(&model, &mut data, &traj).expect("cut");
+        let mut t = plan.terrain;
+        t.lower(&cut).expect("lower");
+        t
+    }
+
+    #[test]
+    fn a_compared_replan_runs_the_cheaper_valid_plan_and_carries_the_other() {
+        let s = setup();
+        let mut compared = planner(&s, true);
+        let first = compared.plan(0, &s.terrain, None).expect("cold plan");
+        assert!(first.valid() && !first.warm, "{first:?}");
+        assert!(first.alternative.is_none(), "a cold plan is not compared");
+        let ground = lowered(&s, &first);
+        let replan = compared.plan(1, &ground, Some(&first)).expect("replan");
+        assert!(replan.valid() && replan.warm_replan(), "{replan:?}");
+        let Some(Alternative::Planned(other)) = &replan.alternative else {
+            panic!("no comparison: {:?}", replan.alternative);
+        };
+        assert_ne!(other.warm, replan.warm, "one warm and one cold plan");
+        assert_eq!(other.terrain, ground);
+        if other.valid() {
+            assert!(replan.torque_cost <= other.torque_cost);
+        }
+        assert!(replan.plan_time_us >= other.plan_time_us);
+
+        // The warm plan of the pair is the replan an uncompared planner
+        // makes, bit for bit: the comparison's cold plan runs in its own
+        // workspace and does not disturb it.
+        let mut plain = planner(&s, false);
+        let first_plain = plain.plan(0, &s.terrain, None).expect("cold plan");
+        assert_eq!(first_plain.keypoints, first.keypoints);
+        let warm_only = plain.plan(1, &ground, Some(&first)).expect("warm replan");
+        assert!(warm_only.warm && warm_only.alternative.is_none());
+        let warm_of_pair = if replan.warm { &replan } else { other };
+        assert_eq!(warm_only.keypoints, warm_of_pair.keypoints);
+        assert_eq!(warm_only.torque_cost, warm_of_pair.torque_cost);
+    }
+
+    #[test]
+    fn the_warm_replan_stays_unless_a_valid_cold_plan_is_cheaper() {
+        let s = setup();
+        let mut p = planner(&s, true);
+        let warm = p.plan(0, &s.terrain, None).expect("plan");
+        let warm = CyclePlan { warm: true, ..warm };
+        let dearer = CyclePlan {
+            warm: false,
+            torque_cost: warm.torque_cost * 1.5,
+            ..warm.clone()
+        };
+        let cheaper_invalid = CyclePlan {
+            warm: false,
+            feasible: false,
+            torque_cost: warm.torque_cost * 0.5,
+            ..warm.clone()
+        };
+        for cold in [dearer, cheaper_invalid] {
+            let kept = p.keep_cheaper(1, warm.clone(), Ok(cold.clone()));
+            assert!(kept.warm);
+            assert_eq!(kept.alternative, Some(Alternative::Planned(Box::new(cold))));
+        }
+        let failure = PlanFailure {
+            cycle: 1,
+            reason: "no initial trajectory",
+            message: "test".into(),
+        };
+        let kept = p.keep_cheaper(1, warm.clone(), Err(failure.clone()));
+        assert!(kept.warm && kept.warm_replan());
+        assert_eq!(kept.alternative, Some(Alternative::Failed(failure)));
+        let cheaper = CyclePlan {
+            warm: false,
+            torque_cost: warm.torque_cost * 0.9,
+            ..warm.clone()
+        };
+        let kept = p.keep_cheaper(1, warm.clone(), Ok(cheaper.clone()));
+        assert!(!kept.warm && kept.warm_replan());
+        assert_eq!(kept.torque_cost, cheaper.torque_cost);
+        assert_eq!(kept.alternative, Some(Alternative::Planned(Box::new(warm))));
     }
 }

@@ -44,15 +44,27 @@ fn demo_two_cycles_feasible_and_tracked() {
         // and on some grounds the warm start ends infeasible (the entry
         // drifts back to the pit's 1 mm edge wall, where the on-surface row
         // cannot be linearised); the loop then retries cold on the same
-        // ground, which must have happened and been recorded.
+        // ground, which must have happened and been recorded. A valid warm
+        // replan is compared with a cold plan (`planner.compare_cold`), and
+        // the cheaper valid one runs, the other recorded.
+        let alternative = &c["alternative"];
         if k > 0 && c["warm"] == false {
             let why = c["cold_retry_after"].as_str().unwrap_or("");
             assert!(
-                why.starts_with("warm start"),
+                why.starts_with("warm start") || alternative["warm"] == true,
                 "cycle {k}: cold without a warm attempt: {c}"
             );
         } else {
             assert_eq!(c["warm"], k > 0, "cycle {k}: {c}");
+        }
+        if k == 0 || c["cold_retry_after"].is_string() {
+            assert!(alternative.is_null(), "cycle {k}: {c}");
+        } else {
+            assert_ne!(alternative["warm"], c["warm"], "cycle {k}: {c}");
+            if alternative["valid"] == true {
+                let (kept, other) = (&c["torque_cost"], &alternative["torque_cost"]);
+                assert!(kept.as_f64() <= other.as_f64(), "cycle {k}: {c}");
+            }
         }
         assert_eq!(c["feasible"], true, "cycle {k}: {c}");
         assert!(

@@ -105,8 +105,13 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
         .scenario(&rt.planner.scenario)
         .map_err(|e| e.to_string())?;
     let terrain = DefaultTerrain::new(&scenario.params.terrain).map_err(|e| e.to_string())?;
-    let mut planner =
-        SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())?;
+    // The replans time one solve each: a warm replan without the cold
+    // comparison of `planner.compare_cold`.
+    let settings = excavator_config::PlannerSettings {
+        compare_cold: false,
+        ..rt.planner.clone()
+    };
+    let mut planner = SqpPlanner::new(&config.machine, scenario.params.clone(), settings)?;
     let (standalone_cold, standalone_warm) =
         replan_times(&mut planner, &terrain, a.replans, config)?;
 

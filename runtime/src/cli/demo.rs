@@ -17,10 +17,10 @@ use planner_core::soil::bucket_soil;
 use planner_core::trajectory::Trajectory;
 use serde_json::{json, Value};
 
-use super::run::{inproc_session, stream_json};
+use super::run::{alternative_json, inproc_session, stream_json};
 use crate::evaluate::{dig_tracking, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
-use crate::planner::CyclePlan;
+use crate::planner::{Alternative, CyclePlan};
 
 /// `excavator demo` arguments.
 #[derive(Debug, Args)]
@@ -199,6 +199,9 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             c.dig.map_or("-".into(), |d| d.deadline_misses.to_string()),
             c.events.len(),
         );
+        if let Some(line) = p.and_then(comparison_line) {
+            println!("{:>5} {line}", "");
+        }
         rows.push(json!({
             "cycle": c.cycle,
             "warm": p.map(|p| p.warm),
@@ -207,6 +210,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             "executed_plan_of_cycle": run_plan.map(|p| p.cycle),
             "failure": c.failure,
             "cold_retry_after": c.retry,
+            "alternative": alternative_json(p),
             "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
             "solve_time_ms": p.map(|p| p.solve_time_us as f64 * 1e-3),
             "iterations": p.map(|p| p.iterations),
@@ -285,4 +289,20 @@ fn planned_path(plan: &CyclePlan, model: &Model, data: &mut Data) -> Vec<(f64, f
             Some((r, z))
         })
         .collect()
+}
+
+/// One line on a compared replan: both plans' costs and which one runs.
+fn comparison_line(p: &CyclePlan) -> Option<String> {
+    let kind = |warm: bool| if warm { "warm replan" } else { "cold plan" };
+    Some(match p.alternative.as_ref()? {
+        Alternative::Planned(o) => format!(
+            "compared: {} J {:.4e} (runs) against {} J {:.4e} ({})",
+            kind(p.warm),
+            p.torque_cost,
+            kind(o.warm),
+            o.torque_cost,
+            if o.valid() { "valid" } else { "not valid" }
+        ),
+        Alternative::Failed(f) => format!("compared: no cold plan ({})", f.message),
+    })
 }

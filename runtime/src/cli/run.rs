@@ -15,6 +15,7 @@ use hil_sim::{Plant, PlantSettings};
 use serde_json::{json, Value};
 
 use crate::onboard::{run_session, SessionResult};
+use crate::planner::{Alternative, CyclePlan};
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
 
 /// `excavator run` arguments.
@@ -128,6 +129,7 @@ pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
                 "fallback_to_cycle": c.fallback,
                 "failure": c.failure,
                 "cold_retry_after": c.retry,
+                "alternative": alternative_json(p),
                 "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
                 "iterations": p.map(|p| p.iterations),
                 "torque_cost": p.map(|p| p.torque_cost),
@@ -140,6 +142,27 @@ pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
             })
         })
         .collect()
+}
+
+/// The plan a compared replan did not keep (`planner.compare_cold`), as
+/// JSON; `null` when no comparison ran. Shared with `demo`.
+pub fn alternative_json(p: Option<&CyclePlan>) -> Value {
+    match p.and_then(|p| p.alternative.as_ref()) {
+        None => Value::Null,
+        Some(Alternative::Planned(o)) => json!({
+            "warm": o.warm,
+            "status": o.status.name(),
+            "feasible": o.feasible,
+            "valid": o.valid(),
+            "torque_cost": o.torque_cost,
+            "iterations": o.iterations,
+            "plan_time_ms": o.plan_time_us as f64 * 1e-3,
+        }),
+        Some(Alternative::Failed(f)) => json!({
+            "warm": false,
+            "failure": f.message,
+        }),
+    }
 }
 
 /// The streaming figures as JSON.
