@@ -460,7 +460,8 @@ fn monotonic_rotation_clockwise_and_counter_clockwise() {
     assert!(!d.report.get(Family::TranslationMonotonic).satisfied());
 }
 
-/// The monotonic-translation row by its definition (constraints/mod.rs):
+/// The monotonic row (translations, m^2, and unit headings) by its
+/// definition (constraints/mod.rs):
 /// `a x b`, times `1 + u^2 / (1 - u)` for an obtuse turn, `u = -a . b / P`,
 /// `P = sqrt((|a|^2 + eps^2) (|b|^2 + eps^2))`, eps = 0.1 mm.
 fn turn_row(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -495,6 +496,40 @@ fn a_reversal_of_the_tip_path_violates_the_translation_row_as_the_checker_says()
     assert!(!r[0].satisfied());
     let c = d.report.get(Family::TranslationMonotonic);
     assert!(!c.satisfied() && c.max_violation() > 3.0, "{c:?}");
+}
+
+#[test]
+fn a_flip_of_the_heading_violates_the_heading_row_as_the_checker_says() {
+    let f = reference_fixture();
+    // b's heading turned by pi - 1e-7 counter-clockwise from a's: the cross
+    // product alone is 1e-7 there, inside its tolerance, while the
+    // checker's angle is pi.
+    let mut t = REF;
+    t[1].2 = REF[0].2 + (core::f64::consts::PI - 1e-7).to_degrees();
+    let d = run_drawn(&f, &t);
+    let r = rows_of(&d, Family::HeadingMonotonic);
+    assert!(r[0].value > 1.0, "{:?}", r[0]);
+    assert!(!r[0].satisfied());
+    let c = d.report.get(Family::HeadingMonotonic);
+    assert!(!c.satisfied() && c.max_violation() > 3.0, "{c:?}");
+    // An obtuse clockwise turn is allowed by both, the row only larger
+    // (the later headings turned with b's, so their own turns stay).
+    let mut t = REF;
+    for k in t.iter_mut().skip(1) {
+        k.2 -= 120.0 - (REF[0].2 - REF[1].2);
+    }
+    let d = run_drawn(&f, &t);
+    let r = rows_of(&d, Family::HeadingMonotonic);
+    let (a, b) = (REF[0].2.to_radians(), t[1].2.to_radians());
+    let expected = turn_row([a.cos(), a.sin()], [b.cos(), b.sin()]);
+    assert!(expected < (-120.0f64).to_radians().sin());
+    assert!(
+        (r[0].value - expected).abs() < 1e-9,
+        "{:?} vs {expected}",
+        r[0]
+    );
+    assert!(r[0].satisfied());
+    assert!(d.report.get(Family::HeadingMonotonic).satisfied());
 }
 
 #[test]

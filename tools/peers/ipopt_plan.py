@@ -432,12 +432,13 @@ def paper_states(K, T, Q):
 TURN_EPS = 1e-4  # m, as planner-core's constraints/kinematic.rs
 
 
-def translation_turn_row(ta, tb):
-    """planner-core's monotonic-translation row (m^2): the cross product
+def monotonic_turn_row(ta, tb):
+    """planner-core's monotonic row (translations, m^2, and unit headings): the cross product
     `ta x tb`, times `1 + u^2 / (1 - u)` where the turn is obtuse, `u = -ta . tb
     / P`, `P = sqrt((|ta|^2 + eps^2) (|tb|^2 + eps^2))`. The factor is 1 up to a
     right angle and unbounded towards a reversal, which the cross product
-    alone lets pass (see README, findings)."""
+    alone lets pass (see README, findings). For the unit headings, eps bounds
+    the factor at about 1e8."""
     c = ta[0] * tb[1] - ta[1] * tb[0]
     d = ca.dot(ta, tb)
     p = ca.sqrt((ca.dot(ta, ta) + TURN_EPS ** 2) * (ca.dot(tb, tb) + TURN_EPS ** 2))
@@ -573,12 +574,11 @@ class Problem:
         # 6 penetration
         add(ca.dot(tip[1] - tip[0], na), -inf, 0, "penetration_direction")
         # 7 monotonic heading (every pair) and translation (i = 0..2)
-        r90 = lambda d: ca.vertcat(-d[1], d[0])
         for i in range(self.M):
-            add(ca.dot(G[i + 1][3], r90(G[i][3])), -inf, 0, "heading_monotonic")
+            add(monotonic_turn_row(G[i][3], G[i + 1][3]), -inf, 0, "heading_monotonic")
         for i in range(3):
             ta, tb = tip[i + 1] - tip[i], tip[i + 2] - tip[i + 1]
-            add(translation_turn_row(ta, tb), -inf, 0, "translation_monotonic")
+            add(monotonic_turn_row(ta, tb), -inf, 0, "translation_monotonic")
         # 8 velocity: every state's qd is some v_i (or 0), so the distinct rows suffice
         for i in range(self.M):
             add(v[i][1:], -m.v_max[1:], m.v_max[1:], "velocity")

@@ -31,12 +31,14 @@ fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
-/// Regularising length of [`translation_turn_row`]'s norms, m (far below
-/// the checker's 1 mm `STILL_TIP`).
+/// Regularising length of [`monotonic_turn_row`]'s norms, m (far below
+/// the checker's 1 mm `STILL_TIP`; for the unit heading vectors it bounds
+/// the factor at about 1e8).
 const TURN_EPS: f64 = 1e-4;
 
-/// The monotonic-translation row of the pair `(a, b)` and its gradients
-/// with respect to `a` and `b`, m^2: the cross product `a x b`, times
+/// The monotonic row of the pair of directions `(a, b)` (two tip
+/// translations, m^2, or two unit headings) and its gradients with respect
+/// to `a` and `b`: the cross product `a x b`, times
 /// `f(u) = 1 + u^2 / (1 - u)` where the turn is obtuse, `u = -a . b / P`,
 /// `P = sqrt((|a|^2 + eps^2) (|b|^2 + eps^2))` (so `u` is about
 /// `-cos(theta)` and below 1); `f = 1` elsewhere.
@@ -44,11 +46,12 @@ const TURN_EPS: f64 = 1e-4;
 /// Why not `a x b` alone: it is zero at a reversal too (`theta = pi`,
 /// which the checker's angle rejects), so a plan that runs its tip back
 /// along its path met that row (IPOPT's Exp II plan; one random task in a
-/// thousand for this solver). `f` grows without bound towards the reversal
+/// thousand for this solver), and a bucket that flips its heading between
+/// two keypoints would meet it too. `f` grows without bound towards the reversal
 /// (bounded by `eps`, which keeps `u < 1`), and is 1 with a zero slope at
 /// a right angle, so every turn up to 90 deg keeps exactly the cross
 /// product's row and Jacobian.
-fn translation_turn_row(a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], [f64; 2]) {
+fn monotonic_turn_row(a: [f64; 2], b: [f64; 2]) -> (f64, [f64; 2], [f64; 2]) {
     let c = a[0] * b[1] - a[1] * b[0];
     let d = dot(a, b);
     let (mut ga, mut gb) = ([b[1], -b[0]], [-a[1], a[0]]);
@@ -249,32 +252,34 @@ pub(crate) fn rows<S: Surface + ?Sized, const E: usize, F: FnMut(&ConstraintRow)
         );
     }
 
-    // 7. Monotonic heading over every consecutive pair: d_{i+1} . R90 d_i <= 0.
+    // 7. Monotonic heading over every consecutive pair: d_i x d_{i+1}
+    // (= d_{i+1} . R90 d_i) <= 0, with the factor that excludes a reversal
+    // ([`monotonic_turn_row`]; 1 up to a right angle, so the row and its
+    // Jacobian are the cross product's there).
     for i in 0..n - 1 {
         let (a, b) = (&g[i].heading, &g[i + 1].heading);
-        let ra = r90(a.rz());
-        let rb = r90(b.rz());
+        let (value, ga, gb) = monotonic_turn_row(a.rz(), b.rz());
         out.emit(
             row,
             Family::HeadingMonotonic,
             Location::keypoint(i, times[i], Part::None),
-            (dot(b.rz(), ra), -INF, 0.0),
+            (value, -INF, 0.0),
             |jac| {
-                add(jac, &l, i + 1, b, ra[0], ra[1]);
-                add(jac, &l, i, a, -rb[0], -rb[1]);
+                add(jac, &l, i + 1, b, gb[0], gb[1]);
+                add(jac, &l, i, a, ga[0], ga[1]);
             },
         );
     }
     // Monotonic translation inside the soil, t_k = p(k_{k+1}) - p(k_k),
     // k = 0..3: the pair (t_i, t_j) gives `(t_i x t_j) f <= upper`, with
     // `f` 1 up to a right angle and unbounded towards a reversal
-    // ([`translation_turn_row`]).
+    // ([`monotonic_turn_row`]).
     let mut translation_turn = |i: usize, j: usize, upper: f64| {
         let t = |k: usize| {
             let (a, b) = (&g[k].tip, &g[k + 1].tip);
             [b.r - a.r, b.z - a.z]
         };
-        let (value, ga, gb) = translation_turn_row(t(i), t(j));
+        let (value, ga, gb) = monotonic_turn_row(t(i), t(j));
         out.emit(
             row,
             Family::TranslationMonotonic,

@@ -25,7 +25,7 @@
 //! | 4 entry heading | `d_h . n1 <= 0`, `d_h . n2 <= 0` at a (cone around `-n(r_a)`) |
 //! | 5 lift heading | the same pair around `+z` at each lift keypoint |
 //! | 6 penetration | `(p(k1) - p(k0)) . n(r_a) <= 0`, m |
-//! | 7 monotonic | `d_h,i+1 . R90 d_h,i <= 0` for every consecutive pair; `(d_t,i x d_t,i+1) f <= 0` (m^2: the cross product, times a factor `f` that is 1 up to a right angle and grows without bound towards a reversal, which the cross product alone lets pass) for i = 0..2, and the same for `(d_t,i, d_t,i+2)`, i = 0, 1, where `d_t,i+1` is shorter than 2 mm (the checker measures the turn across a still tip; free rows elsewhere) |
+//! | 7 monotonic | `(d_h,i x d_h,i+1) f <= 0` (`= d_h,i+1 . R90 d_h,i` up to a right angle) for every consecutive pair; `(d_t,i x d_t,i+1) f <= 0` (m^2: the cross product, times a factor `f` that is 1 up to a right angle and grows without bound towards a reversal, which the cross product alone lets pass) for i = 0..2, and the same for `(d_t,i, d_t,i+2)`, i = 0, 1, where `d_t,i+1` is shorter than 2 mm (the checker measures the turn across a still tip; free rows elsewhere) |
 //! | 8 velocity | `qd_j` in `[-v_max, v_max]` at every state |
 //! | 9 torque | `tau_j` in `[-tau_max, tau_max]` at every state |
 //! | 10 joint limits | `q_j` in `[q_min, q_max]` at every keypoint (paper) / every waypoint (smooth) |
