@@ -196,6 +196,68 @@ fn backtracking_saves_qp_solves_in_smooth_mode_only() {
     );
 }
 
+/// The second-order correction (paper mode) moves the keypoint rows
+/// back onto their bounds by a least-norm step instead of a QP: over the
+/// scenarios it saves iterations and QP solves against no correction,
+/// and the plans stay feasible at about the same cost. Smooth mode (no
+/// correction there) is the same plan bit for bit with the switch on or
+/// off.
+#[test]
+fn the_second_order_correction_saves_paper_mode_iterations_without_a_qp() {
+    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
+    let on = SqpSettings::default();
+    assert!(on.second_order_correction, "on by default");
+    let off = SqpSettings {
+        second_order_correction: false,
+        ..on
+    };
+    let (mut its_on, mut its_off, mut qps_on, mut qps_off) = (0, 0, 0, 0);
+    let mut log_cost_ratio = 0.0;
+    for name in SCENARIOS {
+        let f = Fixture::new(name);
+        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
+        let paper = InterpolationMode::Paper;
+        let a = f.plan_from(paper, true, &k, &t, false, &on, &mut ws);
+        let b = f.plan_from(paper, true, &k, &t, false, &off, &mut ws);
+        assert!(a.report.feasible(), "{name}: corrected plan infeasible");
+        its_on += a.outcome.iterations;
+        its_off += b.outcome.iterations;
+        qps_on += a.outcome.qp_solves;
+        qps_off += b.outcome.qp_solves;
+        log_cost_ratio += (a.outcome.torque_cost / b.outcome.torque_cost).ln();
+        println!(
+            "{name} paper: {} iterations / {} QPs J {:.4e} with the correction, {} / {} J {:.4e} without",
+            a.outcome.iterations,
+            a.outcome.qp_solves,
+            a.outcome.torque_cost,
+            b.outcome.iterations,
+            b.outcome.qp_solves,
+            b.outcome.torque_cost
+        );
+        let smooth = InterpolationMode::Smooth;
+        let a = f.plan_from(smooth, true, &k, &t, false, &on, &mut ws);
+        let b = f.plan_from(smooth, true, &k, &t, false, &off, &mut ws);
+        assert_eq!(a.outcome.keypoints, b.outcome.keypoints, "{name} smooth");
+        assert_eq!(
+            a.outcome.torque_cost.to_bits(),
+            b.outcome.torque_cost.to_bits(),
+            "{name} smooth"
+        );
+    }
+    let cost_ratio = (log_cost_ratio / SCENARIOS.len() as f64).exp();
+    println!("cost with / without (geometric mean): {cost_ratio:.4}");
+    assert!(
+        its_on * 10 < its_off * 9 && qps_on < qps_off,
+        "paper mode: {its_on} iterations and {qps_on} QP solves with the correction, \
+         {its_off} and {qps_off} without"
+    );
+    assert!(
+        cost_ratio < 1.02,
+        "paper mode: cost {cost_ratio:.4} x without the correction"
+    );
+}
+
 #[test]
 fn garbage_gets_a_named_status() {
     let f = Fixture::new("exp1_constraint_satisfaction");

@@ -96,12 +96,12 @@ pub struct SqpSettings {
     /// Damped BFGS updates of the QP Hessian after the first (Gauss-Newton)
     /// iteration; `false`: Gauss-Newton throughout.
     pub quasi_newton: bool,
-    /// Paper mode: retry a poor step once with its keypoint rows shifted by
-    /// what their linearisation missed (second-order correction), before
-    /// the trust region shrinks. It cuts the cold iterations of paper-mode
-    /// plans by about a third; in smooth mode (not applied there) it saved
-    /// iterations on half the scenarios but led Exp II without the pump
-    /// limit into a 12 % worse local optimum.
+    /// Paper mode: before the trust region shrinks, retry a poor step once
+    /// with a least-norm correction that takes the keypoint rows it
+    /// violates back onto their bounds (second-order correction, no QP
+    /// solve). Over the scenarios it saves about 45 % of the paper-mode
+    /// iterations at the same cost; in smooth mode (not applied there) it
+    /// saves iterations but leads to worse local optima.
     pub second_order_correction: bool,
     /// Smooth mode: before the QP is solved again in a region shrunk
     /// after a rejected step, try the rejected step itself scaled back to
