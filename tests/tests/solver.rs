@@ -1,6 +1,6 @@
 //! The SQP from the reachability-map initial trajectory on every scenario,
 //! the warm-started replan after a cycle, and robustness to bad input.
-use excavator_tests::plan::Fixture;
+use excavator_tests::plan::{Fixture, Planned};
 use planner_core::constraints::Family;
 use planner_core::init::{search, DefaultReachabilityMap, InitError, InitSettings};
 use planner_core::model::Data;
@@ -146,14 +146,47 @@ fn warm_replan_after_a_cycle_needs_fewer_iterations_than_cold() {
     }
 }
 
+/// Plans every scenario cold from the search (pump limit on) in `changed`
+/// mode with `on` and with `off` and hands each pair to `compare`; in the
+/// other mode, where the setting does not apply, asserts that both give
+/// the same plan bit for bit.
+fn compare_settings(
+    on: &SqpSettings,
+    off: &SqpSettings,
+    changed: InterpolationMode,
+    mut compare: impl FnMut(&str, &Planned, &Planned),
+) {
+    let unchanged = match changed {
+        InterpolationMode::Smooth => InterpolationMode::Paper,
+        InterpolationMode::Paper => InterpolationMode::Smooth,
+    };
+    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
+    for name in SCENARIOS {
+        let f = Fixture::new(name);
+        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
+        let a = f.plan_from(changed, true, &k, &t, false, on, &mut ws);
+        let b = f.plan_from(changed, true, &k, &t, false, off, &mut ws);
+        compare(name, &a, &b);
+        let a = f.plan_from(unchanged, true, &k, &t, false, on, &mut ws);
+        let b = f.plan_from(unchanged, true, &k, &t, false, off, &mut ws);
+        let what = format!("{name} {unchanged:?}");
+        assert_eq!(a.outcome.keypoints, b.outcome.keypoints, "{what}");
+        assert_eq!(a.outcome.qp_solves, b.outcome.qp_solves, "{what}");
+        assert_eq!(
+            a.outcome.torque_cost.to_bits(),
+            b.outcome.torque_cost.to_bits(),
+            "{what}"
+        );
+    }
+}
+
 /// Smooth mode tries a rejected step scaled back to the shrunk region
 /// before it solves the QP again: over the scenarios the plans need fewer
 /// QP solves and stay feasible. Paper mode (second-order correction
 /// instead) is the same plan bit for bit with the switch on or off.
 #[test]
 fn backtracking_saves_qp_solves_in_smooth_mode_only() {
-    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
-    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
     let on = SqpSettings::default();
     assert!(on.backtrack_rejected_steps, "on by default");
     let off = SqpSettings {
@@ -161,12 +194,7 @@ fn backtracking_saves_qp_solves_in_smooth_mode_only() {
         ..on
     };
     let (mut qps_on, mut qps_off) = (0, 0);
-    for name in SCENARIOS {
-        let f = Fixture::new(name);
-        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
-        let smooth = InterpolationMode::Smooth;
-        let a = f.plan_from(smooth, true, &k, &t, false, &on, &mut ws);
-        let b = f.plan_from(smooth, true, &k, &t, false, &off, &mut ws);
+    compare_settings(&on, &off, InterpolationMode::Smooth, |name, a, b| {
         assert!(a.report.feasible(), "{name}: backtracking plan infeasible");
         qps_on += a.outcome.qp_solves;
         qps_off += b.outcome.qp_solves;
@@ -179,17 +207,7 @@ fn backtracking_saves_qp_solves_in_smooth_mode_only() {
             b.outcome.iterations,
             b.outcome.torque_cost
         );
-        let paper = InterpolationMode::Paper;
-        let a = f.plan_from(paper, true, &k, &t, false, &on, &mut ws);
-        let b = f.plan_from(paper, true, &k, &t, false, &off, &mut ws);
-        assert_eq!(a.outcome.keypoints, b.outcome.keypoints, "{name} paper");
-        assert_eq!(a.outcome.qp_solves, b.outcome.qp_solves, "{name} paper");
-        assert_eq!(
-            a.outcome.torque_cost.to_bits(),
-            b.outcome.torque_cost.to_bits(),
-            "{name} paper"
-        );
-    }
+    });
     assert!(
         qps_on * 10 < qps_off * 9,
         "smooth mode: {qps_on} QP solves with backtracking, {qps_off} without"
@@ -204,8 +222,6 @@ fn backtracking_saves_qp_solves_in_smooth_mode_only() {
 /// off.
 #[test]
 fn the_second_order_correction_saves_paper_mode_iterations_without_a_qp() {
-    let map = DefaultReachabilityMap::build(&Fixture::new(SCENARIOS[0]).model);
-    let mut ws = Box::new(DefaultSqpWorkspace::new(&Fixture::new(SCENARIOS[0]).model));
     let on = SqpSettings::default();
     assert!(on.second_order_correction, "on by default");
     let off = SqpSettings {
@@ -214,12 +230,7 @@ fn the_second_order_correction_saves_paper_mode_iterations_without_a_qp() {
     };
     let (mut its_on, mut its_off, mut qps_on, mut qps_off) = (0, 0, 0, 0);
     let mut log_cost_ratio = 0.0;
-    for name in SCENARIOS {
-        let f = Fixture::new(name);
-        let (k, t) = init(&f, &map).unwrap_or_else(|e| panic!("{name}: init {e}"));
-        let paper = InterpolationMode::Paper;
-        let a = f.plan_from(paper, true, &k, &t, false, &on, &mut ws);
-        let b = f.plan_from(paper, true, &k, &t, false, &off, &mut ws);
+    compare_settings(&on, &off, InterpolationMode::Paper, |name, a, b| {
         assert!(a.report.feasible(), "{name}: corrected plan infeasible");
         its_on += a.outcome.iterations;
         its_off += b.outcome.iterations;
@@ -235,16 +246,7 @@ fn the_second_order_correction_saves_paper_mode_iterations_without_a_qp() {
             b.outcome.qp_solves,
             b.outcome.torque_cost
         );
-        let smooth = InterpolationMode::Smooth;
-        let a = f.plan_from(smooth, true, &k, &t, false, &on, &mut ws);
-        let b = f.plan_from(smooth, true, &k, &t, false, &off, &mut ws);
-        assert_eq!(a.outcome.keypoints, b.outcome.keypoints, "{name} smooth");
-        assert_eq!(
-            a.outcome.torque_cost.to_bits(),
-            b.outcome.torque_cost.to_bits(),
-            "{name} smooth"
-        );
-    }
+    });
     let cost_ratio = (log_cost_ratio / SCENARIOS.len() as f64).exp();
     println!("cost with / without (geometric mean): {cost_ratio:.4}");
     assert!(

@@ -149,10 +149,8 @@ impl<S: Surface + ?Sized, const E: usize, const M: usize> Level<'_, '_, S, E, M>
             delta[na] = target - actual;
             na += 1;
         }
-        if na == 0 || delta[..na].iter().all(|v| *v == 0.0) {
-            return None;
-        }
-        if !delta[..na].iter().all(|v| v.is_finite()) {
+        let delta_ok = delta[..na].iter().all(|v| v.is_finite());
+        if na == 0 || !delta_ok || delta[..na].iter().all(|v| *v == 0.0) {
             return None;
         }
         let y = least_norm_multipliers(qp, &rows[..na], &free, n, &delta)?;
