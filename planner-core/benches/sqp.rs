@@ -1,9 +1,9 @@
 //! Cold plans (reachability-map search, then the SQP to convergence) and
 //! warm replans (after the terrain was lowered by the cold plan's cut) for
 //! every scenario, in smooth mode (the onboard default) and paper mode,
-//! pump flow on. Medians and the slowest of N runs on two threads (the
-//! solve inside a two-thread rayon pool, each evaluation pass split in
-//! halves, as `excavator` runs it), and the medians on one thread; the warm
+//! pump flow on. Medians and the slowest of N runs on two threads (each
+//! evaluation pass split in halves, the second on `plan-threads`' spinning
+//! helper, as `excavator` runs it), and the medians on one thread; the warm
 //! / cold and two / one thread ratios are measured in the same run.
 //!
 //! `cargo bench -p planner-core --bench sqp` (N = 100) or
@@ -19,7 +19,7 @@ mod common;
 
 use std::time::Instant;
 
-use planner_core::fork::{Fork, Sequential};
+use plan_threads::PlanThreads;
 use planner_core::init::{search, DefaultReachabilityMap, InitSettings};
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
@@ -46,14 +46,6 @@ fn stats(mut v: Vec<f64>) -> (f64, f64) {
 }
 
 fn main() {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap();
-    pool.install(run);
-}
-
-fn run() {
     let runs = common::count_from_env("SQP_BENCH_RUNS", 100);
     let fixed_q: Option<usize> = common::waypoints_from_env("SQP_BENCH_Q");
     let cfg = excavator_config::Config::load_default().unwrap();
@@ -71,7 +63,7 @@ fn run() {
     println!("| scenario | mode | cold median (ms) | cold max (ms) | cold its | warm median (ms) | warm max (ms) | warm its | warm / cold | cold, 1 thread (ms) | warm, 1 thread (ms) | 2 / 1 threads, cold | 2 / 1 threads, warm |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     // Each run times both thread counts, alternating which goes first.
-    let forks: [&dyn Fork; 2] = [&RayonJoin, &Sequential];
+    let threads = [PlanThreads::new(2).unwrap(), PlanThreads::new(1).unwrap()];
     for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
         for name in SCENARIOS {
             let sc = cfg.scenario(name).unwrap().params;
@@ -92,18 +84,20 @@ fn run() {
                         &model, &sc, &terrain, &soil, &elements, &linkage, true,
                     );
                     let start = search(&p, &map, &init_settings).unwrap();
-                    let out = sqp::solve_forked(
-                        &p,
-                        mode,
-                        q,
-                        &start.keypoints,
-                        &start.intervals,
-                        false,
-                        &settings,
-                        &mut ws,
-                        &NoClock,
-                        forks[f],
-                    );
+                    let out = threads[f].run(|fork| {
+                        sqp::solve_forked(
+                            &p,
+                            mode,
+                            q,
+                            &start.keypoints,
+                            &start.intervals,
+                            false,
+                            &settings,
+                            &mut ws,
+                            &NoClock,
+                            fork,
+                        )
+                    });
                     cold_t[f].push(t0.elapsed().as_secs_f64() * 1e3);
                     cold_its[f] = out.iterations;
                     plan = Some(out);
@@ -126,20 +120,23 @@ fn run() {
                     let k =
                         shift_onto_terrain(&model, &mut data, &terrain, &lowered, &plan.keypoints)
                             .unwrap();
-                    let out = sqp::solve_forked(
-                        &common::planning_problem(
-                            &model, &sc, &lowered, &soil, &elements, &linkage, true,
-                        ),
-                        mode,
-                        q,
-                        &k,
-                        &plan.intervals,
-                        true,
-                        &settings,
-                        &mut ws,
-                        &NoClock,
-                        forks[f],
+                    let p = common::planning_problem(
+                        &model, &sc, &lowered, &soil, &elements, &linkage, true,
                     );
+                    let out = threads[f].run(|fork| {
+                        sqp::solve_forked(
+                            &p,
+                            mode,
+                            q,
+                            &k,
+                            &plan.intervals,
+                            true,
+                            &settings,
+                            &mut ws,
+                            &NoClock,
+                            fork,
+                        )
+                    });
                     warm_t[f].push(t0.elapsed().as_secs_f64() * 1e3);
                     warm_its[f] = out.iterations;
                 }
@@ -156,15 +153,5 @@ fn run() {
                 wm / wm1
             );
         }
-    }
-}
-
-/// The two halves of each pass as a rayon join (the solve runs inside the
-/// pool; `runtime`'s `PlanThreads` does the same).
-struct RayonJoin;
-
-impl Fork for RayonJoin {
-    fn join(&self, a: &mut (dyn FnMut() + Send), b: &mut (dyn FnMut() + Send)) {
-        rayon::join(a, b);
     }
 }

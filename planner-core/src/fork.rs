@@ -5,7 +5,9 @@
 //! The SQP splits each evaluation pass over the trajectory's states into two
 //! halves (see `sqp::rows`). The split and the order in which the halves'
 //! sums are merged do not depend on the `Fork`, so [`Sequential`] and a
-//! threaded implementation give the same plans bit for bit.
+//! threaded implementation give the same plans bit for bit. On a host,
+//! the crate `plan-threads` has the one the runtime uses (a helper thread
+//! that spins while a solve runs).
 
 /// Runs two closures, possibly at the same time.
 pub trait Fork {

@@ -11,7 +11,6 @@ mod ipc;
 mod log;
 mod onboard;
 mod plan_payload;
-mod plan_threads;
 mod planner;
 mod plant_thread;
 mod stream;

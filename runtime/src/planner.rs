@@ -33,7 +33,7 @@ use planner_core::sqp::{
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{InterpolationMode, MAX_SEGMENTS};
 
-use crate::plan_threads::PlanThreads;
+use plan_threads::PlanThreads;
 
 /// A planned dig, checked.
 #[derive(Debug, Clone, PartialEq)]

@@ -3,13 +3,15 @@
 use std::time::Instant;
 
 use excavator_tests::plan::Fixture;
+use plan_threads::PlanThreads;
 use planner_core::constraints::{evaluate, Family, Jacobians, Workspace};
 use planner_core::fork::{Fork, Sequential};
 use planner_core::sqp::{self, Clock, DefaultSqpWorkspace, SqpOutcome, SqpSettings};
 use planner_core::trajectory::{InterpolationMode, Trajectory};
 
-/// The second half on a scoped thread of its own (the runtime uses a rayon
-/// pool; this is a second, independent implementation of the trait).
+/// The second half on a scoped thread of its own, started for every pass
+/// (the runtime uses `plan_threads`' spinning helper; this is a second,
+/// independent implementation of the trait).
 struct ScopedThread;
 
 impl Fork for ScopedThread {
@@ -54,25 +56,37 @@ fn two_threads_plan_the_same_as_one_bit_for_bit() {
     let f = Fixture::new("exp1_constraint_satisfaction");
     for mode in [InterpolationMode::Paper, InterpolationMode::Smooth] {
         let (one, one_merits) = solve(&f, mode, &Sequential);
-        let (two, two_merits) = solve(&f, mode, &ScopedThread);
-        assert_eq!(one.status, two.status, "{mode:?}");
-        assert_eq!(one.iterations, two.iterations, "{mode:?}");
-        assert_eq!(one.qp_iterations, two.qp_iterations, "{mode:?}");
-        assert_eq!(one.keypoints, two.keypoints, "{mode:?}");
-        assert_eq!(one.intervals, two.intervals, "{mode:?}");
-        assert_eq!(
-            one.torque_cost.to_bits(),
-            two.torque_cost.to_bits(),
-            "{mode:?}"
-        );
-        let bits = |v: &[f64]| v.iter().map(|m| m.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&one_merits), bits(&two_merits), "{mode:?}: merits");
+        let helper = PlanThreads::new(2).unwrap();
+        for (two, two_merits) in [
+            solve(&f, mode, &ScopedThread),
+            helper.run(|fork| solve(&f, mode, fork)),
+        ] {
+            same_plan(mode, (&one, &one_merits), (&two, &two_merits));
+        }
         assert!(
             one.iterations > 3,
             "{mode:?}: {} iterations",
             one.iterations
         );
     }
+}
+
+/// The same plan bit for bit: status, counts, keypoints, intervals, cost
+/// and every iteration's merit.
+fn same_plan(mode: InterpolationMode, one: (&SqpOutcome, &[f64]), two: (&SqpOutcome, &[f64])) {
+    let ((one, one_merits), (two, two_merits)) = (one, two);
+    assert_eq!(one.status, two.status, "{mode:?}");
+    assert_eq!(one.iterations, two.iterations, "{mode:?}");
+    assert_eq!(one.qp_iterations, two.qp_iterations, "{mode:?}");
+    assert_eq!(one.keypoints, two.keypoints, "{mode:?}");
+    assert_eq!(one.intervals, two.intervals, "{mode:?}");
+    assert_eq!(
+        one.torque_cost.to_bits(),
+        two.torque_cost.to_bits(),
+        "{mode:?}"
+    );
+    let bits = |v: &[f64]| v.iter().map(|m| m.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(one_merits), bits(two_merits), "{mode:?}: merits");
 }
 
 #[test]

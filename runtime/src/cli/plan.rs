@@ -26,7 +26,7 @@ use serde_json::{json, Map, Value};
 
 use super::check::{Mode, Switch};
 use super::plot_plan;
-use crate::plan_threads::{PlanThreads, PLAN_STACK};
+use plan_threads::{PlanThreads, PLAN_STACK};
 
 /// Where the solver starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
