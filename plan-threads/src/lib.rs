@@ -35,9 +35,16 @@ use std::thread::{self, JoinHandle};
 
 use planner_core::fork::{Fork, Sequential};
 
-/// Stack of the planning threads, bytes: the SQP's workspaces are large
-/// fixed-size values, and debug builds keep big temporaries on the stack.
+/// Stack of a thread that runs whole solves (as `excavator plan` starts
+/// one), bytes: the SQP's workspaces are large fixed-size values, and
+/// debug builds keep big temporaries on the stack.
 pub const PLAN_STACK: usize = 64 << 20;
+
+/// Stack of the helper, bytes. It runs pass halves only, which the
+/// solving thread also runs on its own stack (a main thread's 8 MB in the
+/// runtime); kept small because under `mlockall(MCL_FUTURE)` a thread's
+/// whole stack is locked in memory.
+pub const HELPER_STACK: usize = 16 << 20;
 
 /// Spin turns between two `yield_now` calls of a waiting thread.
 pub const YIELD_EVERY: u32 = 64;
@@ -135,7 +142,7 @@ impl Drop for Session<'_> {
 }
 
 impl SecondCore {
-    /// Starts the helper thread (`plan-1`, a [`PLAN_STACK`] stack).
+    /// Starts the helper thread (`plan-1`, a [`HELPER_STACK`] stack).
     pub fn start() -> std::io::Result<Self> {
         let shared = Arc::new(Shared {
             state: AtomicU8::new(IDLE),
@@ -150,7 +157,7 @@ impl SecondCore {
         let theirs = Arc::clone(&shared);
         let helper = thread::Builder::new()
             .name("plan-1".into())
-            .stack_size(PLAN_STACK)
+            .stack_size(HELPER_STACK)
             .spawn(move || helper(&theirs))?;
         Ok(Self {
             shared,
@@ -163,6 +170,12 @@ impl SecondCore {
         self.shared.sessions.fetch_add(1, Ordering::AcqRel);
         self.wake();
         Session { core: self }
+    }
+
+    /// Whether the helper spins under `SCHED_IDLE` (the probe at
+    /// [`SecondCore::start`] found that it may leave that policy again).
+    pub fn spins_idle(&self) -> bool {
+        self.shared.idle_policy
     }
 
     fn wake(&self) {
@@ -365,6 +378,11 @@ impl PlanThreads {
             n => return Err(format!("planner threads: {n} (1 or 2)")),
         };
         Ok(Self { second })
+    }
+
+    /// With two threads, the helper (for its [`SecondCore::spins_idle`]).
+    pub fn second_core(&self) -> Option<&SecondCore> {
+        self.second.as_ref()
     }
 
     /// Threads in use.

@@ -180,6 +180,13 @@ impl SqpPlanner {
             .then(|| Box::new(DefaultSqpWorkspace::new(&model)));
         let map = Box::new(DefaultReachabilityMap::build(&model));
         let threads = PlanThreads::new(settings.threads)?;
+        if let Some(core) = threads.second_core() {
+            log::info!(
+                target: "runtime::planner",
+                "2 planning threads: the second half of each pass on a helper that spins {} while a solve runs",
+                if core.spins_idle() { "under SCHED_IDLE" } else { "at normal priority (SCHED_IDLE not permitted)" }
+            );
+        }
         Ok(Self {
             threads,
             data: Data::new(&model),
