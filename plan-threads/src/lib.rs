@@ -18,11 +18,11 @@
 //! parks. On a controller the helper is the thread to pin to the second
 //! core.
 //!
-//! This is the one crate of the workspace with `unsafe` code (the
-//! workspace denies it elsewhere; planner-core forbids it): handing a
-//! borrowed closure to a thread that outlives it needs its lifetime erased,
-//! as rayon and `std::thread::scope` do inside. Every `unsafe` block states
-//! why it holds.
+//! The crate allows `unsafe` code (the workspace denies it by default;
+//! planner-core forbids it): handing a borrowed closure to a thread that
+//! outlives it needs its lifetime erased, as rayon and `std::thread::scope`
+//! do inside, and the scheduling policy is a system call. Every `unsafe`
+//! block states why it holds.
 #![allow(unsafe_code)]
 #![warn(missing_docs)]
 
