@@ -521,8 +521,68 @@ fn random_terrains_feasible_or_named() {
         t0.elapsed()
     );
     // Zones far out (r > 6.3 m) rarely fit a 1-s lift under the pump; the
-    // scenarios' zones start at 5.1-5.7 m.
-    assert!(ok * 4 > n, "{ok} of {n}");
+    // scenarios' zones start at 5.1-5.7 m. 76 of the 150 get a start, 68
+    // without the least-oil lift (`least_oil_lift_reaches_the_cone_where_the_fixed_options_cannot`).
+    assert!(ok >= 74, "{ok} of {n}");
+}
+
+/// Where every fixed lift option above the exit needs more oil than the
+/// pump gives in one interval, the least-oil pose of the lift cone still
+/// makes a start that passes the checker, and its lift keypoints meet the
+/// cone and the clearance with the search's margins.
+#[test]
+fn least_oil_lift_reaches_the_cone_where_the_fixed_options_cannot() {
+    let m = model();
+    let arm = PlanarArm::new(m);
+    let mut rng = common::Rng(0x5eed);
+    let without = InitSettings {
+        max_least_oil_lifts: 0,
+        ..InitSettings::default()
+    };
+    let mut rescued = 0;
+    for _ in 0..150 {
+        let sc = random_scenario(&mut rng);
+        let fixed_only = run_with(&sc, &without);
+        let with = run(&sc);
+        match (&fixed_only, &with) {
+            (Err(InitError::Unreachable { family }), Ok(init)) => {
+                assert!(
+                    matches!(family, Family::PumpFlow | Family::Velocity),
+                    "{family:?}"
+                );
+                let report = checker(&sc, &init.keypoints, &init.intervals);
+                assert!(report.feasible(), "{:?}", sc.constraints.dig_zone_r);
+                let t = DefaultTerrain::new(&sc.terrain).unwrap();
+                let alpha = sc.constraints.lift_heading_tolerance;
+                for k in [5, 6] {
+                    let pose = arm.pose(&init.keypoints[k]);
+                    let off_up = (pose.heading - std::f64::consts::FRAC_PI_2).abs();
+                    assert!(off_up <= alpha, "k{k} heading {}", pose.heading);
+                    for p in [pose.tip, pose.heel, pose.pin] {
+                        assert!(p[1] >= t.height(p[0]), "k{k} below the ground at {p:?}");
+                    }
+                }
+                rescued += 1;
+            }
+            // The least-oil lift only adds options: a start found without
+            // it is found with it, unchanged.
+            (Ok(a), b) => assert_eq!(Ok(a), b.as_ref()),
+            _ => {}
+        }
+    }
+    eprintln!("least-oil lift: {rescued} of 150 random terrains get a start only through it");
+    assert!(rescued >= 6, "{rescued}");
+    // Exp I's flat ground with the dig zone 0.6 m further out.
+    let mut far = scenario("exp1_constraint_satisfaction");
+    far.constraints.dig_zone_r = [6.2, 8.7];
+    assert_eq!(
+        run_with(&far, &without),
+        Err(InitError::Unreachable {
+            family: Family::PumpFlow
+        })
+    );
+    let init = run(&far).unwrap();
+    assert!(checker(&far, &init.keypoints, &init.intervals).feasible());
 }
 
 mod props {

@@ -23,10 +23,14 @@ fn map_and_search_allocate_nothing() {
         .collect();
     let mut bad = scenarios[0].clone();
     bad.constraints.dig_zone_r = [20.0, 25.0];
+    // Flat ground with the dig zone 0.6 m further out than Exp I's: only
+    // the least-oil lift reaches the lift cone from its exits.
+    let mut far = cfg.scenario("exp1_constraint_satisfaction").unwrap().params;
+    far.constraints.dig_zone_r = [6.2, 8.7];
     let mut found = 0;
     let n = allocations_in(|| {
         let map = DefaultReachabilityMap::build(&model);
-        for sc in scenarios.iter().chain(std::iter::once(&bad)) {
+        for sc in scenarios.iter().chain([&bad, &far]) {
             let (soil, elements) =
                 bucket_soil(&cfg.machine, sc.soil, SoilSmoothing::default()).unwrap();
             let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
@@ -44,6 +48,6 @@ fn map_and_search_allocate_nothing() {
             }
         }
     });
-    assert_eq!(found, 2);
+    assert_eq!(found, 3);
     assert_eq!(n, 0, "{n} heap allocations");
 }

@@ -20,7 +20,10 @@
 //! at the aimed volume is solved for directly. Headings run from inside the
 //! entry cone (clockwise of `-n`) to an exit heading below the chord and
 //! on to the lift cone, monotonically. The lift points sit just above the
-//! exit, at the lowest height that clears tip, heel and pin. Every keypoint
+//! exit, at the lowest height that clears tip, heel and pin; where that
+//! needs more oil than the pump gives in one interval for every cut, a
+//! second pass tries the lift poses that need the least oil from each exit
+//! (`lift.rs`). Every keypoint
 //! is pruned by the map and solved by the IK. Cheap checks come first (dig
 //! zone, volume, depth, penetration, turn direction, joint limits, heel
 //! depth, joint speed and pump flow per segment), then the torques on the
@@ -46,6 +49,7 @@
 //! checker's, about 20 KB).
 
 pub mod ik;
+mod lift;
 pub mod reach;
 pub mod search;
 

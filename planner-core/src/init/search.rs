@@ -6,6 +6,7 @@
 use core::f64::consts::{FRAC_PI_2, PI, TAU};
 
 use super::ik::{check_limits, PlanarArm, PlanePose};
+use super::lift::{least_oil_lifts, HeadingWindow, LiftLimits, LiftPose};
 use super::reach::ReachabilityMap;
 use crate::checker::{check, CheckSettings};
 use crate::constraints::{check_task, summarize, Family, Problem, Workspace};
@@ -106,6 +107,14 @@ pub struct InitSettings {
     /// ground a cycle has already dug, where the next cut must reach
     /// further within the same intervals.
     pub dynamic_relaxation: f64,
+    /// Most exits given a least-oil lift search (`init/lift.rs`; at most
+    /// [`MAX_LEAST_OIL_SEARCHES`], 0: none). When the fixed lift options
+    /// stopped every cut at the move from the exit on its speed or pump
+    /// flow, the search runs once more, and there each distinct exit whose
+    /// fixed options fail tries the poses of the lift cone that need the
+    /// least oil from it (about 1 ms per exit). A start the fixed options
+    /// give is never changed by it.
+    pub max_least_oil_lifts: usize,
 }
 
 impl Default for InitSettings {
@@ -126,6 +135,7 @@ impl Default for InitSettings {
             verify: true,
             max_verifications: 4,
             dynamic_relaxation: 1.0,
+            max_least_oil_lifts: 16,
         }
     }
 }
@@ -190,6 +200,10 @@ const LIFT_RISE: [f64; 3] = [0.45, 0.25, 0.7];
 const LIFT_TURN: [f64; 2] = [0.06, 0.12];
 /// Lift: heading candidates at k5 across the usable cone.
 const LIFT_HEADINGS: usize = 6;
+/// Lift: least-oil poses for k5 tried when the fixed options fail.
+const LEAST_OIL_LIFTS: usize = 6;
+/// Capacity for [`InitSettings::max_least_oil_lifts`].
+pub const MAX_LEAST_OIL_SEARCHES: usize = 32;
 
 /// Progress of the candidate that got furthest, for the error.
 struct Blocker {
@@ -277,6 +291,68 @@ impl<const NR: usize, const NZ: usize, const NH: usize> Ctx<'_, NR, NZ, NH> {
             z = z.max(self.ter.height(r + o[0]) - o[1] + m);
         }
         z
+    }
+
+    /// `k6` after `k5 = q5` (tip `t5`, heading `h5` in the cone's
+    /// unwrapping): a little more curl and rise, within the speed and pump
+    /// fractions; else the family that stopped the last option (`None`
+    /// when no option was reachable at all).
+    fn second_lift(
+        &self,
+        q5: &[f64; NJ],
+        t5: [f64; 2],
+        h5: f64,
+        cone_lo: f64,
+    ) -> Result<[f64; NJ], Option<Family>> {
+        let mut fam = None;
+        for dh6 in LIFT_TURN {
+            let h6 = (h5 - dh6).max(cone_lo);
+            if h6 >= h5 {
+                continue;
+            }
+            for rise in LIFT_RISE {
+                let r6 = t5[0] + 0.05;
+                let t6 = [r6, self.lift_height(r6, h6).max(t5[1] + rise)];
+                let Some((q6, _)) = self.ik(t6, h6) else {
+                    continue;
+                };
+                match self.segment_ok(q5, &q6) {
+                    Ok(()) => return Ok(q6),
+                    Err(f) => fam = Some(f),
+                }
+            }
+        }
+        Err(fam)
+    }
+
+    /// The least-oil `k5` poses from the exit `qd` in the lift cone
+    /// `[cone_lo, cone_hi]` (see [`super::lift`]), least oil first.
+    fn least_oil_lifts(
+        &self,
+        qd: &[f64; NJ],
+        cone_lo: f64,
+        cone_hi: f64,
+    ) -> heapless::Vec<LiftPose, LEAST_OIL_LIFTS> {
+        let from = qd[1] + qd[2] + qd[3] + self.arm.beta;
+        let Some(window) = HeadingWindow::clockwise_from(from, cone_lo, cone_hi, 0.02) else {
+            return heapless::Vec::new();
+        };
+        let reach = core::array::from_fn(|j| {
+            self.s.velocity_fraction * self.model.limits[j].velocity_max * self.t
+        });
+        let limits = LiftLimits {
+            reach,
+            clearance: self.s.clearance_margin,
+        };
+        least_oil_lifts(
+            &self.arm,
+            &self.ter,
+            self.model,
+            self.linkage,
+            qd,
+            window,
+            &limits,
+        )
     }
 }
 
@@ -377,7 +453,21 @@ pub fn search<
     map: &ReachabilityMap<NR, NZ, NH>,
     settings: &InitSettings,
 ) -> Result<InitialTrajectory, InitError> {
-    let strict = search_pass(problem, map, settings, 1.0);
+    let fixed_lifts = InitSettings {
+        max_least_oil_lifts: 0,
+        ..*settings
+    };
+    let mut strict = search_pass(problem, map, &fixed_lifts, 1.0);
+    // The least-oil lifts only where the fixed ones stopped every cut at
+    // the lift's speed or pump flow, so that every start the fixed
+    // options give stays as it is.
+    if let Err(InitError::Unreachable { family }) = strict {
+        if settings.max_least_oil_lifts > 0 && matches!(family, Family::Velocity | Family::PumpFlow)
+        {
+            strict = search_pass(problem, map, settings, 1.0)
+                .map_err(|_| InitError::Unreachable { family });
+        }
+    }
     let relax = settings.dynamic_relaxation;
     match strict {
         Err(InitError::Unreachable { family })
@@ -385,7 +475,7 @@ pub fn search<
                 && !settings.verify
                 && matches!(family, Family::Velocity | Family::PumpFlow | Family::Torque) =>
         {
-            search_pass(problem, map, settings, relax)
+            search_pass(problem, map, &fixed_lifts, relax)
                 .map_err(|_| InitError::Unreachable { family })
         }
         other => other,
@@ -416,6 +506,11 @@ fn search_pass<
         velocity_fraction: relax * settings.velocity_fraction,
         pump_fraction: relax * settings.pump_fraction,
         torque_fraction: relax * settings.torque_fraction,
+        max_least_oil_lifts: if relax > 1.0 {
+            0
+        } else {
+            settings.max_least_oil_lifts
+        },
         ..*settings
     };
     check_task(model, sc).map_err(|_| InitError::Unreachable {
@@ -509,6 +604,7 @@ fn search_pass<
     let mut tried = 0usize;
     let mut dynamic_checks = 0usize;
     let mut verifications = 0usize;
+    let mut tried_exits: heapless::Vec<[f64; NJ], MAX_LEAST_OIL_SEARCHES> = heapless::Vec::new();
     let mut ws = Workspace::new(model);
     let mut data = Data::new(model);
     let intervals: heapless::Vec<f64, MAX_SEGMENTS> = (0..N_KEYPOINTS - 1).map(|_| t).collect();
@@ -635,9 +731,12 @@ fn search_pass<
                                 blocker.note(8, fam);
                                 continue;
                             }
-                            // Lift.
-                            let mut lift_stage = 0u8;
-                            let mut lift_fam = Family::LiftHeading;
+                            // Lift: the fixed options just above the exit
+                            // first, then the least-oil poses of the lift cone.
+                            let mut lift = Blocker {
+                                stage: 0,
+                                family: Family::LiftHeading,
+                            };
                             let mut found = false;
                             let cone_hi = -1.5 * PI + alpha_l - hm;
                             let cone_lo = -1.5 * PI - alpha_l + hm;
@@ -657,41 +756,68 @@ fn search_pass<
                                         continue;
                                     };
                                     if let Err(f) = ctx.segment_ok(&kp[4], &q5) {
-                                        if lift_stage < 1 {
-                                            lift_stage = 1;
-                                            lift_fam = f;
-                                        }
+                                        lift.note(1, f);
                                         continue;
                                     }
-                                    for dh6 in LIFT_TURN {
-                                        let h6 = (h5 - dh6).max(cone_lo);
-                                        if h6 >= h5 {
-                                            continue;
-                                        }
-                                        for rise in LIFT_RISE {
-                                            let r6 = r5 + 0.05;
-                                            let t6 =
-                                                [r6, ctx.lift_height(r6, h6).max(t5[1] + rise)];
-                                            let Some((q6, _)) = ctx.ik(t6, h6) else {
-                                                continue;
-                                            };
-                                            if let Err(f) = ctx.segment_ok(&q5, &q6) {
-                                                if lift_stage < 2 {
-                                                    lift_stage = 2;
-                                                    lift_fam = f;
-                                                }
-                                                continue;
-                                            }
+                                    match ctx.second_lift(&q5, t5, h5, cone_lo) {
+                                        Ok(q6) => {
                                             kp[5] = q5;
                                             kp[6] = q6;
                                             found = true;
                                             break 'lift;
                                         }
+                                        Err(Some(f)) => lift.note(2, f),
+                                        Err(None) => {}
+                                    }
+                                }
+                            }
+                            // The exit alone decides the least-oil poses, and
+                            // many cuts share one: search each exit once.
+                            let fresh_exit = !tried_exits.contains(&kp[4]);
+                            if !found
+                                && lift.stage < 2
+                                && fresh_exit
+                                && tried_exits.len() < settings.max_least_oil_lifts
+                                && tried_exits.push(kp[4]).is_ok()
+                            {
+                                // Room in the cone for k6's further curl.
+                                let lifts = ctx.least_oil_lifts(
+                                    &kp[4],
+                                    cone_lo + 2.0 * LIFT_TURN[0],
+                                    cone_hi,
+                                );
+                                for cand in &lifts {
+                                    if let Err(f) = ctx.segment_ok(&kp[4], &cand.q) {
+                                        lift.note(1, f);
+                                        continue;
+                                    }
+                                    let pose = ctx.arm.pose(&cand.q);
+                                    // The cone's unwrapping (about -1.5 pi) for `second_lift`.
+                                    let h5 = pose.heading
+                                        - TAU * libm::round((pose.heading + 1.5 * PI) / TAU);
+                                    let q6 = ctx
+                                        .second_lift(&cand.q, pose.tip, h5, cone_lo)
+                                        .or_else(|f| {
+                                            // The least-oil k6 from this k5: a little more curl.
+                                            ctx.least_oil_lifts(&cand.q, cone_lo, cone_hi)
+                                                .iter()
+                                                .find(|c6| ctx.segment_ok(&cand.q, &c6.q).is_ok())
+                                                .map(|c6| c6.q)
+                                                .ok_or(f.unwrap_or(Family::LiftHeading))
+                                        });
+                                    match q6 {
+                                        Ok(q6) => {
+                                            kp[5] = cand.q;
+                                            kp[6] = q6;
+                                            found = true;
+                                            break;
+                                        }
+                                        Err(f) => lift.note(2, f),
                                     }
                                 }
                             }
                             if !found {
-                                blocker.note(9 + lift_stage, lift_fam);
+                                blocker.note(9 + lift.stage, lift.family);
                                 continue;
                             }
                             // Dynamics on the plan's own states.
