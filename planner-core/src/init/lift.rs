@@ -141,7 +141,9 @@ pub(super) fn least_oil_lifts<const K: usize>(
                 continue;
             }
             // Outwards from the bucket angle nearest the exit's: the first
-            // clear one moves the bucket cylinder least.
+            // clear one is the grid's smallest bucket move for this pair,
+            // by angle (curling and opening fill different areas, so the
+            // least oil may be a step further on the other side).
             let q3_near = from[3].clamp(lo, hi);
             let n3 = libm::ceil((hi - lo) / LIFT_GRID_STEP).clamp(0.0, 128.0) as i32;
             let mut found = None;
