@@ -146,26 +146,15 @@ pub(super) fn least_oil_lifts<const K: usize>(
             // least oil may be a step further on the other side).
             let q3_near = from[3].clamp(lo, hi);
             let n3 = libm::ceil((hi - lo) / LIFT_GRID_STEP).clamp(0.0, 128.0) as i32;
-            let mut found = None;
-            for k in 0..=n3 {
-                for q3 in [
-                    q3_near - k as f64 * LIFT_GRID_STEP,
-                    q3_near + k as f64 * LIFT_GRID_STEP,
-                ] {
-                    if found.is_none() && q3 >= lo && q3 <= hi {
-                        let q = [from[0], q1, q2, q3];
-                        if clear(&q) {
-                            found = Some(q);
-                        }
-                    }
-                    if k == 0 {
-                        break;
-                    }
-                }
-                if found.is_some() {
-                    break;
-                }
-            }
+            let found = (0..=n3).find_map(|k| {
+                let d = k as f64 * LIFT_GRID_STEP;
+                [q3_near - d, q3_near + d]
+                    .into_iter()
+                    .take(if k == 0 { 1 } else { 2 })
+                    .filter(|q3| *q3 >= lo && *q3 <= hi)
+                    .map(|q3| [from[0], q1, q2, q3])
+                    .find(|q| clear(q))
+            });
             let Some(q) = found else { continue };
             let oil = oil12 + stroke_oil(bucket, l_from[2], bucket.at(q[3]).length);
             insert_sorted(&mut best, LiftPose { q, oil });
