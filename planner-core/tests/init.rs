@@ -521,9 +521,30 @@ fn random_terrains_feasible_or_named() {
         t0.elapsed()
     );
     // Zones far out (r > 6.3 m) rarely fit a 1-s lift under the pump; the
-    // scenarios' zones start at 5.1-5.7 m. 76 of the 150 get a start, 68
-    // without the least-oil lift (`least_oil_lift_reaches_the_cone_where_the_fixed_options_cannot`).
-    assert!(ok >= 74, "{ok} of {n}");
+    // scenarios' zones start at 5.1-5.7 m. 80 of the 150 get a start, 76
+    // without the cuts over a whole short zone
+    // (`a_short_dig_zone_gets_a_cut_over_its_whole_length`).
+    assert!(ok >= 78, "{ok} of {n}");
+}
+
+/// Where the dig zone lies between two of the fixed chord lengths, cuts
+/// over the whole zone come after the fixed ones: on Exp III's flat ground
+/// with a 1.56 m zone, where only the 1.3 m cuts fit, the start is the
+/// 1.5 m cut over the zone inside its margins (so no fixed cut passed), and
+/// it passes the checker.
+#[test]
+fn a_short_dig_zone_gets_a_cut_over_its_whole_length() {
+    let mut sc = scenario("exp3_soft_soil");
+    sc.constraints.dig_zone_r = [4.4, 5.96];
+    let init = run(&sc).unwrap();
+    let (a, _) = fk(&init.keypoints[0]);
+    let (d, _) = fk(&init.keypoints[4]);
+    let span = 5.96 - 4.4 - 2.0 * InitSettings::default().zone_margin;
+    assert!((a[0] - d[0] - span).abs() < 1e-6, "chord {}", a[0] - d[0]);
+    assert!(checker(&sc, &init.keypoints, &init.intervals).feasible());
+    // Shorter than every fixed length, a zone still reports itself.
+    sc.constraints.dig_zone_r = [4.4, 5.3];
+    expect_unreachable(&sc, Family::DigZone);
 }
 
 /// Where every fixed lift option above the exit needs more oil than the

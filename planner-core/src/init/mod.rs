@@ -15,7 +15,8 @@
 //! A cut is a chord from the entry `a` (on the surface, in the dig zone)
 //! back towards the machine to the exit `d` (on the surface), with b, c and
 //! the rotation point at fixed fractions of the chord and fixed offsets
-//! below it (a convex bowl, so the tip turns clockwise). The swept area is
+//! below it (a convex bowl, so the tip turns clockwise); fixed chord
+//! lengths first, then, for a zone between two of them, the whole zone. The swept area is
 //! linear in the offsets' common scale, so the scale that puts `W * area`
 //! at the aimed volume is solved for directly. Headings run from inside the
 //! entry cone (clockwise of `-n`) to an exit heading below the chord and

@@ -179,6 +179,31 @@ const SHAPES: [([f64; 3], [f64; 3]); 3] = [
 ];
 /// Chord lengths a -> d, m, in the order tried.
 const LENGTHS: [f64; 9] = [2.2, 1.9, 2.6, 1.6, 3.0, 1.3, 3.4, 1.0, 3.8];
+
+/// The (shape, chord length) pairs in the order tried: every [`SHAPES`] x
+/// [`LENGTHS`] pair first, so that a start they give never changes; then,
+/// where the dig zone inside its margins (`span`, m) lies between two fixed
+/// lengths, each shape over the whole of it. The longest cut the zone
+/// allows is the shallowest for the volume, and the longest fixed length
+/// that fits can fall up to 0.4 m short of it. (A zone shorter than every
+/// fixed length stays [`Family::DigZone`].)
+fn cuts(span: f64) -> impl Iterator<Item = (([f64; 3], [f64; 3]), f64)> {
+    let fixed = SHAPES
+        .into_iter()
+        .flat_map(|shape| LENGTHS.into_iter().map(move |len| (shape, len)));
+    let longest_fit = LENGTHS
+        .into_iter()
+        .filter(|&l| l <= span)
+        .fold(0.0, f64::max);
+    let whole = longest_fit > 0.0
+        && span > longest_fit + 0.02
+        && span < LENGTHS.into_iter().fold(0.0, f64::max);
+    let whole_zone = SHAPES
+        .into_iter()
+        .filter(move |_| whole)
+        .map(move |shape| (shape, span));
+    fixed.chain(whole_zone)
+}
 /// Position of the cut in the free part of the dig zone (0: nearest the
 /// machine).
 const POSITIONS: [f64; 5] = [0.5, 0.3, 0.7, 0.1, 0.9];
@@ -609,194 +634,194 @@ fn search_pass<
     let mut data = Data::new(model);
     let intervals: heapless::Vec<f64, MAX_SEGMENTS> = (0..N_KEYPOINTS - 1).map(|_| t).collect();
 
-    for (fr, off) in SHAPES {
-        for len in LENGTHS {
-            let free = (zone[1] - zm) - (zone[0] + zm) - len;
-            if free < 0.0 {
-                blocker.note(1, Family::DigZone);
-                continue;
-            }
-            for u in POSITIONS {
-                let ra = zone[0] + zm + len + u * free;
-                let rd = ra - len;
-                let a = [ra, ctx.ter.height(ra)];
-                let d = [rd, ctx.ter.height(rd)];
-                let chord = |r: f64| a[1] + (d[1] - a[1]) * (ra - r) / len;
-                let rs = [ra - fr[0] * len, ra - fr[1] * len, ra - fr[2] * len];
-                let unit = [
+    let span = (zone[1] - zm) - (zone[0] + zm);
+    for ((fr, off), len) in cuts(span) {
+        let free = span - len;
+        if free < 0.0 {
+            blocker.note(1, Family::DigZone);
+            continue;
+        }
+        // A cut over the whole zone has one position.
+        for u in POSITIONS
+            .into_iter()
+            .take(if free > 0.0 { POSITIONS.len() } else { 1 })
+        {
+            let ra = zone[0] + zm + len + u * free;
+            let rd = ra - len;
+            let a = [ra, ctx.ter.height(ra)];
+            let d = [rd, ctx.ter.height(rd)];
+            let chord = |r: f64| a[1] + (d[1] - a[1]) * (ra - r) / len;
+            let rs = [ra - fr[0] * len, ra - fr[1] * len, ra - fr[2] * len];
+            let unit = [
+                a,
+                [rs[0], chord(rs[0]) - off[0]],
+                [rs[1], chord(rs[1]) - off[1]],
+                d,
+            ];
+            let zero = [a, [rs[0], chord(rs[0])], [rs[1], chord(rs[1])], d];
+            let a1 = width * (area(unit) - area(zero));
+            for shift in VOLUME_SHIFTS {
+                let f = (settings.volume_target + shift).clamp(0.05, 0.95);
+                let v_aim = task.volume_min + f * (task.volume_max - task.volume_min);
+                let lambda = v_aim / a1;
+                if !(lambda.is_finite() && lambda > 0.0) {
+                    blocker.note(2, Family::SweptVolume);
+                    continue;
+                }
+                let p: [[f64; 2]; 5] = [
                     a,
-                    [rs[0], chord(rs[0]) - off[0]],
-                    [rs[1], chord(rs[1]) - off[1]],
+                    [rs[0], chord(rs[0]) - lambda * off[0]],
+                    [rs[1], chord(rs[1]) - lambda * off[1]],
+                    [rs[2], chord(rs[2]) - lambda * off[2]],
                     d,
                 ];
-                let zero = [a, [rs[0], chord(rs[0])], [rs[1], chord(rs[1])], d];
-                let a1 = width * (area(unit) - area(zero));
-                for shift in VOLUME_SHIFTS {
-                    let f = (settings.volume_target + shift).clamp(0.05, 0.95);
-                    let v_aim = task.volume_min + f * (task.volume_max - task.volume_min);
-                    let lambda = v_aim / a1;
-                    if !(lambda.is_finite() && lambda > 0.0) {
-                        blocker.note(2, Family::SweptVolume);
-                        continue;
-                    }
-                    let p: [[f64; 2]; 5] = [
-                        a,
-                        [rs[0], chord(rs[0]) - lambda * off[0]],
-                        [rs[1], chord(rs[1]) - lambda * off[1]],
-                        [rs[2], chord(rs[2]) - lambda * off[2]],
-                        d,
-                    ];
-                    let v = width * area([p[0], p[1], p[2], p[4]]);
-                    if !(v >= task.volume_min && v <= task.volume_max) {
-                        blocker.note(2, Family::SweptVolume);
-                        continue;
-                    }
-                    let depth_ok = |q: [f64; 2]| {
-                        let dd = ctx.ter.depth(q[0], q[1]);
-                        dd >= z_lo && dd <= z_hi
-                    };
-                    if !(depth_ok(p[1]) && depth_ok(p[2])) {
-                        blocker.note(3, Family::Depth);
-                        continue;
-                    }
-                    let na = ctx.ter.normal(ra);
-                    let pen = sub(p[1], p[0]);
-                    let into = pen[0] * na[0] + pen[1] * na[1];
-                    if into.is_nan() || into >= -1e-3 {
-                        blocker.note(4, Family::PenetrationDirection);
-                        continue;
-                    }
-                    let monotonic =
-                        (0..3).all(|i| turn(sub(p[i + 1], p[i]), sub(p[i + 2], p[i + 1])) < -1e-3);
-                    if !monotonic {
-                        blocker.note(4, Family::TranslationMonotonic);
-                        continue;
-                    }
-                    for ef in ENTRY_FRACTIONS {
-                        let axis = libm::atan2(-na[1], -na[0]);
-                        let kappa = (ef * alpha_e).min((alpha_e - hm).max(0.0));
-                        let ha = axis - kappa;
-                        for exit_deg in EXIT_ANGLES_DEG {
-                            tried += 1;
-                            if tried > settings.max_candidates {
-                                return Err(InitError::Unreachable {
-                                    family: blocker.family,
-                                });
-                            }
-                            let back = libm::atan2(a[1] - d[1], a[0] - d[0]);
-                            // Direction d -> a reversed: a -> d, about -180 deg.
-                            let hd = back - PI - exit_deg * PI / 180.0;
-                            let hd = hd - TAU * libm::ceil((hd - ha) / TAU);
-                            if !(hd < ha - 0.3 && hd > ha - PI) {
-                                blocker.note(5, Family::HeadingMonotonic);
-                                continue;
-                            }
-                            let hs = [
-                                ha,
-                                ha + HEADING_FRACTIONS[0] * (hd - ha),
-                                ha + HEADING_FRACTIONS[1] * (hd - ha),
-                                ha + HEADING_FRACTIONS[2] * (hd - ha),
-                                hd,
-                            ];
-                            let mut kp = [[0.0; NJ]; N_KEYPOINTS];
-                            let mut poses = [None; 5];
-                            let mut ok = true;
-                            for i in 0..5 {
-                                match ctx.ik(p[i], hs[i]) {
-                                    Some((q, pose)) => {
-                                        kp[i] = q;
-                                        poses[i] = Some(pose);
-                                    }
-                                    None => {
-                                        ok = false;
-                                        break;
-                                    }
+                let v = width * area([p[0], p[1], p[2], p[4]]);
+                if !(v >= task.volume_min && v <= task.volume_max) {
+                    blocker.note(2, Family::SweptVolume);
+                    continue;
+                }
+                let depth_ok = |q: [f64; 2]| {
+                    let dd = ctx.ter.depth(q[0], q[1]);
+                    dd >= z_lo && dd <= z_hi
+                };
+                if !(depth_ok(p[1]) && depth_ok(p[2])) {
+                    blocker.note(3, Family::Depth);
+                    continue;
+                }
+                let na = ctx.ter.normal(ra);
+                let pen = sub(p[1], p[0]);
+                let into = pen[0] * na[0] + pen[1] * na[1];
+                if into.is_nan() || into >= -1e-3 {
+                    blocker.note(4, Family::PenetrationDirection);
+                    continue;
+                }
+                let monotonic =
+                    (0..3).all(|i| turn(sub(p[i + 1], p[i]), sub(p[i + 2], p[i + 1])) < -1e-3);
+                if !monotonic {
+                    blocker.note(4, Family::TranslationMonotonic);
+                    continue;
+                }
+                for ef in ENTRY_FRACTIONS {
+                    let axis = libm::atan2(-na[1], -na[0]);
+                    let kappa = (ef * alpha_e).min((alpha_e - hm).max(0.0));
+                    let ha = axis - kappa;
+                    for exit_deg in EXIT_ANGLES_DEG {
+                        tried += 1;
+                        if tried > settings.max_candidates {
+                            return Err(InitError::Unreachable {
+                                family: blocker.family,
+                            });
+                        }
+                        let back = libm::atan2(a[1] - d[1], a[0] - d[0]);
+                        // Direction d -> a reversed: a -> d, about -180 deg.
+                        let hd = back - PI - exit_deg * PI / 180.0;
+                        let hd = hd - TAU * libm::ceil((hd - ha) / TAU);
+                        if !(hd < ha - 0.3 && hd > ha - PI) {
+                            blocker.note(5, Family::HeadingMonotonic);
+                            continue;
+                        }
+                        let hs = [
+                            ha,
+                            ha + HEADING_FRACTIONS[0] * (hd - ha),
+                            ha + HEADING_FRACTIONS[1] * (hd - ha),
+                            ha + HEADING_FRACTIONS[2] * (hd - ha),
+                            hd,
+                        ];
+                        let mut kp = [[0.0; NJ]; N_KEYPOINTS];
+                        let mut poses = [None; 5];
+                        let mut ok = true;
+                        for i in 0..5 {
+                            match ctx.ik(p[i], hs[i]) {
+                                Some((q, pose)) => {
+                                    kp[i] = q;
+                                    poses[i] = Some(pose);
+                                }
+                                None => {
+                                    ok = false;
+                                    break;
                                 }
                             }
-                            if !ok {
-                                blocker.note(6, Family::JointLimits);
+                        }
+                        if !ok {
+                            blocker.note(6, Family::JointLimits);
+                            continue;
+                        }
+                        let heel_ok = [1usize, 2].iter().all(|&i| {
+                            poses[i].is_some_and(|ps| ctx.ter.depth(ps.heel[0], ps.heel[1]) <= z_hi)
+                        });
+                        if !heel_ok {
+                            blocker.note(7, Family::Depth);
+                            continue;
+                        }
+                        if let Err(fam) =
+                            (0..4).try_for_each(|i| ctx.segment_ok(&kp[i], &kp[i + 1]))
+                        {
+                            blocker.note(8, fam);
+                            continue;
+                        }
+                        // Lift: the fixed options just above the exit
+                        // first, then the least-oil poses of the lift cone.
+                        let mut lift = Blocker {
+                            stage: 0,
+                            family: Family::LiftHeading,
+                        };
+                        let mut found = false;
+                        let cone_hi = -1.5 * PI + alpha_l - hm;
+                        let cone_lo = -1.5 * PI - alpha_l + hm;
+                        'lift: for k in 0..LIFT_HEADINGS {
+                            let span = (cone_hi - cone_lo).max(0.0);
+                            let h5 = cone_hi - span * k as f64 / (LIFT_HEADINGS - 1) as f64;
+                            if !(h5 < hd - 0.02 && h5 > hd - PI + 0.02) {
                                 continue;
                             }
-                            let heel_ok = [1usize, 2].iter().all(|&i| {
-                                poses[i]
-                                    .is_some_and(|ps| ctx.ter.depth(ps.heel[0], ps.heel[1]) <= z_hi)
-                            });
-                            if !heel_ok {
-                                blocker.note(7, Family::Depth);
-                                continue;
-                            }
-                            if let Err(fam) =
-                                (0..4).try_for_each(|i| ctx.segment_ok(&kp[i], &kp[i + 1]))
+                            for (dr5, extra) in LIFT_EXTRA
+                                .iter()
+                                .flat_map(|e| LIFT_R.iter().map(move |r| (*r, *e)))
                             {
-                                blocker.note(8, fam);
-                                continue;
-                            }
-                            // Lift: the fixed options just above the exit
-                            // first, then the least-oil poses of the lift cone.
-                            let mut lift = Blocker {
-                                stage: 0,
-                                family: Family::LiftHeading,
-                            };
-                            let mut found = false;
-                            let cone_hi = -1.5 * PI + alpha_l - hm;
-                            let cone_lo = -1.5 * PI - alpha_l + hm;
-                            'lift: for k in 0..LIFT_HEADINGS {
-                                let span = (cone_hi - cone_lo).max(0.0);
-                                let h5 = cone_hi - span * k as f64 / (LIFT_HEADINGS - 1) as f64;
-                                if !(h5 < hd - 0.02 && h5 > hd - PI + 0.02) {
+                                let r5 = rd + dr5;
+                                let t5 = [r5, ctx.lift_height(r5, h5) + extra];
+                                let Some((q5, _)) = ctx.ik(t5, h5) else {
+                                    continue;
+                                };
+                                if let Err(f) = ctx.segment_ok(&kp[4], &q5) {
+                                    lift.note(1, f);
                                     continue;
                                 }
-                                for (dr5, extra) in LIFT_EXTRA
-                                    .iter()
-                                    .flat_map(|e| LIFT_R.iter().map(move |r| (*r, *e)))
-                                {
-                                    let r5 = rd + dr5;
-                                    let t5 = [r5, ctx.lift_height(r5, h5) + extra];
-                                    let Some((q5, _)) = ctx.ik(t5, h5) else {
-                                        continue;
-                                    };
-                                    if let Err(f) = ctx.segment_ok(&kp[4], &q5) {
-                                        lift.note(1, f);
-                                        continue;
+                                match ctx.second_lift(&q5, t5, h5, cone_lo) {
+                                    Ok(q6) => {
+                                        kp[5] = q5;
+                                        kp[6] = q6;
+                                        found = true;
+                                        break 'lift;
                                     }
-                                    match ctx.second_lift(&q5, t5, h5, cone_lo) {
-                                        Ok(q6) => {
-                                            kp[5] = q5;
-                                            kp[6] = q6;
-                                            found = true;
-                                            break 'lift;
-                                        }
-                                        Err(Some(f)) => lift.note(2, f),
-                                        Err(None) => {}
-                                    }
+                                    Err(Some(f)) => lift.note(2, f),
+                                    Err(None) => {}
                                 }
                             }
-                            // The exit alone decides the least-oil poses, and
-                            // many cuts share one: search each exit once.
-                            let fresh_exit = !tried_exits.contains(&kp[4]);
-                            if !found
-                                && lift.stage < 2
-                                && fresh_exit
-                                && tried_exits.len() < settings.max_least_oil_lifts
-                                && tried_exits.push(kp[4]).is_ok()
-                            {
-                                // Room in the cone for k6's further curl.
-                                let lifts = ctx.least_oil_lifts(
-                                    &kp[4],
-                                    cone_lo + 2.0 * LIFT_TURN[0],
-                                    cone_hi,
-                                );
-                                for cand in &lifts {
-                                    if let Err(f) = ctx.segment_ok(&kp[4], &cand.q) {
-                                        lift.note(1, f);
-                                        continue;
-                                    }
-                                    let pose = ctx.arm.pose(&cand.q);
-                                    // The cone's unwrapping (about -1.5 pi) for `second_lift`.
-                                    let h5 = pose.heading
-                                        - TAU * libm::round((pose.heading + 1.5 * PI) / TAU);
-                                    let q6 = ctx
-                                        .second_lift(&cand.q, pose.tip, h5, cone_lo)
+                        }
+                        // The exit alone decides the least-oil poses, and
+                        // many cuts share one: search each exit once.
+                        let fresh_exit = !tried_exits.contains(&kp[4]);
+                        if !found
+                            && lift.stage < 2
+                            && fresh_exit
+                            && tried_exits.len() < settings.max_least_oil_lifts
+                            && tried_exits.push(kp[4]).is_ok()
+                        {
+                            // Room in the cone for k6's further curl.
+                            let lifts =
+                                ctx.least_oil_lifts(&kp[4], cone_lo + 2.0 * LIFT_TURN[0], cone_hi);
+                            for cand in &lifts {
+                                if let Err(f) = ctx.segment_ok(&kp[4], &cand.q) {
+                                    lift.note(1, f);
+                                    continue;
+                                }
+                                let pose = ctx.arm.pose(&cand.q);
+                                // The cone's unwrapping (about -1.5 pi) for `second_lift`.
+                                let h5 = pose.heading
+                                    - TAU * libm::round((pose.heading + 1.5 * PI) / TAU);
+                                let q6 =
+                                    ctx.second_lift(&cand.q, pose.tip, h5, cone_lo)
                                         .or_else(|f| {
                                             // The least-oil k6 from this k5: a little more curl.
                                             ctx.least_oil_lifts(&cand.q, cone_lo, cone_hi)
@@ -805,96 +830,94 @@ fn search_pass<
                                                 .map(|c6| c6.q)
                                                 .ok_or(f.unwrap_or(Family::LiftHeading))
                                         });
-                                    match q6 {
-                                        Ok(q6) => {
-                                            kp[5] = cand.q;
-                                            kp[6] = q6;
-                                            found = true;
-                                            break;
-                                        }
-                                        Err(f) => lift.note(2, f),
+                                match q6 {
+                                    Ok(q6) => {
+                                        kp[5] = cand.q;
+                                        kp[6] = q6;
+                                        found = true;
+                                        break;
                                     }
+                                    Err(f) => lift.note(2, f),
                                 }
                             }
-                            if !found {
-                                blocker.note(9 + lift.stage, lift.family);
+                        }
+                        if !found {
+                            blocker.note(9 + lift.stage, lift.family);
+                            continue;
+                        }
+                        // Dynamics on the plan's own states.
+                        if dynamic_checks >= settings.max_dynamic_checks {
+                            return Err(InitError::Unreachable {
+                                family: blocker.family,
+                            });
+                        }
+                        dynamic_checks += 1;
+                        let Ok(traj) =
+                            Trajectory::new(InterpolationMode::Paper, q_wp, &kp, &intervals)
+                        else {
+                            blocker.note(12, Family::JointLimits);
+                            continue;
+                        };
+                        let summary = match summarize(problem, &traj, &mut ws) {
+                            Ok(s) => s,
+                            Err(_) => {
+                                blocker.note(12, Family::Torque);
                                 continue;
                             }
-                            // Dynamics on the plan's own states.
-                            if dynamic_checks >= settings.max_dynamic_checks {
+                        };
+                        let dyn_ok = [
+                            (Family::Torque, settings.torque_fraction),
+                            (Family::Velocity, settings.velocity_fraction),
+                            (Family::PumpFlow, settings.pump_fraction),
+                        ]
+                        .iter()
+                        .find(|(fam, frac)| {
+                            summary.get(*fam).worst.is_some_and(|w| {
+                                w.margin.is_nan() || w.margin < (1.0 - frac) * libm::fabs(w.limit)
+                            })
+                        })
+                        .map(|(fam, _)| *fam);
+                        if let Some(fam) = dyn_ok {
+                            blocker.note(12, fam);
+                            continue;
+                        }
+                        if settings.verify {
+                            if verifications >= settings.max_verifications {
                                 return Err(InitError::Unreachable {
                                     family: blocker.family,
                                 });
                             }
-                            dynamic_checks += 1;
-                            let Ok(traj) =
-                                Trajectory::new(InterpolationMode::Paper, q_wp, &kp, &intervals)
-                            else {
-                                blocker.note(12, Family::JointLimits);
-                                continue;
+                            verifications += 1;
+                            let (eps_v, eps_h) = problem.soil.smoothing();
+                            let mut cs = CheckSettings::new(InterpolationMode::Paper, q_wp);
+                            cs.smoothing = SoilSmoothing {
+                                eps_v,
+                                eps_h,
+                                elements_per_plate: (problem.elements.len() / 2).max(1),
                             };
-                            let summary = match summarize(problem, &traj, &mut ws) {
-                                Ok(s) => s,
-                                Err(_) => {
-                                    blocker.note(12, Family::Torque);
+                            cs.pump_flow = true;
+                            match check(model, &mut data, sc, &kp, &intervals, &cs) {
+                                Ok(report) if report.feasible() => {}
+                                Ok(report) => {
+                                    let fam = report
+                                        .violated()
+                                        .next()
+                                        .map_or(Family::Torque, |(_, f)| f.family);
+                                    blocker.note(13, fam);
                                     continue;
                                 }
-                            };
-                            let dyn_ok = [
-                                (Family::Torque, settings.torque_fraction),
-                                (Family::Velocity, settings.velocity_fraction),
-                                (Family::PumpFlow, settings.pump_fraction),
-                            ]
-                            .iter()
-                            .find(|(fam, frac)| {
-                                summary.get(*fam).worst.is_some_and(|w| {
-                                    w.margin.is_nan()
-                                        || w.margin < (1.0 - frac) * libm::fabs(w.limit)
-                                })
-                            })
-                            .map(|(fam, _)| *fam);
-                            if let Some(fam) = dyn_ok {
-                                blocker.note(12, fam);
-                                continue;
-                            }
-                            if settings.verify {
-                                if verifications >= settings.max_verifications {
-                                    return Err(InitError::Unreachable {
-                                        family: blocker.family,
-                                    });
-                                }
-                                verifications += 1;
-                                let (eps_v, eps_h) = problem.soil.smoothing();
-                                let mut cs = CheckSettings::new(InterpolationMode::Paper, q_wp);
-                                cs.smoothing = SoilSmoothing {
-                                    eps_v,
-                                    eps_h,
-                                    elements_per_plate: (problem.elements.len() / 2).max(1),
-                                };
-                                cs.pump_flow = true;
-                                match check(model, &mut data, sc, &kp, &intervals, &cs) {
-                                    Ok(report) if report.feasible() => {}
-                                    Ok(report) => {
-                                        let fam = report
-                                            .violated()
-                                            .next()
-                                            .map_or(Family::Torque, |(_, f)| f.family);
-                                        blocker.note(13, fam);
-                                        continue;
-                                    }
-                                    Err(_) => {
-                                        blocker.note(13, Family::Torque);
-                                        continue;
-                                    }
+                                Err(_) => {
+                                    blocker.note(13, Family::Torque);
+                                    continue;
                                 }
                             }
-                            let keypoints = kp.iter().copied().collect();
-                            return Ok(InitialTrajectory {
-                                keypoints,
-                                intervals,
-                                relaxed: relax > 1.0,
-                            });
                         }
+                        let keypoints = kp.iter().copied().collect();
+                        return Ok(InitialTrajectory {
+                            keypoints,
+                            intervals,
+                            relaxed: relax > 1.0,
+                        });
                     }
                 }
             }
