@@ -531,11 +531,6 @@ fn search_pass<
         velocity_fraction: relax * settings.velocity_fraction,
         pump_fraction: relax * settings.pump_fraction,
         torque_fraction: relax * settings.torque_fraction,
-        max_least_oil_lifts: if relax > 1.0 {
-            0
-        } else {
-            settings.max_least_oil_lifts
-        },
         ..*settings
     };
     check_task(model, sc).map_err(|_| InitError::Unreachable {
@@ -801,10 +796,9 @@ fn search_pass<
                         }
                         // The exit alone decides the least-oil poses, and
                         // many cuts share one: search each exit once.
-                        let fresh_exit = !tried_exits.contains(&kp[4]);
                         if !found
                             && lift.stage < 2
-                            && fresh_exit
+                            && !tried_exits.contains(&kp[4])
                             && tried_exits.len() < settings.max_least_oil_lifts
                             && tried_exits.push(kp[4]).is_ok()
                         {
