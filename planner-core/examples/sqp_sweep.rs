@@ -239,7 +239,7 @@ fn main() {
                             }
                         };
                         out = Ok((
-                            start.relaxed,
+                            start.relaxed(),
                             sqp::solve(
                                 &lowered_p,
                                 mode,

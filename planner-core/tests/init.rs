@@ -418,6 +418,27 @@ fn garbage_gives_typed_errors() {
             Err(InitError::InvalidInput { .. })
         ));
     }
+    // Relaxed passes: each factor in 1..=2, rising until a 1 ends them.
+    for r in [[2.5, 1.0], [1.6, f64::NAN], [2.0, 1.6], [0.5, 1.0]] {
+        let st = InitSettings {
+            dynamic_relaxations: r,
+            ..InitSettings::for_planning(0)
+        };
+        assert_eq!(
+            run_with(&base, &st),
+            Err(InitError::InvalidInput {
+                field: "settings.dynamic_relaxations"
+            }),
+            "{r:?}"
+        );
+    }
+    for r in [[1.6, 1.0], [1.0, 1.0], [1.3, 2.0]] {
+        let st = InitSettings {
+            dynamic_relaxations: r,
+            ..InitSettings::for_planning(0)
+        };
+        assert!(run_with(&base, &st).is_ok(), "{r:?}");
+    }
     // Above the bucket's capacity (1.25 x 1 m^3).
     let mut sc = base.clone();
     sc.task.volume_min = 1.3;
@@ -656,24 +677,33 @@ mod props {
     }
 }
 
-/// Where the limits stop every candidate, the planning settings search once
-/// more with 1.3 x the speed, pump and torque fractions: more random
-/// terrains get a start, each marked relaxed, and a relaxed start breaks
-/// only those limits (the geometry is the strict pass's).
+/// Where the limits stop every candidate, the planning settings search
+/// again with 1.6 x the speed, pump and torque fractions, and where that
+/// finds nothing either, with 2 x: more random terrains get a start, each
+/// with its factor, and a relaxed start breaks only those limits (the
+/// geometry is the strict pass's).
 #[test]
 fn planning_search_relaxes_the_limits_only_where_they_stop_it() {
     let mut rng = common::Rng(0x5eed);
     let n = 150;
-    let (mut strict_ok, mut relaxed_ok) = (0, 0);
+    let (mut strict_ok, mut relaxed_ok, mut last_ok) = (0, 0, 0);
     let dynamic = [Family::Velocity, Family::PumpFlow, Family::Torque];
     for _ in 0..n {
         let sc = random_scenario(&mut rng);
         let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
         let planning = InitSettings::for_planning(q);
+        assert_eq!(planning.dynamic_relaxations, [1.6, 2.0]);
         let strict = run_with(
             &sc,
             &InitSettings {
-                dynamic_relaxation: 1.0,
+                dynamic_relaxations: [1.0; 2],
+                ..planning
+            },
+        );
+        let first = run_with(
+            &sc,
+            &InitSettings {
+                dynamic_relaxations: [1.6, 1.0],
                 ..planning
             },
         );
@@ -681,12 +711,21 @@ fn planning_search_relaxes_the_limits_only_where_they_stop_it() {
         match (&strict, &res) {
             (Ok(a), Ok(b)) => {
                 assert_eq!(a, b, "the strict pass decides where it finds a start");
-                assert!(!a.relaxed);
+                assert!(!a.relaxed() && a.relaxation == 1.0);
                 strict_ok += 1;
             }
             (Err(InitError::Unreachable { family }), Ok(b)) => {
                 assert!(dynamic.contains(family), "relaxed after {family:?}");
-                assert!(b.relaxed);
+                assert!(b.relaxed());
+                // The pass at 2 x only where the one at 1.6 x found nothing.
+                match &first {
+                    Ok(f) => assert!(f == b && b.relaxation == 1.6),
+                    Err(e) => {
+                        assert_eq!(e, strict.as_ref().unwrap_err(), "the strict family");
+                        assert_eq!(b.relaxation, 2.0);
+                        last_ok += 1;
+                    }
+                }
                 let r = checker(&sc, &b.keypoints, &b.intervals);
                 let broken: Vec<_> = r
                     .violated()
@@ -696,21 +735,101 @@ fn planning_search_relaxes_the_limits_only_where_they_stop_it() {
                 assert!(broken.is_empty(), "geometry broken: {broken:?}");
                 relaxed_ok += 1;
             }
-            (Err(a), Err(b)) => assert_eq!(a, b, "the strict pass's error"),
+            (Err(a), Err(b)) => {
+                assert_eq!(a, b, "the strict pass's error");
+                assert_eq!(first.as_ref(), Err(a));
+            }
             (Ok(_), Err(e)) => panic!("strict start lost: {e:?}"),
             (Err(e), Ok(_)) => panic!("relaxed after {e:?}"),
         }
     }
     eprintln!(
-        "random terrains, planning search: {strict_ok} strict starts, {relaxed_ok} relaxed, of {n}"
+        "random terrains, planning search: {strict_ok} strict starts, {relaxed_ok} relaxed ({last_ok} of them at 2 x), of {n}"
     );
-    assert!(relaxed_ok > 0, "the relaxed pass found nothing");
+    assert!(relaxed_ok > last_ok, "the pass at 1.6 x found nothing");
+    assert!(last_ok > 0, "the pass at 2 x found nothing");
+}
+
+/// Exp I's flat ground with the dig zone moved out: at 6.5 m the pass at
+/// 1.6 x gives the start, at 6.7 m only the one at 2 x does, and the SQP
+/// plans that start into a checker-feasible trajectory (smooth mode, pump
+/// limit on); at 6.9 m no pass finds one and the strict family is named.
+#[test]
+fn a_far_dig_zone_gets_a_start_at_twice_the_limits_that_plans_feasible() {
+    use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings};
+    use planner_core::trajectory::InterpolationMode;
+    let m = model();
+    let mut sc = scenario("exp1_constraint_satisfaction");
+    let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
+    let planning = InitSettings::for_planning(q);
+    sc.constraints.dig_zone_r = [6.5, 8.9];
+    assert_eq!(run_with(&sc, &planning).unwrap().relaxation, 1.6);
+    sc.constraints.dig_zone_r = [6.9, 9.3];
+    assert_eq!(
+        run_with(&sc, &planning),
+        Err(InitError::Unreachable {
+            family: Family::PumpFlow
+        })
+    );
+    sc.constraints.dig_zone_r = [6.7, 9.1];
+    let start = run_with(&sc, &planning).unwrap();
+    assert_eq!(start.relaxation, 2.0);
+    let (soil, elements) = bucket_soil(&m.params, sc.soil, SoilSmoothing::default()).unwrap();
+    let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
+    let linkage = Linkage::new(&m.params.hydraulics);
+    let problem = Problem {
+        model: m,
+        scenario: &sc,
+        surface: &terrain,
+        soil: &soil,
+        elements: &elements,
+        linkage: &linkage,
+        settings: Settings {
+            pump_flow: true,
+            distinct_velocity_rows_only: true,
+            ..Settings::default()
+        },
+    };
+    let mode = InterpolationMode::Smooth;
+    let mut ws = Box::new(DefaultSqpWorkspace::new(m));
+    let out = sqp::solve(
+        &problem,
+        mode,
+        q,
+        &start.keypoints,
+        &start.intervals,
+        false,
+        &SqpSettings::default(),
+        &mut ws,
+        &NoClock,
+    );
+    let cs = CheckSettings {
+        pump_flow: true,
+        ..CheckSettings::new(mode, q)
+    };
+    let report = check(
+        m,
+        &mut Data::new(m),
+        &sc,
+        &out.keypoints,
+        &out.intervals,
+        &cs,
+    )
+    .unwrap();
+    assert!(
+        report.feasible(),
+        "{:?}: {:?}",
+        out.status,
+        report.violated().collect::<Vec<_>>()
+    );
 }
 
 /// The point of a relaxed start: the SQP repairs it. Every start the
-/// planning search gives on the random terrains, strict or relaxed, plans
-/// into a checker-feasible trajectory in smooth mode (the onboard mode)
-/// with the pump limit, bar a tenth of the relaxed ones.
+/// planning search gives on the random terrains, strict or relaxed at
+/// 1.6 x, plans into a checker-feasible trajectory in smooth mode (the
+/// onboard mode) with the pump limit, bar a tenth of each kind; of the
+/// last-chance starts at 2 x, at least a third do (3 of 6 on these
+/// terrains).
 #[test]
 fn planning_search_starts_plan_feasible_on_random_terrains() {
     use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings};
@@ -720,8 +839,8 @@ fn planning_search_starts_plan_feasible_on_random_terrains() {
     let mut ws = Box::new(DefaultSqpWorkspace::new(m));
     let mut data = Data::new(m);
     let linkage = Linkage::new(&m.params.hydraulics);
-    // (starts, feasible plans) from strict and from relaxed starts.
-    let (mut strict, mut relaxed) = ((0, 0), (0, 0));
+    // (starts, feasible plans) from strict, relaxed and last-chance starts.
+    let (mut strict, mut relaxed, mut last) = ((0, 0), (0, 0), (0, 0));
     for _ in 0..150 {
         let sc = random_scenario(&mut rng);
         let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
@@ -761,21 +880,24 @@ fn planning_search_starts_plan_feasible_on_random_terrains() {
         };
         let feasible = check(m, &mut data, &sc, &out.keypoints, &out.intervals, &cs)
             .is_ok_and(|r| r.feasible());
-        let tally = if start.relaxed {
+        let tally = if !start.relaxed() {
+            &mut strict
+        } else if start.relaxation < 2.0 {
             &mut relaxed
         } else {
-            &mut strict
+            &mut last
         };
         tally.0 += 1;
         tally.1 += usize::from(feasible);
     }
     eprintln!(
-        "random terrains, smooth plans from the planning search: strict starts {} (feasible {}), relaxed {} (feasible {}), of 150",
-        strict.0, strict.1, relaxed.0, relaxed.1
+        "random terrains, smooth plans from the planning search: strict starts {} (feasible {}), relaxed at 1.6 x {} (feasible {}), at 2 x {} (feasible {}), of 150",
+        strict.0, strict.1, relaxed.0, relaxed.1, last.0, last.1
     );
     assert!(strict.1 * 10 >= strict.0 * 9, "strict: {strict:?}");
     assert!(
         relaxed.0 > 0 && relaxed.1 * 10 >= relaxed.0 * 9,
         "relaxed: {relaxed:?}"
     );
+    assert!(last.0 > 0 && last.1 * 3 >= last.0, "at 2 x: {last:?}");
 }

@@ -341,12 +341,13 @@ impl SqpPlanner {
                 let s = InitSettings::for_planning(q);
                 let init = search(&problem, &self.map, &s)
                     .map_err(|e| fail("no initial trajectory", e.to_string()))?;
-                if init.relaxed {
+                if init.relaxed() {
                     // Worth a line: on dug ground the strict limits can stop
                     // every candidate, and the SQP must then repair the start.
                     log::info!(
                         target: "runtime::planner",
-                        "cycle {cycle}: initial trajectory from the relaxed search (limits exceeded, for the SQP to repair)"
+                        "cycle {cycle}: initial trajectory from the relaxed search ({} x the limits, for the SQP to repair)",
+                        init.relaxation
                     );
                 }
                 (init.keypoints, init.intervals)

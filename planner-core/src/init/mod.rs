@@ -40,9 +40,9 @@
 //! given `Q`; the planning pipelines skip that run
 //! ([`InitSettings::for_planning`]), since they check the SQP's plan
 //! instead, and where the speed, pump and torque limits stopped every
-//! candidate they search once more at 1.6 x those limits
-//! ([`InitSettings::dynamic_relaxation`], the start marked
-//! [`InitialTrajectory::relaxed`]) for the SQP to repair. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
+//! candidate they search again at 1.6 x those limits, then at 2 x
+//! ([`InitSettings::dynamic_relaxations`], the start's factor in
+//! [`InitialTrajectory::relaxation`]) for the SQP to repair. An `Err` is [`InitError::InvalidInput`] (NaN, empty or
 //! unordered input) or [`InitError::Unreachable`] naming the family that
 //! stopped the candidate that got furthest. No panics, no heap; memory: the
 //! map ([`ReachabilityMap::BYTES`], 18 KiB for the default map) and the
@@ -56,4 +56,4 @@ pub mod search;
 
 pub use ik::{planar_ik, IkError, PlanarArm, PlanePose};
 pub use reach::{DefaultReachabilityMap, HeadingRange, ReachabilityMap, HEADING_START};
-pub use search::{search, InitError, InitSettings, InitialTrajectory, N_KEYPOINTS};
+pub use search::{search, InitError, InitSettings, InitialTrajectory, N_KEYPOINTS, RELAXED_PASSES};

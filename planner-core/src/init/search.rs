@@ -27,10 +27,19 @@ pub struct InitialTrajectory {
     pub keypoints: heapless::Vec<[f64; NJ], MAX_KEYPOINTS>,
     /// `T_0 .. T_5`, s.
     pub intervals: heapless::Vec<f64, MAX_SEGMENTS>,
-    /// Found by the relaxed second pass ([`InitSettings::dynamic_relaxation`]):
-    /// the geometry is met, but joint speeds, pump flow or torques may
-    /// exceed their limits by up to that factor, for the SQP to repair.
-    pub relaxed: bool,
+    /// The factor on the speed, pump-flow and torque fractions of the pass
+    /// that found the start: 1 for the strict pass, else one of
+    /// [`InitSettings::dynamic_relaxations`]. Above 1 the geometry is met,
+    /// but joint speeds, pump flow or torques may exceed their limits by up
+    /// to that factor, for the SQP to repair.
+    pub relaxation: f64,
+}
+
+impl InitialTrajectory {
+    /// Found by a relaxed pass ([`Self::relaxation`] above 1).
+    pub fn relaxed(&self) -> bool {
+        self.relaxation > 1.0
+    }
 }
 
 /// Why no initial trajectory was returned.
@@ -100,13 +109,17 @@ pub struct InitSettings {
     /// Most checker runs.
     pub max_verifications: usize,
     /// When the candidate that got furthest was stopped by the speed,
-    /// pump-flow or torque fraction, search once more with those fractions
-    /// multiplied by this factor, `1 ..= 2` (1: no second pass); its start
-    /// still passes every geometric check. Only without [`Self::verify`]: such a start
-    /// breaks the limits, which the SQP's penalties repair. It matters on
-    /// ground a cycle has already dug, where the next cut must reach
-    /// further within the same intervals.
-    pub dynamic_relaxation: f64,
+    /// pump-flow or torque fraction, search again with those fractions
+    /// multiplied by these factors, in order, until one pass finds a start;
+    /// each in `1 ..= 2`, a 1 ends the passes, and none before it below
+    /// the one before. Its
+    /// start still passes every geometric check. Only without
+    /// [`Self::verify`]: such a start breaks the limits, which the SQP's
+    /// penalties repair. It matters on ground a cycle has already dug,
+    /// where the next cut must reach further within the same intervals,
+    /// and for dig zones far out, where the lift must climb further in its
+    /// interval.
+    pub dynamic_relaxations: [f64; RELAXED_PASSES],
     /// Most exits given a least-oil lift search (`init/lift.rs`; at most
     /// [`MAX_LEAST_OIL_SEARCHES`], 0: none). When the fixed lift options
     /// stopped every cut at the move from the exit on its speed or pump
@@ -134,7 +147,7 @@ impl Default for InitSettings {
             max_dynamic_checks: 24,
             verify: true,
             max_verifications: 4,
-            dynamic_relaxation: 1.0,
+            dynamic_relaxations: [1.0; RELAXED_PASSES],
             max_least_oil_lifts: 16,
         }
     }
@@ -148,27 +161,39 @@ impl InitSettings {
     /// on its own, so the run, about 9 ms of a cold plan, buys nothing
     /// there. On the reference scenarios the verified and the unverified
     /// search return the same start (tested). Where the limits stop every
-    /// candidate, a second pass allows 1.6 x them
-    /// ([`Self::dynamic_relaxation`]).
+    /// candidate, a second pass allows 1.6 x them and a last one 2 x
+    /// ([`Self::dynamic_relaxations`]).
     pub fn for_planning(waypoints_per_segment: usize) -> Self {
         Self {
             waypoints_per_segment,
             verify: false,
-            dynamic_relaxation: PLANNING_RELAXATION,
+            dynamic_relaxations: PLANNING_RELAXATIONS,
             ..Self::default()
         }
     }
 }
 
-/// [`InitSettings::dynamic_relaxation`] of [`InitSettings::for_planning`].
+/// Most relaxed passes of one search ([`InitSettings::dynamic_relaxations`]).
+pub const RELAXED_PASSES: usize = 2;
+
+/// [`InitSettings::dynamic_relaxations`] of [`InitSettings::for_planning`].
 /// On the 150 random terrains of `planner-core/tests/init.rs` (68 strict
-/// starts) 1.3, 1.45, 1.6, 1.8 and 2 found 24, 38, 40, 45 and 46 relaxed
-/// starts, of which the SQP made 24, 38, 40, 41 and 41 feasible in smooth
-/// mode (24, 33, 35, 36, 36 in paper mode). On the lowered terrains of
-/// `sqp_sweep` (`SQP_SWEEP_REPLAN_COLD=1`) 1.1 found a start on one of the
-/// four the strict search gave up on, 1.3 and 1.6 on all four, each planned
+/// starts at the time) a single pass at 1.3, 1.45, 1.6, 1.8 and 2 found
+/// 24, 38, 40, 45 and 46 relaxed starts, of which the SQP made 24, 38, 40,
+/// 41 and 41 feasible in smooth mode (24, 33, 35, 36, 36 in paper mode).
+/// So the first pass stays at 1.6, where nearly every start plans
+/// feasible, and the pass at 2 runs only where 1.6 found nothing: with 80
+/// strict starts it gives 6 more starts on dig zones beginning at 6.5-6.9
+/// m, of which the SQP plans 3 feasible (the other 3 end
+/// `Infeasible(LiftHeading)`). Beyond 2 it is not worth a pass:
+/// with the limits 4 or 10 x as large the same terrains give 16 starts,
+/// and the SQP plans only 2 of them feasible (the other 14 end
+/// `Infeasible(LiftHeading)`: the lift cannot reach the cone in its
+/// second). On the lowered terrains of `sqp_sweep`
+/// (`SQP_SWEEP_REPLAN_COLD=1`) 1.1 found a start on one of the four the
+/// strict search gave up on, 1.3 and 1.6 on all four, each planned
 /// feasible.
-const PLANNING_RELAXATION: f64 = 1.6;
+const PLANNING_RELAXATIONS: [f64; RELAXED_PASSES] = [1.6, 2.0];
 
 /// Dig shapes: fractions of the chord length `L` from a to b, c and the
 /// rotation point, and their offsets below the chord (scaled by the volume).
@@ -448,8 +473,11 @@ fn validate(
     if margins.iter().any(|m| !(m.is_finite() && *m >= 0.0)) {
         return bad("settings");
     }
-    if !(1.0..=2.0).contains(&s.dynamic_relaxation) {
-        return bad("settings.dynamic_relaxation");
+    // A 1 ends the passes; the factors before it may not fall.
+    let r = &s.dynamic_relaxations;
+    let used = r.iter().position(|f| *f == 1.0).unwrap_or(r.len());
+    if !r.iter().all(|f| (1.0..=2.0).contains(f)) || r[..used].windows(2).any(|w| w[1] < w[0]) {
+        return bad("settings.dynamic_relaxations");
     }
     Ok(())
 }
@@ -464,9 +492,9 @@ fn validate(
 /// [`InitError::InvalidInput`] for NaN, empty or unordered inputs,
 /// [`InitError::Unreachable`] naming the family no candidate could meet
 /// (a `volume_min` above 1.25 x the bucket capacity: swept volume). When
-/// the limits stopped every candidate and [`InitSettings::dynamic_relaxation`]
-/// allows it, the relaxed pass's start (marked
-/// [`InitialTrajectory::relaxed`]) or the strict pass's error.
+/// the limits stopped every candidate and [`InitSettings::dynamic_relaxations`]
+/// allow it, the first relaxed pass's start (its factor in
+/// [`InitialTrajectory::relaxation`]) or the strict pass's error.
 pub fn search<
     S: Surface + ?Sized,
     const E: usize,
@@ -493,18 +521,23 @@ pub fn search<
                 .map_err(|_| InitError::Unreachable { family });
         }
     }
-    let relax = settings.dynamic_relaxation;
-    match strict {
-        Err(InitError::Unreachable { family })
-            if relax > 1.0
-                && !settings.verify
-                && matches!(family, Family::Velocity | Family::PumpFlow | Family::Torque) =>
-        {
-            search_pass(problem, map, &fixed_lifts, relax)
-                .map_err(|_| InitError::Unreachable { family })
-        }
-        other => other,
+    let Err(InitError::Unreachable { family }) = strict else {
+        return strict;
+    };
+    if settings.verify || !matches!(family, Family::Velocity | Family::PumpFlow | Family::Torque) {
+        return strict;
     }
+    for relax in settings.dynamic_relaxations {
+        if relax <= 1.0 {
+            break;
+        }
+        if let Ok(start) = search_pass(problem, map, &fixed_lifts, relax) {
+            return Ok(start);
+        }
+    }
+    // The strict pass's family: the relaxed passes' would name a limit
+    // that the start was allowed to break.
+    strict
 }
 
 /// One pass of [`search`] with the speed, pump-flow and torque fractions
@@ -910,7 +943,7 @@ fn search_pass<
                         return Ok(InitialTrajectory {
                             keypoints,
                             intervals,
-                            relaxed: relax > 1.0,
+                            relaxation: relax,
                         });
                     }
                 }

@@ -197,10 +197,11 @@ pub struct PlanResult {
     pub smoothing: SoilSmoothing,
     /// Time of the initial-trajectory search, us (`--init search`).
     pub init_time_us: Option<u64>,
-    /// The search's start came from its relaxed pass (joint speeds, pump
-    /// flow or torques above their limits for the SQP to repair;
-    /// `--init search`).
-    pub init_relaxed: Option<bool>,
+    /// The factor on the speed, pump and torque limits of the search pass
+    /// that gave the start: 1 for the strict pass, 1.6 or 2 for a relaxed
+    /// one (joint speeds, pump flow or torques above their limits for the
+    /// SQP to repair; `--init search`).
+    pub init_relaxation: Option<f64>,
 }
 
 impl PlanResult {
@@ -286,7 +287,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
             .map_err(|e| format!("{}: initial_interval {interval} s: {e}", sc.name))?,
     };
     let mut init_time_us = None;
-    let mut init_relaxed = None;
+    let mut init_relaxation = None;
     let (k0, t0): (Vec<[f64; NJ]>, Vec<f64>) = match o.init {
         Init::Scenario => (
             p.initial_keypoints.to_vec(),
@@ -302,7 +303,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
             let init = init::search(&problem, &*map, &settings)
                 .map_err(|e| format!("{}: --init search: {e}", sc.name))?;
             init_time_us = Some(t.elapsed().as_micros() as u64);
-            init_relaxed = Some(init.relaxed);
+            init_relaxation = Some(init.relaxation);
             (init.keypoints.to_vec(), init.intervals.to_vec())
         }
     };
@@ -395,7 +396,7 @@ pub fn plan_scenario(config: &Config, name: &str, o: &PlanOptions) -> Result<Pla
         pump_flow_max: linkage.pump_flow_max,
         smoothing,
         init_time_us,
-        init_relaxed,
+        init_relaxation,
     })
 }
 
@@ -455,7 +456,11 @@ pub fn plan_json(r: &PlanResult) -> Value {
     out.insert("pump_flow".into(), json!(r.options.pump_flow));
     out.insert("init".into(), json!(r.options.init.name()));
     out.insert("init_time_us".into(), json!(r.init_time_us));
-    out.insert("init_relaxed".into(), json!(r.init_relaxed));
+    out.insert(
+        "init_relaxed".into(),
+        json!(r.init_relaxation.map(|f| f > 1.0)),
+    );
+    out.insert("init_relaxation".into(), json!(r.init_relaxation));
     out.insert("status".into(), json!(o.status.name()));
     out.insert("infeasible_family".into(), json!(family));
     out.insert("invalid_input_field".into(), json!(field));
@@ -594,10 +599,11 @@ pub fn summary(r: &PlanResult) -> String {
                 o.solve_time_us as f64 / 1e3,
                 r.options.threads,
                 us as f64 / 1e3,
-                if r.init_relaxed == Some(true) {
-                    ", relaxed: its start exceeds speed, pump or torque limits"
-                } else {
-                    ""
+                match r.init_relaxation {
+                    Some(f) if f > 1.0 => format!(
+                        ", relaxed: its start may exceed speed, pump or torque limits up to {f} x"
+                    ),
+                    _ => String::new(),
                 }
             ),
             None => format!(
