@@ -3,7 +3,7 @@ mod common;
 
 use std::sync::OnceLock;
 
-use planner_core::checker::{check, CheckReport, CheckSettings};
+use planner_core::checker::{check, CheckError, CheckReport, CheckSettings};
 use planner_core::constraints::{Family, Problem, Settings};
 use planner_core::init::{
     planar_ik, search, DefaultReachabilityMap, IkError, InitError, InitSettings, InitialTrajectory,
@@ -13,7 +13,8 @@ use planner_core::kinematics::{forward_kinematics, heading, plane_coordinates, t
 use planner_core::linkage::Linkage;
 use planner_core::model::{Data, Model};
 use planner_core::params::{ScenarioParams, SoilSmoothing};
-use planner_core::soil::bucket_soil;
+use planner_core::soil::{bucket_soil, MAX_BUCKET_ELEMENTS};
+use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings, SqpStatus};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{waypoints_for_step, InterpolationMode};
 
@@ -50,6 +51,18 @@ fn run(sc: &ScenarioParams) -> Result<InitialTrajectory, InitError> {
 }
 
 fn run_with(sc: &ScenarioParams, settings: &InitSettings) -> Result<InitialTrajectory, InitError> {
+    with_problem(sc, Settings::default(), |problem| {
+        search(problem, map(), settings)
+    })
+}
+
+/// Calls `f` with `sc`'s problem on its true terrain (a flat stand-in for
+/// a terrain that does not build, so that the search reports it).
+fn with_problem<R>(
+    sc: &ScenarioParams,
+    settings: Settings,
+    f: impl FnOnce(&Problem<'_, DefaultTerrain, MAX_BUCKET_ELEMENTS>) -> R,
+) -> R {
     let m = model();
     let (soil, elements) = match bucket_soil(&m.params, sc.soil, SoilSmoothing::default()) {
         Ok(x) => x,
@@ -60,16 +73,15 @@ fn run_with(sc: &ScenarioParams, settings: &InitSettings) -> Result<InitialTraje
         Err(_) => DefaultTerrain::new(&[[0.0, 0.0], [1.0, 0.0]]).unwrap(),
     };
     let linkage = Linkage::new(&m.params.hydraulics);
-    let problem = Problem {
+    f(&Problem {
         model: m,
         scenario: sc,
         surface: &terrain,
         soil: &soil,
         elements: &elements,
         linkage: &linkage,
-        settings: Settings::default(),
-    };
-    search(&problem, map(), settings)
+        settings,
+    })
 }
 
 fn checker(sc: &ScenarioParams, k: &[[f64; 4]], t: &[f64]) -> CheckReport {
@@ -756,9 +768,6 @@ fn planning_search_relaxes_the_limits_only_where_they_stop_it() {
 /// limit on); at 6.9 m no pass finds one and the strict family is named.
 #[test]
 fn a_far_dig_zone_gets_a_start_at_twice_the_limits_that_plans_feasible() {
-    use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings};
-    use planner_core::trajectory::InterpolationMode;
-    let m = model();
     let mut sc = scenario("exp1_constraint_satisfaction");
     let q = waypoints_for_step(sc.timing.initial_interval, 0.02).unwrap();
     let planning = InitSettings::for_planning(q);
@@ -774,35 +783,44 @@ fn a_far_dig_zone_gets_a_start_at_twice_the_limits_that_plans_feasible() {
     sc.constraints.dig_zone_r = [6.7, 9.1];
     let start = run_with(&sc, &planning).unwrap();
     assert_eq!(start.relaxation, 2.0);
-    let (soil, elements) = bucket_soil(&m.params, sc.soil, SoilSmoothing::default()).unwrap();
-    let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
-    let linkage = Linkage::new(&m.params.hydraulics);
-    let problem = Problem {
-        model: m,
-        scenario: &sc,
-        surface: &terrain,
-        soil: &soil,
-        elements: &elements,
-        linkage: &linkage,
-        settings: Settings {
-            pump_flow: true,
-            distinct_velocity_rows_only: true,
-            ..Settings::default()
-        },
+    let mut ws = Box::new(DefaultSqpWorkspace::new(model()));
+    let (status, report) = plan_smooth(&sc, &start, q, &mut ws);
+    let report = report.unwrap();
+    assert!(
+        report.feasible(),
+        "{status:?}: {:?}",
+        report.violated().collect::<Vec<_>>()
+    );
+}
+
+/// Plans `start` with the SQP in smooth mode (the onboard mode) with the
+/// pump limit, and judges the plan with the checker.
+fn plan_smooth(
+    sc: &ScenarioParams,
+    start: &InitialTrajectory,
+    q: usize,
+    ws: &mut DefaultSqpWorkspace,
+) -> (SqpStatus, Result<CheckReport, CheckError>) {
+    let m = model();
+    let settings = Settings {
+        pump_flow: true,
+        distinct_velocity_rows_only: true,
+        ..Settings::default()
     };
     let mode = InterpolationMode::Smooth;
-    let mut ws = Box::new(DefaultSqpWorkspace::new(m));
-    let out = sqp::solve(
-        &problem,
-        mode,
-        q,
-        &start.keypoints,
-        &start.intervals,
-        false,
-        &SqpSettings::default(),
-        &mut ws,
-        &NoClock,
-    );
+    let out = with_problem(sc, settings, |problem| {
+        sqp::solve(
+            problem,
+            mode,
+            q,
+            &start.keypoints,
+            &start.intervals,
+            false,
+            &SqpSettings::default(),
+            ws,
+            &NoClock,
+        )
+    });
     let cs = CheckSettings {
         pump_flow: true,
         ..CheckSettings::new(mode, q)
@@ -810,18 +828,12 @@ fn a_far_dig_zone_gets_a_start_at_twice_the_limits_that_plans_feasible() {
     let report = check(
         m,
         &mut Data::new(m),
-        &sc,
+        sc,
         &out.keypoints,
         &out.intervals,
         &cs,
-    )
-    .unwrap();
-    assert!(
-        report.feasible(),
-        "{:?}: {:?}",
-        out.status,
-        report.violated().collect::<Vec<_>>()
     );
+    (out.status, report)
 }
 
 /// The point of a relaxed start: the SQP repairs it. Every start the
@@ -832,13 +844,8 @@ fn a_far_dig_zone_gets_a_start_at_twice_the_limits_that_plans_feasible() {
 /// terrains).
 #[test]
 fn planning_search_starts_plan_feasible_on_random_terrains() {
-    use planner_core::sqp::{self, DefaultSqpWorkspace, NoClock, SqpSettings};
-    use planner_core::trajectory::InterpolationMode;
-    let m = model();
     let mut rng = common::Rng(0x5eed);
-    let mut ws = Box::new(DefaultSqpWorkspace::new(m));
-    let mut data = Data::new(m);
-    let linkage = Linkage::new(&m.params.hydraulics);
+    let mut ws = Box::new(DefaultSqpWorkspace::new(model()));
     // (starts, feasible plans) from strict, relaxed and last-chance starts.
     let (mut strict, mut relaxed, mut last) = ((0, 0), (0, 0), (0, 0));
     for _ in 0..150 {
@@ -847,38 +854,8 @@ fn planning_search_starts_plan_feasible_on_random_terrains() {
         let Ok(start) = run_with(&sc, &InitSettings::for_planning(q)) else {
             continue;
         };
-        let (soil, elements) = bucket_soil(&m.params, sc.soil, SoilSmoothing::default()).unwrap();
-        let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
-        let problem = Problem {
-            model: m,
-            scenario: &sc,
-            surface: &terrain,
-            soil: &soil,
-            elements: &elements,
-            linkage: &linkage,
-            settings: Settings {
-                pump_flow: true,
-                distinct_velocity_rows_only: true,
-                ..Settings::default()
-            },
-        };
-        let mode = InterpolationMode::Smooth;
-        let out = sqp::solve(
-            &problem,
-            mode,
-            q,
-            &start.keypoints,
-            &start.intervals,
-            false,
-            &SqpSettings::default(),
-            &mut ws,
-            &NoClock,
-        );
-        let cs = CheckSettings {
-            pump_flow: true,
-            ..CheckSettings::new(mode, q)
-        };
-        let feasible = check(m, &mut data, &sc, &out.keypoints, &out.intervals, &cs)
+        let feasible = plan_smooth(&sc, &start, q, &mut ws)
+            .1
             .is_ok_and(|r| r.feasible());
         let tally = if !start.relaxed() {
             &mut strict
