@@ -110,10 +110,9 @@ pub struct InitSettings {
     pub max_verifications: usize,
     /// When the candidate that got furthest was stopped by the speed,
     /// pump-flow or torque fraction, search again with those fractions
-    /// multiplied by these factors, in order, until one pass finds a start;
-    /// each in `1 ..= 2`, a 1 ends the passes, and none before it below
-    /// the one before. Its
-    /// start still passes every geometric check. Only without
+    /// multiplied by these factors, in order, until one pass finds a start.
+    /// Each is in `1 ..= 2`; a 1 ends the passes, and the factors before it
+    /// may not fall. The start still passes every geometric check. Only without
     /// [`Self::verify`]: such a start breaks the limits, which the SQP's
     /// penalties repair. It matters on ground a cycle has already dug,
     /// where the next cut must reach further within the same intervals,
@@ -493,8 +492,8 @@ fn validate(
 /// [`InitError::Unreachable`] naming the family no candidate could meet
 /// (a `volume_min` above 1.25 x the bucket capacity: swept volume). When
 /// the limits stopped every candidate and [`InitSettings::dynamic_relaxations`]
-/// allow it, the first relaxed pass's start (its factor in
-/// [`InitialTrajectory::relaxation`]) or the strict pass's error.
+/// allow it, the start of the first relaxed pass that finds one (its
+/// factor in [`InitialTrajectory::relaxation`]) or the strict pass's error.
 pub fn search<
     S: Surface + ?Sized,
     const E: usize,
