@@ -15,6 +15,10 @@
 //! `SQP_SWEEP_REPLAN_COLD=1` also plans each lowered terrain cold from the
 //! search (the replan a warm start replaces) and counts the cases where the
 //! warm replan was checker-feasible in fewer iterations and less time.
+//! `SQP_SET=initial_penalty=30,stall_tolerance=2e-3` changes numeric
+//! fields of the default `SqpSettings` for a tuning run (the fields are
+//! listed in `settings_from_env`; the solver validates the result), and
+//! `SQP_SET_WARM` changes them once more for the warm replans only.
 mod common;
 
 use std::time::Instant;
@@ -94,7 +98,8 @@ fn main() {
     };
     let map = DefaultReachabilityMap::build(&m.model);
     let mut data = Data::new(&m.model);
-    let settings = SqpSettings::default();
+    let settings = settings_from_env("SQP_SET", SqpSettings::default());
+    let warm_settings = settings_from_env("SQP_SET_WARM", settings);
     let pumps: &[bool] = match std::env::args().nth(1).as_deref() {
         Some("off") => &[false],
         Some("both") => &[true, false],
@@ -213,7 +218,7 @@ fn main() {
                         &k,
                         &cold.intervals,
                         true,
-                        &settings,
+                        &warm_settings,
                         &mut ws,
                         &NoClock,
                     ));
@@ -307,4 +312,50 @@ fn main() {
             "cold on the lowered terrains: {ms:.0} ms, {its} iterations; the warm replan was feasible in fewer iterations and less time on {faster} of {cases}"
         );
     }
+}
+
+/// `base` with the overrides in the environment variable `var`
+/// (`field=value`, comma-separated); a bad field, value or result stops the
+/// run with a message naming it.
+fn settings_from_env(var: &str, base: SqpSettings) -> SqpSettings {
+    let mut settings = base;
+    let Ok(spec) = std::env::var(var) else {
+        return settings;
+    };
+    for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let Some((field, text)) = item.split_once('=') else {
+            common::fail(&format!("{var}: {item:?} is not field=value"));
+        };
+        let value: f64 = match text.trim().parse() {
+            Ok(v) => v,
+            Err(_) => common::fail(&format!("{var}: {field}: {text:?} is not a number")),
+        };
+        let count = || {
+            if value >= 0.0 && value.fract() == 0.0 {
+                value as usize
+            } else {
+                common::fail(&format!("{var}: {field}: {text:?} is not a count"))
+            }
+        };
+        match field.trim() {
+            "max_iterations" => settings.max_iterations = count(),
+            "max_trust_steps" => settings.max_trust_steps = count(),
+            "stall_window" => settings.stall_window = count(),
+            "initial_penalty" => settings.initial_penalty = value,
+            "penalty_factor" => settings.penalty_factor = value,
+            "initial_trust_radius" => settings.initial_trust_radius = value,
+            "max_trust_radius" => settings.max_trust_radius = value,
+            "interval_trust_scale" => settings.interval_trust_scale = value,
+            "accept_ratio" => settings.accept_ratio = value,
+            "improvement_tolerance" => settings.improvement_tolerance = value,
+            "limit_margin" => settings.limit_margin = value,
+            "feasibility_fraction" => settings.feasibility_fraction = value,
+            "stall_tolerance" => settings.stall_tolerance = value,
+            other => common::fail(&format!("{var}: unknown field {other:?}")),
+        }
+    }
+    if let Err(field) = settings.validate() {
+        common::fail(&format!("{var}: invalid settings: {field}"));
+    }
+    settings
 }
