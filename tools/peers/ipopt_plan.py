@@ -789,6 +789,23 @@ def have_excavator():
     return os.path.isfile(EXCAVATOR) and os.access(EXCAVATOR, os.X_OK)
 
 
+def build_excavator():
+    """Rebuilds the default binary, this checkout's release build (a no-op
+    when it is fresh): a build left over from another commit or a scratch
+    edit would otherwise fill our columns with another solver's plans.
+    An explicit EXCAVATOR_BIN is used as given."""
+    if "EXCAVATOR_BIN" in os.environ:
+        return
+    cmd = ["cargo", "build", "--release", "-p", "runtime", "--bin", "excavator"]
+    try:
+        r = subprocess.run(cmd, cwd=REPO)
+    except FileNotFoundError:
+        raise SystemExit("cargo not found: build the planner with `" + " ".join(cmd)
+                         + "` and set EXCAVATOR_BIN to the binary")
+    if r.returncode != 0:
+        raise SystemExit("`" + " ".join(cmd) + f"` failed (exit {r.returncode}), see above")
+
+
 def rust_check(scenario, plan_path=None, pump_flow=True, workdir=None):
     tag = os.path.splitext(os.path.basename(plan_path))[0] if plan_path else "initial"
     out = os.path.join(workdir or tempfile.mkdtemp(),
@@ -1197,6 +1214,8 @@ def main():
             with open(args.json, "w") as fh:
                 json.dump(merged, fh, indent=1)
         return
+    if args.selfcheck or args.compare:
+        build_excavator()
     if args.selfcheck:
         ok, res = selfcheck(machine, soils, names, workdir)
         if args.json:
