@@ -482,3 +482,106 @@ fn max_height_is_exact_on_the_profile_and_bounds_the_smoothed_view() {
         assert_eq!(t.max_height(f64::NAN, 1.0), f64::INFINITY);
     }
 }
+
+/// Largest `|a(r) - b(r)|` over the breakpoints of both: exact for two
+/// piecewise-linear profiles.
+fn distance<const A: usize, const B: usize>(a: &Terrain<A>, b: &Terrain<B>) -> f64 {
+    a.points()
+        .iter()
+        .chain(b.points())
+        .map(|p| (a.height(p[0]) - b.height(p[0])).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn simplify_thins_a_dug_pit_to_the_budget_within_the_tolerance() {
+    // A pit floor in 5 cm bins with 2 mm of scatter, as a measured cut leaves it.
+    let mut pts = vec![[3.0, 0.0]];
+    for i in 0..=60 {
+        let r = 5.0 + 0.05 * i as f64;
+        let scatter = if i % 3 == 0 {
+            2e-3
+        } else {
+            -1e-3 * (i % 2) as f64
+        };
+        pts.push([r, -0.8 + 0.2 * ((r - 6.5) / 1.5).powi(2) + scatter]);
+    }
+    pts.push([12.0, 0.0]);
+    let fine = Terrain::<128>::new(&pts).unwrap();
+    let mut t = fine;
+    let moved = t.simplify(32, 0.01).unwrap();
+    assert!(valid(&t));
+    assert!(t.points().len() <= 32, "{} points", t.points().len());
+    // The ends stay; every kept point is one of the original ones.
+    assert_eq!(t.points()[0], fine.points()[0]);
+    assert_eq!(t.points().last(), fine.points().last());
+    assert!(t.points().iter().all(|p| fine.points().contains(p)));
+    // The returned move is the measured one, within the tolerance.
+    let d = distance(&fine, &t);
+    assert!((moved - d).abs() <= 1e-12, "returned {moved}, measured {d}");
+    assert!(moved > 0.0 && moved <= 0.01, "{moved}");
+    // Already within the budget: unchanged, nothing moved.
+    let mut same = fine;
+    assert_eq!(same.simplify(128, 0.0), Ok(0.0));
+    assert_eq!(same, fine);
+}
+
+#[test]
+fn simplify_refuses_what_it_cannot_do_and_leaves_the_profile_unchanged() {
+    use TerrainError::*;
+    // A zig-zag of 5 cm cannot lose a point within 1 cm.
+    let zigzag: Vec<[f64; 2]> = (0..=20)
+        .map(|i| [2.0 + 0.3 * i as f64, if i % 2 == 0 { -0.5 } else { -0.55 }])
+        .collect();
+    let before = DefaultTerrain::new(&zigzag).unwrap();
+    let mut t = before;
+    assert_eq!(t.simplify(10, 0.01), Err(TooManyPoints { capacity: 10 }));
+    assert_eq!(t, before);
+    assert_eq!(t.simplify(1, 1.0), Err(TooFewPoints));
+    for bad in [-1e-3, f64::NAN, f64::INFINITY] {
+        assert_eq!(t.simplify(10, bad), Err(InvalidTolerance), "{bad}");
+    }
+    assert_eq!(t, before);
+    // Down to the two ends when the tolerance allows it.
+    assert!(t.simplify(2, 1.0).is_ok());
+    assert_eq!(t.points(), &[zigzag[0], zigzag[20]]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// Random profiles and budgets: within the budget and the tolerance,
+    /// a subset of the points with the same ends, the move reported as
+    /// measured; or `TooManyPoints` and unchanged.
+    #[test]
+    fn simplify_keeps_its_promises(
+        steps in prop::collection::vec((0.01f64..0.5, -0.3f64..0.3), 2..120),
+        budget in 2usize..60,
+        tolerance in 0.0f64..0.2,
+    ) {
+        let mut pts = Vec::new();
+        let (mut r, mut z) = (2.0, 0.0);
+        for (dr, dz) in &steps {
+            pts.push([r, z]);
+            r += dr;
+            z += dz;
+        }
+        let fine = Terrain::<128>::new(&pts).unwrap();
+        let mut t = fine;
+        match t.simplify(budget, tolerance) {
+            Ok(moved) => {
+                prop_assert!(valid(&t));
+                prop_assert!(t.points().len() <= budget);
+                prop_assert_eq!(t.points()[0], pts[0]);
+                prop_assert_eq!(t.points().last(), pts.last());
+                prop_assert!(t.points().iter().all(|p| pts.contains(p)));
+                prop_assert!(moved <= tolerance);
+                prop_assert!((moved - distance(&fine, &t)).abs() <= 1e-12);
+            }
+            Err(e) => {
+                prop_assert_eq!(e, TerrainError::TooManyPoints { capacity: budget });
+                prop_assert_eq!(t, fine);
+            }
+        }
+    }
+}

@@ -28,13 +28,17 @@
 
 use crate::params::MAX_TERRAIN_POINTS;
 
+mod simplify;
+
 /// Why a profile or a cut was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TerrainError {
     /// Fewer than two points.
     TooFewPoints,
     /// More points than the capacity `P` (for [`Terrain::lower`]: even after
-    /// merging nearly collinear points within [`SIMPLIFY_TOLERANCE`]).
+    /// merging nearly collinear points within [`SIMPLIFY_TOLERANCE`]; for
+    /// [`Terrain::simplify`]: its `max_points`, not reachable within its
+    /// tolerance).
     TooManyPoints {
         /// The capacity `P`.
         capacity: usize,
@@ -51,6 +55,8 @@ pub enum TerrainError {
         /// Index of the offending point.
         index: usize,
     },
+    /// A [`Terrain::simplify`] tolerance that is negative or not finite.
+    InvalidTolerance,
 }
 
 impl core::fmt::Display for TerrainError {
@@ -66,6 +72,12 @@ impl core::fmt::Display for TerrainError {
             Self::NonFinite { index } => write!(f, "terrain point {index} is not finite"),
             Self::NotIncreasing { index } => {
                 write!(f, "terrain point {index}: r must be strictly increasing")
+            }
+            Self::InvalidTolerance => {
+                write!(
+                    f,
+                    "terrain simplification tolerance must be finite and >= 0"
+                )
             }
         }
     }
