@@ -6,10 +6,20 @@
 //! which keeps `min(old, cut)`), so the next cycle meets the new surface.
 //! The volume dug is the removed cross-section times the bucket width.
 
-use planner_core::terrain::{DefaultTerrain, TerrainError};
+use planner_core::params::MAX_TERRAIN_POINTS;
+use planner_core::terrain::{area_between, DefaultTerrain, Terrain, TerrainError};
 
 /// Width of the `r` bins the tip path is recorded in, m.
 pub const BIN_WIDTH: f64 = 0.05;
+
+/// Capacity of the profile a cut is merged into before it is thinned back
+/// to [`MAX_TERRAIN_POINTS`].
+pub const WIDE_POINTS: usize = 4 * MAX_TERRAIN_POINTS;
+
+/// How far thinning the lowered profile back to the terrain's capacity may
+/// move the surface, m: well below the tip's tracking error (16-39 mm RMS
+/// in the demo), which the recorded cut carries anyway.
+pub const THINNING_TOLERANCE: f64 = 0.01;
 
 /// The lowest tip point in each `r` bin of the current cycle.
 #[derive(Debug, Clone, Default)]
@@ -25,6 +35,9 @@ pub struct DigResult {
     pub area: f64,
     /// Volume dug = area x bucket width, m^3.
     pub volume: f64,
+    /// Largest vertical move of the surface by thinning the lowered profile
+    /// to the terrain's capacity, m (0 when it fit).
+    pub simplified_by: f64,
 }
 
 impl DigTracker {
@@ -40,9 +53,15 @@ impl DigTracker {
         }
     }
 
-    /// Lowers `terrain` to the recorded path and clears it. A path too
-    /// detailed for the terrain's capacity is thinned (every other bin) until
-    /// it fits.
+    /// Lowers `terrain` to the recorded path and clears it.
+    ///
+    /// The cut is merged into a profile with room for [`WIDE_POINTS`], which
+    /// is then thinned back to the terrain's capacity within
+    /// [`THINNING_TOLERANCE`] ([`Terrain::simplify`]): a pit dug cycle after
+    /// cycle collects a breakpoint per 5 cm bin and per crossing, more than
+    /// the capacity holds after three or four cycles. A cut too detailed
+    /// even for the wide profile is thinned (every other bin, the deeper of
+    /// each pair) until it fits. On an error `terrain` is unchanged.
     pub fn finish(
         &mut self,
         terrain: &mut DefaultTerrain,
@@ -54,16 +73,13 @@ impl DigTracker {
             return Ok(DigResult {
                 area: 0.0,
                 volume: 0.0,
+                simplified_by: 0.0,
             });
         }
-        loop {
-            match terrain.lower(&cut) {
-                Ok(area) => {
-                    return Ok(DigResult {
-                        area,
-                        volume: area * bucket_width,
-                    })
-                }
+        let wide = loop {
+            let mut wide = Terrain::<WIDE_POINTS>::new(terrain.points())?;
+            match wide.lower(&cut) {
+                Ok(_) => break wide,
                 Err(TerrainError::TooManyPoints { .. }) if cut.len() > 4 => {
                     // Keep the deepest point of each pair: the cut stays a lower bound of the path.
                     cut = cut
@@ -77,7 +93,17 @@ impl DigTracker {
                 }
                 Err(e) => return Err(e),
             }
-        }
+        };
+        let mut thinned = wide;
+        let simplified_by = thinned.simplify(MAX_TERRAIN_POINTS, THINNING_TOLERANCE)?;
+        let new = DefaultTerrain::new(thinned.points())?;
+        let area = area_between(terrain, &new);
+        *terrain = new;
+        Ok(DigResult {
+            area,
+            volume: area * bucket_width,
+            simplified_by,
+        })
     }
 
     /// Number of bins visited so far this cycle.

@@ -580,10 +580,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             Ok(r) => {
                 log::info!(
                     target: "runtime::cycle",
-                    "cycle {}: terrain lowered by {:.3} m^2 ({:.3} m^3)",
+                    "cycle {}: terrain lowered by {:.3} m^2 ({:.3} m^3), thinned to its capacity within {:.1} mm",
                     d.cycle,
                     r.area,
-                    r.volume
+                    r.volume,
+                    r.simplified_by * 1e3
                 );
                 r.area
             }
