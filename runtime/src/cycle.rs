@@ -6,8 +6,14 @@
 //! motion starts at the dump pose with the move to the new entry.
 //!
 //! Plans the checker rejects and planner failures go to the supervisor; the
-//! last valid plan is executed again if there is one, else the supervisor
-//! holds and the loop ends. A supervisor stop (hold, fault, e-stop) or a
+//! last valid plan is executed again if there is one, once: when the next
+//! cycle has no valid plan of its own either, the ground has moved on twice
+//! from what that plan was made for (typically a dig zone dug out so deep
+//! that no entry meets the task's headings), and running it again would
+//! swing the bucket through the air. Then, once the running motion has
+//! finished (the dump and the return), the supervisor holds as it does
+//! without a last valid plan; the loop tries two cold plans and ends if
+//! neither is valid. A supervisor stop (hold, fault, e-stop) or a
 //! termination signal ends the loop too (after a controlled stop).
 
 use std::time::{Duration, Instant};
@@ -298,6 +304,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let mut pose = self.shared.pose().unwrap_or([0.0; NJ]);
         let mut last_valid: Option<CyclePlan> = None;
         let mut last_motion = None;
+        // The previous cycle ran the last valid plan again: the ground has
+        // moved on from it twice, so a second miss holds (see the module doc).
+        let mut stale = false;
         for k in 0..self.settings.cycles {
             self.report.cycles.push(CycleRecord {
                 cycle: k,
@@ -337,7 +346,22 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 self.report.cycles[k as usize].retry = warm_failed.clone();
             }
             self.pump();
-            let fallback = last_valid.is_some();
+            let fallback = last_valid.is_some() && !stale;
+            if !fallback && !matches!(&result, Ok(p) if p.valid()) {
+                if let Some(id) = last_motion {
+                    // Holding stops the machine where it is: let the running
+                    // cycle dump its bucket and return first.
+                    (self.progress)(&format!("cycle {k}: no plan, finishing the running motion"));
+                    if let Err(e) =
+                        self.wait_for(Duration::from_secs(600), "the last motion", |s| {
+                            s.done.contains(&id)
+                        })
+                    {
+                        self.finish(e);
+                        return self.report;
+                    }
+                }
+            }
             let chosen = match result {
                 Ok(p) => {
                     self.shared.planner.record(p.warm_replan(), p.plan_time_us);
@@ -380,9 +404,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     None
                 }
             };
+            stale = chosen.is_none() && fallback;
             let plan = match chosen {
                 Some(p) => p,
-                None => match &last_valid {
+                None => match last_valid.as_ref().filter(|_| fallback) {
                     Some(p) => {
                         self.report.cycles[k as usize].fallback = Some(p.cycle);
                         p.clone()
@@ -595,3 +620,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
     }
 }
+
+#[cfg(test)]
+#[path = "cycle_tests.rs"]
+mod tests;

@@ -57,8 +57,13 @@ pub fn actuators(config: &Config) -> ([Actuator; 4], [(f64, f64); 4]) {
     (acts, core::array::from_fn(|j| (lim[j].q_min, lim[j].q_max)))
 }
 
+/// Wraps the session's SQP planner (tests: a planner that fails on cue).
+pub type PlannerHook<'a> = &'a mut dyn FnMut(SqpPlanner) -> Box<dyn CyclePlanner>;
+
 /// Runs `cycles` dig cycles on `transport` (see the module doc).
-/// `progress` gets a short status line whenever the loop moves on.
+/// `progress` gets a short status line whenever the loop moves on;
+/// `hook`, if given, wraps the planner the loop uses.
+#[allow(clippy::too_many_arguments)]
 pub fn run_session<T: CanTransport + Send>(
     config: &Config,
     rt: &RuntimeConfig,
@@ -67,6 +72,7 @@ pub fn run_session<T: CanTransport + Send>(
     cycles: u32,
     publish: bool,
     progress: &mut dyn FnMut(&str),
+    hook: Option<PlannerHook<'_>>,
 ) -> Result<SessionResult, String> {
     let addresses = Addresses::new(rt.can.runtime_address, rt.can.ecu_addresses)
         .map_err(|e| format!("runtime.toml: can addresses: {e:?}"))?;
@@ -87,8 +93,11 @@ pub fn run_session<T: CanTransport + Send>(
         max_periods: None,
     };
     progress("building the planner (reachability map)");
-    let mut planner =
-        SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())?;
+    let sqp = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())?;
+    let mut planner: Box<dyn CyclePlanner> = match hook {
+        Some(wrap) => wrap(sqp),
+        None => Box::new(sqp),
+    };
     let terrain =
         DefaultTerrain::new(&scenario.params.terrain).map_err(|e| format!("terrain: {e}"))?;
     // For the plan payloads (tip path, torques).
@@ -157,7 +166,7 @@ pub fn run_session<T: CanTransport + Send>(
             &mut publish_plan,
             progress,
         );
-        let report = lp.run(&mut planner as &mut dyn CyclePlanner);
+        let report = lp.run(planner.as_mut());
         shared
             .stop
             .store(true, core::sync::atomic::Ordering::Release);

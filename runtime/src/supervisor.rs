@@ -12,7 +12,7 @@
 //! | Ready | `Start` | Active | stream the queued motion |
 //! | Active | `MotionFinished` (queue empty) | Ready | hold the final pose |
 //! | Ready, Active | `TrackingError`, `OperatorStop`, `PlanRejected { fallback: false }`, `PlannerFailure { fallback: false }` | Hold | controlled stop, then hold |
-//! | Ready, Active | `PlanRejected { fallback: true }`, `PlannerFailure { fallback: true }` | (stays) | logged; the last valid plan is executed again |
+//! | Ready, Active | `PlanRejected { fallback: true }`, `PlannerFailure { fallback: true }` | (stays) | logged; the last valid plan is executed again (the cycle loop offers that once in a row) |
 //! | Init, Ready, Active, Hold | `FeedbackTimeout`, `E2eErrors`, `BusOff`, `ValveFault`, `StartupTimeout` | Fault | controlled stop, then hold |
 //! | any but EStop | `EmergencyStop` (frame from any node, or the operator) | EStop | setpoints in `Hold` mode at once (ECUs latch the stop) |
 //! | Hold | `Resume` (accepted only when no fault condition is active) | Ready | hold |

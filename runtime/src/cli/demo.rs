@@ -93,6 +93,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         a.ipc,
         a.can_log.as_deref(),
         &mut show,
+        None,
     )?;
     progress.done();
 

@@ -8,7 +8,7 @@ mod ipc;
 mod monitor;
 mod plan;
 mod plot_plan;
-mod run;
+pub(crate) mod run;
 mod sim;
 
 use std::path::PathBuf;

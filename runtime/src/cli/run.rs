@@ -14,7 +14,7 @@ use excavator_config::{CanInterface, Config, RuntimeConfig, Scenario};
 use hil_sim::{Plant, PlantSettings};
 use serde_json::{json, Value};
 
-use crate::onboard::{run_session, SessionResult};
+use crate::onboard::{run_session, PlannerHook, SessionResult};
 use crate::planner::{Alternative, CyclePlan};
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
 
@@ -51,6 +51,7 @@ pub fn apply_prefix(rt: &mut RuntimeConfig, prefix: Option<&str>) {
 
 /// A session on the in-process bus with the simulated machine, and what the
 /// plant recorded; `can_log`: candump of the whole bus.
+#[allow(clippy::too_many_arguments)]
 pub fn inproc_session(
     config: &Config,
     rt: &RuntimeConfig,
@@ -59,6 +60,7 @@ pub fn inproc_session(
     publish: bool,
     can_log: Option<&std::path::Path>,
     progress: &mut dyn FnMut(&str),
+    hook: Option<PlannerHook<'_>>,
 ) -> Result<(SessionResult, PlantRun, Option<u64>), String> {
     let bus = InProcessBus::new(BusConfig {
         bitrate: rt.can.bitrate,
@@ -97,6 +99,7 @@ pub fn inproc_session(
             cycles,
             publish,
             progress,
+            hook,
         );
         stop_plant.store(true, Ordering::Release);
         let plant = plant
@@ -213,13 +216,23 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
                 !a.no_ipc,
                 None,
                 &mut progress,
+                None,
             )?;
             (s, Some(p))
         }
         CanInterface::SocketCan(iface) => {
             let t = open_socketcan(iface)?;
             (
-                run_session(config, &rt, &scenario, t, cycles, !a.no_ipc, &mut progress)?,
+                run_session(
+                    config,
+                    &rt,
+                    &scenario,
+                    t,
+                    cycles,
+                    !a.no_ipc,
+                    &mut progress,
+                    None,
+                )?,
                 None,
             )
         }
