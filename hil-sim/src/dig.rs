@@ -76,7 +76,7 @@ impl DigTracker {
                 simplified_by: 0.0,
             });
         }
-        let wide = loop {
+        let mut wide = loop {
             let mut wide = Terrain::<WIDE_POINTS>::new(terrain.points())?;
             match wide.lower(&cut) {
                 Ok(_) => break wide,
@@ -94,9 +94,8 @@ impl DigTracker {
                 Err(e) => return Err(e),
             }
         };
-        let mut thinned = wide;
-        let simplified_by = thinned.simplify(MAX_TERRAIN_POINTS, THINNING_TOLERANCE)?;
-        let new = DefaultTerrain::new(thinned.points())?;
+        let simplified_by = wide.simplify(MAX_TERRAIN_POINTS, THINNING_TOLERANCE)?;
+        let new = DefaultTerrain::new(wide.points())?;
         let area = area_between(terrain, &new);
         *terrain = new;
         Ok(DigResult {

@@ -304,9 +304,6 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let mut pose = self.shared.pose().unwrap_or([0.0; NJ]);
         let mut last_valid: Option<CyclePlan> = None;
         let mut last_motion = None;
-        // The previous cycle ran the last valid plan again: the ground has
-        // moved on from it twice, so a second miss holds (see the module doc).
-        let mut stale = false;
         for k in 0..self.settings.cycles {
             self.report.cycles.push(CycleRecord {
                 cycle: k,
@@ -346,6 +343,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 self.report.cycles[k as usize].retry = warm_failed.clone();
             }
             self.pump();
+            // After a cycle that ran the last valid plan again, the ground has
+            // moved on from it twice: a second miss holds (see the module doc).
+            let stale = k > 0 && self.report.cycles[k as usize - 1].fallback.is_some();
             let fallback = last_valid.is_some() && !stale;
             if !fallback && !matches!(&result, Ok(p) if p.valid()) {
                 if let Some(id) = last_motion {
@@ -404,7 +404,6 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     None
                 }
             };
-            stale = chosen.is_none() && fallback;
             let plan = match chosen {
                 Some(p) => p,
                 None => match last_valid.as_ref().filter(|_| fallback) {
