@@ -35,8 +35,8 @@ impl<const P: usize> Terrain<P> {
         if self.len <= max_points {
             return Ok(0.0);
         }
-        let original = *self;
-        // `kept[k]`: index in `original` of the current point k; `cost[k]`:
+        // `self` keeps the original points until the budget is met.
+        // `kept[k]`: index in `self` of the current point k; `cost[k]`:
         // how far dropping the current interior point k would move the surface.
         let mut kept = [0usize; P];
         let mut cost = [0.0f64; P];
@@ -45,7 +45,7 @@ impl<const P: usize> Terrain<P> {
         }
         let mut len = self.len;
         for k in 1..len - 1 {
-            cost[k] = removal_cost(&original, kept[k - 1], kept[k + 1]);
+            cost[k] = removal_cost(self, kept[k - 1], kept[k + 1]);
         }
         while len > max_points {
             // With `len > max_points >= 2` there is an interior point; its
@@ -55,7 +55,6 @@ impl<const P: usize> Terrain<P> {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .filter(|(_, c)| *c <= tolerance);
             let Some((k, _)) = best else {
-                // `self` is only written below, once the budget is met.
                 return Err(TerrainError::TooManyPoints {
                     capacity: max_points,
                 });
@@ -66,7 +65,7 @@ impl<const P: usize> Terrain<P> {
             // Only the two new neighbours' chords changed.
             for j in [k - 1, k] {
                 if j >= 1 && j + 1 < len {
-                    cost[j] = removal_cost(&original, kept[j - 1], kept[j + 1]);
+                    cost[j] = removal_cost(self, kept[j - 1], kept[j + 1]);
                 }
             }
         }
@@ -74,9 +73,10 @@ impl<const P: usize> Terrain<P> {
         // of the result is that of its own chords.
         let moved = kept[..len]
             .windows(2)
-            .fold(0.0f64, |m, w| m.max(removal_cost(&original, w[0], w[1])));
-        for (k, &i) in kept[..len].iter().enumerate() {
-            self.pts[k] = original.pts[i];
+            .fold(0.0f64, |m, w| m.max(removal_cost(self, w[0], w[1])));
+        // In place: `kept` increases, so `kept[k] >= k` is not yet overwritten.
+        for k in 0..len {
+            self.pts[k] = self.pts[kept[k]];
         }
         self.len = len;
         Ok(moved)
