@@ -2,12 +2,12 @@
 //!
 //! During a cycle the tip's lowest path below the surface is recorded in
 //! bins of `r`; at the end of the cycle ([`crate::Plant::end_cycle`]) the
-//! terrain is lowered to that path (`planner_core::terrain::Terrain::lower`,
+//! terrain is lowered to that path (`planner_core::terrain::Terrain::lower_thinned`,
 //! which keeps `min(old, cut)`), so the next cycle meets the new surface.
 //! The volume dug is the removed cross-section times the bucket width.
 
 use planner_core::params::MAX_TERRAIN_POINTS;
-use planner_core::terrain::{area_between, DefaultTerrain, Terrain, TerrainError};
+use planner_core::terrain::{DefaultTerrain, TerrainError};
 
 /// Width of the `r` bins the tip path is recorded in, m.
 pub const BIN_WIDTH: f64 = 0.05;
@@ -57,7 +57,7 @@ impl DigTracker {
     ///
     /// The cut is merged into a profile with room for [`WIDE_POINTS`], which
     /// is then thinned back to the terrain's capacity within
-    /// [`THINNING_TOLERANCE`] ([`Terrain::simplify`]): a pit dug cycle after
+    /// [`THINNING_TOLERANCE`] (`Terrain::lower_thinned`): a pit dug cycle after
     /// cycle collects a breakpoint per 5 cm bin and per crossing, more than
     /// the capacity holds after three or four cycles. A cut too detailed
     /// even for the wide profile is thinned (every other bin, the deeper of
@@ -76,11 +76,18 @@ impl DigTracker {
                 simplified_by: 0.0,
             });
         }
-        let mut wide = loop {
-            let mut wide = Terrain::<WIDE_POINTS>::new(terrain.points())?;
-            match wide.lower(&cut) {
-                Ok(_) => break wide,
-                Err(TerrainError::TooManyPoints { .. }) if cut.len() > 4 => {
+        loop {
+            match terrain.lower_thinned::<WIDE_POINTS>(&cut, THINNING_TOLERANCE) {
+                Ok(l) => {
+                    return Ok(DigResult {
+                        area: l.area,
+                        volume: l.area * bucket_width,
+                        simplified_by: l.thinned_by,
+                    })
+                }
+                Err(TerrainError::TooManyPoints {
+                    capacity: WIDE_POINTS,
+                }) if cut.len() > 4 => {
                     // Keep the deepest point of each pair: the cut stays a lower bound of the path.
                     cut = cut
                         .chunks(2)
@@ -93,16 +100,7 @@ impl DigTracker {
                 }
                 Err(e) => return Err(e),
             }
-        };
-        let simplified_by = wide.simplify(MAX_TERRAIN_POINTS, THINNING_TOLERANCE)?;
-        let new = DefaultTerrain::new(wide.points())?;
-        let area = area_between(terrain, &new);
-        *terrain = new;
-        Ok(DigResult {
-            area,
-            volume: area * bucket_width,
-            simplified_by,
-        })
+        }
     }
 
     /// Number of bins visited so far this cycle.

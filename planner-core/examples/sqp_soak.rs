@@ -8,7 +8,8 @@
 //! volume window, the mode, the pump limit and `Q` (20 or 50). It is then
 //! planned cold from the search, and replanned warm on the terrain each
 //! plan's cut leaves (`SQP_SOAK_CYCLES` plans in all, while they stay
-//! checker-feasible and the lowered profile fits the terrain's capacity).
+//! checker-feasible and the lowered profile can be thinned to the terrain's
+//! capacity within 1 cm, as the runtime's is).
 //! One line per disagreement, then the totals.
 //!
 //! `cargo run --release -p planner-core --example sqp_soak` with
@@ -29,6 +30,12 @@ use planner_core::sqp::{
 };
 use planner_core::terrain::{DefaultTerrain, TerrainError};
 use planner_core::trajectory::{InterpolationMode, Trajectory};
+
+/// The runtime's terrain goes through hil-sim's `DigTracker`, which lowers
+/// into this many points and thins back within this tolerance (m); hil-sim
+/// depends on planner-core, so the two values are repeated here.
+const WIDE_POINTS: usize = 4 * planner_core::params::MAX_TERRAIN_POINTS;
+const THINNING_TOLERANCE: f64 = 0.01;
 
 /// SplitMix64: a reproducible stream from the seed, no dependency.
 struct Draw(u64);
@@ -182,7 +189,7 @@ fn main() {
                 break;
             };
             before = terrain;
-            match terrain.lower(&cut) {
+            match terrain.lower_thinned::<WIDE_POINTS>(&cut, THINNING_TOLERANCE) {
                 Ok(_) => {}
                 Err(TerrainError::TooManyPoints { .. }) => {
                     t.terrain_full += 1;

@@ -547,6 +547,84 @@ fn simplify_refuses_what_it_cannot_do_and_leaves_the_profile_unchanged() {
     assert_eq!(t.points(), &[zigzag[0], zigzag[20]]);
 }
 
+#[test]
+fn lower_thinned_keeps_a_pit_dug_cycle_after_cycle_within_the_capacity() {
+    use TerrainError::*;
+    // Cuts in 5 cm bins with up to 6 mm of scatter, each 0.15 m deeper
+    // than the last, their centres wandering by +-0.5 m as the bites do.
+    let cut = |k: usize| -> Vec<[f64; 2]> {
+        let centre = 6.5 + 0.5 * (1.3 * k as f64).sin();
+        (0..=48)
+            .map(|i| {
+                let r = centre - 1.2 + 0.05 * i as f64;
+                let scatter = 2e-3 * ((i * 7 + k * 3) % 4) as f64;
+                let depth = 0.15 * (k + 1) as f64 * (1.0 - ((r - centre) / 1.3).powi(2));
+                [r, -depth + scatter]
+            })
+            .collect()
+    };
+    let ground = scenario_terrain("exp3_soft_soil");
+    let (mut plain, mut thinned) = (ground, ground);
+    let mut plain_full_at = None;
+    let mut most_thinned = 0.0f64;
+    for k in 0..12 {
+        let before = thinned;
+        let l = thinned.lower_thinned::<256>(&cut(k), 0.01).unwrap();
+        assert!(valid(&thinned), "cycle {k}");
+        assert!(l.thinned_by <= 0.01, "cycle {k}: {}", l.thinned_by);
+        most_thinned = most_thinned.max(l.thinned_by);
+        assert!(close(l.area, area_between(&before, &thinned), 1e-12));
+        // Against the exact min(before, cut) in a profile wide enough to hold it.
+        let mut exact = Terrain::<256>::new(before.points()).unwrap();
+        exact.lower(&cut(k)).unwrap();
+        assert!(
+            close(distance(&exact, &thinned), l.thinned_by, 1e-12),
+            "cycle {k}"
+        );
+        if plain_full_at.is_none() && plain.lower(&cut(k)).is_err() {
+            plain_full_at = Some(k);
+        }
+    }
+    // `lower` alone runs out of capacity on the same cuts; that is the point.
+    assert!(plain_full_at.is_some(), "the cuts never filled the profile");
+    assert!(most_thinned > 0.0, "never thinned");
+    // The last cut's deepest bin is the bottom of the pit, within the tolerance.
+    let bottom = cut(11).iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+    let lowest = thinned
+        .points()
+        .iter()
+        .map(|p| p[1])
+        .fold(f64::INFINITY, f64::min);
+    assert!(close(lowest, bottom, 0.01), "{lowest} vs {bottom}");
+
+    // Errors leave the profile unchanged.
+    let before = thinned;
+    for bad in [-1.0, f64::NAN] {
+        assert_eq!(
+            thinned.lower_thinned::<256>(&cut(0), bad),
+            Err(InvalidTolerance)
+        );
+    }
+    assert_eq!(
+        thinned.lower_thinned::<256>(&[[5.0, -1.0]], 0.01),
+        Err(TooFewPoints)
+    );
+    // A zig-zag of 5 cm cannot be thinned to 64 points within 1 cm ...
+    let zigzag: Vec<[f64; 2]> = (0..=100)
+        .map(|i| [4.0 + 0.05 * i as f64, if i % 2 == 0 { -2.5 } else { -2.55 }])
+        .collect();
+    assert_eq!(
+        thinned.lower_thinned::<256>(&zigzag, 0.01),
+        Err(TooManyPoints { capacity: 64 })
+    );
+    // ... and its 101 points do not fit 100 before thinning.
+    assert_eq!(
+        thinned.lower_thinned::<100>(&zigzag, 1.0),
+        Err(TooManyPoints { capacity: 100 })
+    );
+    assert_eq!(thinned, before);
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 

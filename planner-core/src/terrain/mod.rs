@@ -29,6 +29,7 @@
 use crate::params::MAX_TERRAIN_POINTS;
 
 mod simplify;
+pub use simplify::Lowering;
 
 /// Why a profile or a cut was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,5 +1,6 @@
 //! Thinning a profile to a point budget with a bound on how far the surface
-//! moves ([`Terrain::simplify`]).
+//! moves ([`Terrain::simplify`]), and lowering a profile through a wider
+//! one and thinning it back ([`Terrain::lower_thinned`]).
 //!
 //! Why: every dig cycle lowers the profile by a cut measured in 5 cm bins,
 //! so a pit dug cycle after cycle collects breakpoints faster than the
@@ -7,7 +8,18 @@
 //! profile and thins the result back to the capacity here, with a stated
 //! tolerance, instead of refusing the update and planning on stale ground.
 
-use super::{Terrain, TerrainError};
+use super::{area_between, Terrain, TerrainError};
+
+/// What [`Terrain::lower_thinned`] changed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lowering {
+    /// Cross-section removed, m^2 ([`area_between`] the profile before and
+    /// after, thinning included).
+    pub area: f64,
+    /// Largest vertical move of the surface by the thinning, m (0 when the
+    /// lowered profile fitted as it was).
+    pub thinned_by: f64,
+}
 
 impl<const P: usize> Terrain<P> {
     /// Thins the profile to at most `max_points` points: drops, one at a
@@ -80,6 +92,34 @@ impl<const P: usize> Terrain<P> {
         }
         self.len = len;
         Ok(moved)
+    }
+
+    /// Lowers the surface to `cut` as [`Terrain::lower`] does, but in a
+    /// profile with room for `W` points, which is then thinned back to this
+    /// profile's capacity `P` within `tolerance` (m, [`Terrain::simplify`]).
+    /// This is how a pit dug cycle after cycle stays within the capacity.
+    ///
+    /// Errors, with `self` unchanged: those of [`Terrain::lower`] (a cut
+    /// too detailed for `W` points gives [`TerrainError::TooManyPoints`]
+    /// with `capacity = W`) and of [`Terrain::simplify`] (a lowered
+    /// profile that `P` points cannot follow within `tolerance` gives
+    /// `capacity = P`). Memory: one `Terrain<W>` on the stack, `16 W + 8`
+    /// bytes.
+    pub fn lower_thinned<const W: usize>(
+        &mut self,
+        cut: &[[f64; 2]],
+        tolerance: f64,
+    ) -> Result<Lowering, TerrainError> {
+        if !(tolerance.is_finite() && tolerance >= 0.0) {
+            return Err(TerrainError::InvalidTolerance);
+        }
+        let mut wide = Terrain::<W>::new(self.points())?;
+        wide.lower(cut)?;
+        let thinned_by = wide.simplify(P, tolerance)?;
+        let new = Terrain::<P>::new(wide.points())?;
+        let area = area_between(self, &new);
+        *self = new;
+        Ok(Lowering { area, thinned_by })
     }
 }
 
