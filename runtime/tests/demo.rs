@@ -5,6 +5,7 @@
 use std::process::Command;
 
 use excavator_tests::scratch_dir;
+use planner_core::terrain::{area_between, DefaultTerrain};
 use serde_json::Value;
 
 #[test]
@@ -85,6 +86,28 @@ fn demo_two_cycles_feasible_and_tracked() {
         assert!(nrms.iter().all(|x| x.as_f64().unwrap().is_finite()));
         assert!(c["deadline_misses"].as_u64().is_some());
         assert!(c["supervisor_events"].as_array().is_some());
+    }
+    // Each cycle's ground is the previous one lowered by what the runtime
+    // recorded as dug there; the final profile follows the last dig.
+    let profile = |p: &Value| -> DefaultTerrain {
+        let points: Vec<[f64; 2]> = serde_json::from_value(p.clone()).unwrap();
+        DefaultTerrain::new(&points).unwrap()
+    };
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let scenario = cfg.scenario("exp3_soft_soil").unwrap();
+    let ground: Vec<_> = cycles
+        .iter()
+        .map(|c| profile(&c["planned_on_terrain_m"]))
+        .chain([profile(&v["final_terrain_m"])])
+        .collect();
+    assert_eq!(ground[0].points(), &scenario.params.terrain[..]);
+    for (k, c) in cycles.iter().enumerate() {
+        let area = c["area_dug_runtime_m2"].as_f64().unwrap();
+        let between = area_between(&ground[k], &ground[k + 1]);
+        assert!(
+            area > 0.1 && (between - area).abs() < 1e-9,
+            "cycle {k}: {between} vs {area}"
+        );
     }
     // No hold, fault or e-stop.
     assert!(v["stopped"].is_null(), "{v}");

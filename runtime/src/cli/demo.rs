@@ -225,6 +225,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             "torque_nrms": tracking.as_ref().map(|t| t.torque_nrms.to_vec()),
             "deadline_misses": c.dig.map(|d| d.deadline_misses),
             "supervisor_events": c.events,
+            "planned_on_terrain_m": p.map(|p| p.terrain.points().to_vec()),
         }));
     }
     let final_terrain: Vec<(f64, f64)> = session
@@ -256,6 +257,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         "scenario": scenario.name,
         "rate_hz": rt.stream.rate_hz,
         "cycles": rows,
+        "final_terrain_m": session.cycles.terrain.points().to_vec(),
         "stream": stream_json(&session),
         "plant": {"ticks": plant.ticks, "late_ticks": plant.late_ticks, "max_pressure_pa": plant.max_pressure, "relief_steps": plant.relief_steps},
         "stopped": session.cycles.stopped,

@@ -142,6 +142,7 @@ pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
                 "feedback_tracking_max_m": c.dig.map(|d| d.tracking_max),
                 "deadline_misses": c.dig.map(|d| d.deadline_misses),
                 "supervisor_events": c.events,
+                "planned_on_terrain_m": p.map(|p| p.terrain.points().to_vec()),
             })
         })
         .collect()
