@@ -86,6 +86,7 @@ pub struct LoopReport {
 /// How the loop sleeps: returns false when a termination signal arrived.
 pub type Waiter<'a> = &'a dyn Fn(Duration) -> bool;
 
+#[derive(Clone, Copy)]
 enum Stop {
     Supervisor(State),
     Signal,
@@ -263,19 +264,17 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
 
     /// Ends the loop: a controlled stop if the machine is still moving.
     fn finish(&mut self, why: Stop) {
-        let text = match why {
-            Stop::Supervisor(s) => format!("supervisor {}", s.name()),
+        match why {
+            Stop::Supervisor(_) => {}
             Stop::Signal => {
                 log::warn!(target: "runtime::cycle", "termination signal: controlled stop");
                 self.control(Trigger::OperatorStop);
-                "termination signal (operator stop)".into()
             }
             Stop::Timeout(what) => {
                 log::error!(target: "runtime::cycle", "timed out waiting for {what}: controlled stop");
                 self.control(Trigger::OperatorStop);
-                format!("timed out waiting for {what}")
             }
-        };
+        }
         // Let the controlled stop run out: the setpoint pose stops changing.
         let until = Instant::now() + Duration::from_secs(5);
         let mut last = self.shared.pose();
@@ -288,6 +287,16 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             last = now;
         }
         self.pump();
+        let text = match why {
+            // The operator reads this line first: it names the trigger
+            // that stopped the machine (the transitions are pumped by now).
+            Stop::Supervisor(s) => match self.report.transitions.iter().rev().find(|t| t.to == s) {
+                Some(t) => format!("supervisor {}: {}", s.name(), t.reason),
+                None => format!("supervisor {}", s.name()),
+            },
+            Stop::Signal => "termination signal (operator stop)".into(),
+            Stop::Timeout(what) => format!("timed out waiting for {what}"),
+        };
         self.report.stopped = Some(text);
     }
 

@@ -70,7 +70,11 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
     assert!(report.cycles[1].motion.is_some());
     assert_eq!(report.cycles[2].fallback, None);
     assert!(report.cycles[2].motion.is_none());
-    assert_eq!(report.stopped.as_deref(), Some("supervisor hold"));
+    // The stop names the trigger: cycle 2's failure, with nothing to fall back on.
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: planner failed for cycle 2 (test), no valid plan to fall back on")
+    );
     // The hold came after cycle 1's motion (the dump and the return) had
     // finished, not in the middle of it.
     assert!(
