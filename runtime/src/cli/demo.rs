@@ -17,7 +17,7 @@ use planner_core::soil::bucket_soil;
 use planner_core::trajectory::Trajectory;
 use serde_json::{json, Value};
 
-use super::run::{alternative_json, inproc_session, stream_json};
+use super::run::{cycle_rows, inproc_session, stream_json};
 use crate::evaluate::{dig_tracking, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
 use crate::planner::{Alternative, CyclePlan};
@@ -113,6 +113,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             None => c.plan.as_ref().filter(|p| p.valid()),
         }
     };
+    let loop_rows = cycle_rows(&session);
     let mut rows: Vec<Value> = Vec::new();
     let mut curves = Vec::new();
     let mut digs = 0usize;
@@ -203,30 +204,35 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         if let Some(line) = p.and_then(comparison_line) {
             println!("{:>5} {line}", "");
         }
-        rows.push(json!({
-            "cycle": c.cycle,
-            "warm": p.map(|p| p.warm),
-            "status": p.map(|p| p.status.name()),
-            "feasible": p.map(|p| p.feasible),
-            "executed_plan_of_cycle": run_plan.map(|p| p.cycle),
-            "failure": c.failure,
-            "cold_retry_after": c.retry,
-            "alternative": alternative_json(p),
-            "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
-            "solve_time_ms": p.map(|p| p.solve_time_us as f64 * 1e-3),
-            "iterations": p.map(|p| p.iterations),
-            "torque_cost": p.map(|p| p.torque_cost),
-            "swept_volume_m3": p.map(|p| p.swept_volume),
-            "volume_dug_m3": volume,
-            "area_dug_runtime_m2": c.area_dug,
-            "tracking_rms_m": tracking.as_ref().map(|t| t.tip_rms),
-            "tracking_max_m": tracking.as_ref().map(|t| t.tip_max),
-            "feedback_tracking_rms_m": c.dig.map(|d| d.tracking_rms()),
-            "torque_nrms": tracking.as_ref().map(|t| t.torque_nrms.to_vec()),
-            "deadline_misses": c.dig.map(|d| d.deadline_misses),
-            "supervisor_events": c.events,
-            "planned_on_terrain_m": p.map(|p| p.terrain.points().to_vec()),
-        }));
+        // The loop's row (as `run` prints it) and what the plant measured.
+        let mut row = loop_rows[i].clone();
+        if let Value::Object(fields) = &mut row {
+            fields.extend([
+                ("status".into(), json!(p.map(|p| p.status.name()))),
+                (
+                    "executed_plan_of_cycle".into(),
+                    json!(run_plan.map(|p| p.cycle)),
+                ),
+                (
+                    "solve_time_ms".into(),
+                    json!(p.map(|p| p.solve_time_us as f64 * 1e-3)),
+                ),
+                ("volume_dug_m3".into(), json!(volume)),
+                (
+                    "tracking_rms_m".into(),
+                    json!(tracking.as_ref().map(|t| t.tip_rms)),
+                ),
+                (
+                    "tracking_max_m".into(),
+                    json!(tracking.as_ref().map(|t| t.tip_max)),
+                ),
+                (
+                    "torque_nrms".into(),
+                    json!(tracking.as_ref().map(|t| t.torque_nrms.to_vec())),
+                ),
+            ]);
+        }
+        rows.push(row);
     }
     let final_terrain: Vec<(f64, f64)> = session
         .cycles
