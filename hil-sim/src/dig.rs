@@ -37,7 +37,7 @@ pub struct DigResult {
     pub volume: f64,
     /// Largest vertical move of the surface by thinning the lowered profile
     /// to the terrain's capacity, m (0 when it fit).
-    pub simplified_by: f64,
+    pub thinned_by: f64,
 }
 
 impl DigTracker {
@@ -73,7 +73,7 @@ impl DigTracker {
             return Ok(DigResult {
                 area: 0.0,
                 volume: 0.0,
-                simplified_by: 0.0,
+                thinned_by: 0.0,
             });
         }
         loop {
@@ -82,7 +82,7 @@ impl DigTracker {
                     return Ok(DigResult {
                         area: l.area,
                         volume: l.area * bucket_width,
-                        simplified_by: l.thinned_by,
+                        thinned_by: l.thinned_by,
                     })
                 }
                 Err(TerrainError::TooManyPoints {

@@ -37,11 +37,11 @@ fn a_pit_dug_cycle_after_cycle_keeps_updating_the_terrain() {
             .unwrap_or_else(|e| panic!("cycle {k}: {e}"));
         assert!(terrain.points().len() <= MAX_TERRAIN_POINTS);
         assert!(
-            result.simplified_by <= THINNING_TOLERANCE,
+            result.thinned_by <= THINNING_TOLERANCE,
             "cycle {k}: {result:?}"
         );
         // More than `Terrain::lower`'s own 1 mm merging: the update this replaces failed.
-        thinned += usize::from(result.simplified_by > SIMPLIFY_TOLERANCE);
+        thinned += usize::from(result.thinned_by > SIMPLIFY_TOLERANCE);
         assert!(result.area > 0.0 && result.volume == result.area);
         eprintln!("cycle {k}: {result:?}, {} points", terrain.points().len());
         // The surface went down to the lowest tip point of every 5 cm bin

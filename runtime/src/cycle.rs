@@ -617,7 +617,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     d.cycle,
                     r.area,
                     r.volume,
-                    r.simplified_by * 1e3
+                    r.thinned_by * 1e3
                 );
                 r.area
             }
