@@ -247,6 +247,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
     }
 
+    /// Waits until motion `id` (its dump and return included) has finished.
+    fn wait_for_motion(&mut self, id: u64) -> Result<(), Stop> {
+        self.wait_for(Duration::from_secs(600), "the last motion", |s| {
+            s.done.contains(&id)
+        })
+    }
+
     fn control(&mut self, t: Trigger) {
         // The queue holds 15; the streaming thread drains it every period.
         let mut t = t;
@@ -361,11 +368,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     // Holding stops the machine where it is: let the running
                     // cycle dump its bucket and return first.
                     (self.progress)(&format!("cycle {k}: no plan, finishing the running motion"));
-                    if let Err(e) =
-                        self.wait_for(Duration::from_secs(600), "the last motion", |s| {
-                            s.done.contains(&id)
-                        })
-                    {
+                    if let Err(e) = self.wait_for_motion(id) {
                         self.finish(e);
                         return self.report;
                     }
@@ -486,9 +489,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
         if let Some(id) = last_motion {
             (self.progress)("dumping the last bucket");
-            if let Err(e) = self.wait_for(Duration::from_secs(600), "the last motion", |s| {
-                s.done.contains(&id)
-            }) {
+            if let Err(e) = self.wait_for_motion(id) {
                 self.finish(e);
                 return self.report;
             }
