@@ -145,6 +145,9 @@ pub struct CycleSettings {
     pub dump_dwell: f64,
     /// Hold after the dig, s.
     pub settle: f64,
+    /// After a supervisor stop (hold, fault, e-stop), how long to wait for
+    /// the operator's resume or reset before the loop ends, s; 0: end at once.
+    pub operator_wait: f64,
 }
 
 /// `[ipc]`.
@@ -156,6 +159,8 @@ pub struct IpcSettings {
     pub state_service: String,
     /// Status service name.
     pub status_service: String,
+    /// Operator command service name (subscribed to).
+    pub command_service: String,
 }
 
 /// The whole of `runtime.toml`.
@@ -237,6 +242,7 @@ struct RawCycle {
     transfer_speed_fraction: f64,
     dump_dwell_s: f64,
     settle_s: f64,
+    operator_wait_s: f64,
 }
 
 #[derive(Deserialize)]
@@ -245,6 +251,7 @@ struct RawIpc {
     plan_service: String,
     state_service: String,
     status_service: String,
+    command_service: String,
 }
 
 impl Checker<'_> {
@@ -430,6 +437,7 @@ pub fn parse_runtime(
     }
     let dump_dwell = c.within("cycle.dump_dwell_s", cy.dump_dwell_s, 0.0, 60.0)?;
     let settle = c.within("cycle.settle_s", cy.settle_s, 0.0, 60.0)?;
+    let operator_wait = c.within("cycle.operator_wait_s", cy.operator_wait_s, 0.0, 86_400.0)?;
 
     let ip = &raw.ipc;
     let plan_service = c.service("ipc.plan_service", &ip.plan_service)?;
@@ -447,6 +455,14 @@ pub fn parse_runtime(
             "ipc.status_service",
             format!("{status_service:?}"),
             "a name different from ipc.plan_service and ipc.state_service",
+        ));
+    }
+    let command_service = c.service("ipc.command_service", &ip.command_service)?;
+    if [&plan_service, &state_service, &status_service].contains(&&command_service) {
+        return Err(c.invalid(
+            "ipc.command_service",
+            format!("{command_service:?}"),
+            "a name different from ipc.plan_service, ipc.state_service and ipc.status_service",
         ));
     }
 
@@ -488,11 +504,13 @@ pub fn parse_runtime(
             transfer_speed_fraction: fraction,
             dump_dwell,
             settle,
+            operator_wait,
         },
         ipc: IpcSettings {
             plan_service,
             state_service,
             status_service,
+            command_service,
         },
     })
 }

@@ -51,6 +51,9 @@ fn shipped_runtime_toml_loads() {
     assert_eq!(rt.planner.threads, 2);
     assert!(rt.planner.compare_cold);
     assert_eq!(rt.ipc.state_service, "excavator/state");
+    assert_eq!(rt.ipc.command_service, "excavator/command");
+    // A stop ends the run unless the operator's wait is configured.
+    assert_eq!(rt.cycle.operator_wait, 0.0);
 }
 
 #[test]
@@ -192,6 +195,20 @@ fn out_of_range_values_name_key_value_and_range() {
             "\"excavator/plan\"",
             "ipc.status_service",
             "different",
+        ),
+        (
+            "ipc",
+            "command_service",
+            "\"excavator/state\"",
+            "ipc.command_service",
+            "different",
+        ),
+        (
+            "cycle",
+            "operator_wait_s",
+            "-1.0",
+            "cycle.operator_wait_s",
+            "[0, 86400]",
         ),
     ];
     for &(section, key, value, want_key, allowed) in cases {

@@ -40,6 +40,7 @@ pub fn service_names(rt: &RuntimeConfig) -> ServiceNames {
         plan: rt.ipc.plan_service.clone(),
         state: rt.ipc.state_service.clone(),
         status: rt.ipc.status_service.clone(),
+        command: rt.ipc.command_service.clone(),
     }
 }
 

@@ -215,11 +215,7 @@ pub fn run(config: &Config, a: MonitorArgs) -> Result<(), String> {
         Some(p) => ServiceNames::with_prefix(p),
         None => {
             let rt = config.runtime().map_err(|e| e.to_string())?;
-            ServiceNames {
-                plan: rt.ipc.plan_service,
-                state: rt.ipc.state_service,
-                status: rt.ipc.status_service,
-            }
+            crate::onboard::service_names(&rt)
         }
     };
     let ipc = Ipc::with_names(names.clone()).map_err(|e| e.to_string())?;

@@ -4,7 +4,9 @@
 //! there (e.g. `excavator sim --can vcan0` in another process). With
 //! `inproc` the hil-sim plant and its four ECUs run in this process on the
 //! in-process bus. Plans, state and status are published on iceoryx2 (the
-//! names in runtime.toml); Ctrl-C makes a controlled stop and ends.
+//! names in runtime.toml), and operator commands taken from there
+//! (`excavator command stop|resume|reset`); Ctrl-C makes a controlled stop
+//! and ends.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -31,21 +33,37 @@ pub struct RunArgs {
     /// Write a JSON summary to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
-    /// Do not publish on iceoryx2.
+    /// Do not publish on iceoryx2 (and so take no operator commands).
     #[arg(long)]
     no_ipc: bool,
-    /// Publish on `<prefix>/plan|state|status` instead of runtime.toml's names.
+    /// After a hold, fault or e-stop, wait this long for `excavator command
+    /// resume|reset` before ending, s (default: runtime.toml's cycle.operator_wait_s).
+    #[arg(long, value_parser = parse_wait)]
+    operator_wait: Option<f64>,
+    /// Use `<prefix>/plan|state|status|command` instead of runtime.toml's names.
     #[arg(long)]
     ipc_prefix: Option<String>,
 }
 
-/// Replaces the service names by `<prefix>/plan|state|status`.
+fn parse_wait(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of seconds"))?;
+    if v.is_finite() && (0.0..=86_400.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s} is outside [0, 86400] s"))
+    }
+}
+
+/// Replaces the service names by `<prefix>/plan|state|status|command`.
 pub fn apply_prefix(rt: &mut RuntimeConfig, prefix: Option<&str>) {
     if let Some(p) = prefix {
         let n = crate::ipc::ServiceNames::with_prefix(p);
         rt.ipc.plan_service = n.plan;
         rt.ipc.state_service = n.state;
         rt.ipc.status_service = n.status;
+        rt.ipc.command_service = n.command;
     }
 }
 
@@ -182,6 +200,7 @@ pub fn stream_json(r: &SessionResult) -> Value {
         "final_state": s.final_state.name(),
         "transitions": s.transitions,
         "events_dropped": s.events_dropped,
+        "operator_commands": {"received": s.commands_received, "ignored": s.commands_ignored},
         "sched_fifo": s.realtime.fifo_priority,
         "memory_locked": s.realtime.memory_locked,
     })
@@ -195,6 +214,13 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
             CanInterface::parse(c).map_err(|allowed| format!("--can {c:?}: allowed {allowed}"))?;
     }
     apply_prefix(&mut rt, a.ipc_prefix.as_deref());
+    if let Some(w) = a.operator_wait {
+        rt.cycle.operator_wait = w;
+    }
+    if a.no_ipc && rt.cycle.operator_wait > 0.0 {
+        log::warn!(target: "runtime::run", "--no-ipc: no operator commands can arrive, so a stop ends the run (operator wait 0)");
+        rt.cycle.operator_wait = 0.0;
+    }
     let scenario = config
         .scenario(&rt.planner.scenario)
         .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;

@@ -1,9 +1,10 @@
 //! Zero-copy IPC over iceoryx2: the `excavator/plan`, `excavator/state` and
-//! `excavator/status` services.
+//! `excavator/status` services the onboard process publishes, and the
+//! `excavator/command` service it listens to for operator commands.
 //!
 //! Every topic is an iceoryx2 publish-subscribe service carrying one
 //! fixed-size `#[repr(C)]` payload ([`PlanPayload`], [`StatePayload`],
-//! [`StatusPayload`]) plus an event service of the same name whose
+//! [`StatusPayload`], [`CommandPayload`]) plus an event service of the same name whose
 //! notifications wake subscribers. Payload type names (`excavator::PlanPayload`,
 //! ...) are set with `#[type_name]`, so any iceoryx2 client (C, C++, Python
 //! ctypes) that declares the same layout and name connects; see README.md here
@@ -19,10 +20,10 @@
 //! }
 //! ```
 
-// The onboard loop that will use the whole API is not written yet; today the
-// `ipc-publish` command, the tests and the benchmark use it.
+// The `ipc` benchmark includes this module by path and uses part of it.
 #![allow(dead_code, unused_imports)]
 
+mod command;
 mod error;
 mod names;
 mod plan;
@@ -37,6 +38,7 @@ use core::time::Duration;
 
 use iceoryx2::prelude::*;
 
+pub use command::{operator, CommandPayload};
 pub use error::IpcError;
 pub use names::ServiceNames;
 pub use plan::{
@@ -59,6 +61,8 @@ pub const HISTORY: usize = 1;
 
 /// A payload that travels on one of the services.
 pub trait Topic: Debug + Copy + ZeroCopySend + 'static {
+    /// Samples a late subscriber receives on connecting.
+    const HISTORY: usize = HISTORY;
     /// This topic's service name in `names`.
     fn service(names: &ServiceNames) -> &str;
     /// The publisher's sequence number stored in the payload.
@@ -145,6 +149,16 @@ impl Ipc {
         self.subscriber()
     }
 
+    /// Publisher of operator [`CommandPayload`]s (`excavator command`).
+    pub fn command_publisher(&self) -> Result<Publisher<CommandPayload>, IpcError> {
+        self.publisher()
+    }
+
+    /// Subscriber of operator [`CommandPayload`]s (the streaming thread).
+    pub fn command_subscriber(&self) -> Result<Subscriber<CommandPayload>, IpcError> {
+        self.subscriber()
+    }
+
     /// Publisher for any topic.
     pub fn publisher<T: Topic>(&self) -> Result<Publisher<T>, IpcError> {
         let (service, name) = self.service_name::<T>()?;
@@ -185,7 +199,7 @@ impl Ipc {
             .service_builder(name)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(HISTORY)
+            .history_size(T::HISTORY)
             .subscriber_max_borrowed_samples(MAX_BORROWED)
             .open_or_create()
             .map_err(|source| IpcError::Service {

@@ -1,7 +1,9 @@
-//! Service names: `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`.
+//! Service names: `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`,
+//! `<prefix>/command`.
 
-/// The three service names. [`ServiceNames::default`] gives
-/// `excavator/plan`, `excavator/state`, `excavator/status`.
+/// The four service names. [`ServiceNames::default`] gives
+/// `excavator/plan`, `excavator/state`, `excavator/status`,
+/// `excavator/command`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceNames {
     /// Plan service.
@@ -10,16 +12,19 @@ pub struct ServiceNames {
     pub state: String,
     /// Status service.
     pub status: String,
+    /// Operator command service (the one the onboard process subscribes to).
+    pub command: String,
 }
 
 impl ServiceNames {
-    /// `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`.
+    /// `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`, `<prefix>/command`.
     pub fn with_prefix(prefix: &str) -> Self {
         let p = prefix.trim_end_matches('/');
         Self {
             plan: format!("{p}/plan"),
             state: format!("{p}/state"),
             status: format!("{p}/status"),
+            command: format!("{p}/command"),
         }
     }
 }

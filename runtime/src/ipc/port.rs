@@ -154,27 +154,35 @@ impl<T: Topic> Subscriber<T> {
         &self.service
     }
 
+    /// Takes the oldest sample out of the buffer and counts what its
+    /// sequence number says was lost on the way.
+    fn take(&self) -> Result<Option<Sample<ipc::Service, T, ()>>, IpcError> {
+        let next = self
+            .subscriber
+            .receive()
+            .map_err(|source| IpcError::Receive {
+                service: self.service.clone(),
+                source,
+            })?;
+        let Some(sample) = next else {
+            return Ok(None);
+        };
+        let seq = sample.payload().sequence();
+        match self.last_seen.get() {
+            Some(last) if seq > last => self.lost.set(self.lost.get() + (seq - last - 1)),
+            Some(_) => self.rewinds.set(self.rewinds.get() + 1),
+            None => {}
+        }
+        self.last_seen.set(Some(seq));
+        self.received.set(self.received.get() + 1);
+        Ok(Some(sample))
+    }
+
     /// Drains the buffer and returns the newest sample, `None` when nothing
-    /// new arrived.
+    /// new arrived. For topics whose newest sample says it all (state).
     pub fn receive(&self) -> Result<Option<Received<T>>, IpcError> {
         let mut newest = None;
-        loop {
-            let next = self
-                .subscriber
-                .receive()
-                .map_err(|source| IpcError::Receive {
-                    service: self.service.clone(),
-                    source,
-                })?;
-            let Some(sample) = next else { break };
-            let seq = sample.payload().sequence();
-            match self.last_seen.get() {
-                Some(last) if seq > last => self.lost.set(self.lost.get() + (seq - last - 1)),
-                Some(_) => self.rewinds.set(self.rewinds.get() + 1),
-                None => {}
-            }
-            self.last_seen.set(Some(seq));
-            self.received.set(self.received.get() + 1);
+        while let Some(sample) = self.take()? {
             newest = Some(sample);
         }
         let Some(sample) = newest else {
@@ -188,6 +196,19 @@ impl<T: Topic> Subscriber<T> {
         self.skipped.set(self.skipped.get() + skipped);
         self.last_returned.set(Some(seq));
         Ok(Some(Received { sample, skipped }))
+    }
+
+    /// Drains the buffer oldest first, handing every sample to `each`;
+    /// returns how many there were. For topics where every sample counts
+    /// (commands): nothing is skipped, only lost before it arrived.
+    pub fn receive_each(&self, mut each: impl FnMut(&T)) -> Result<usize, IpcError> {
+        let mut n = 0;
+        while let Some(sample) = self.take()? {
+            each(sample.payload());
+            self.last_returned.set(Some(sample.payload().sequence()));
+            n += 1;
+        }
+        Ok(n)
     }
 
     /// Waits up to `timeout` for the publisher's wake-up event, then

@@ -206,6 +206,42 @@ fn a_late_subscriber_gets_the_newest_sample_from_history() {
     assert_eq!(late.received(), 2, "sample 2 from history, then 3");
 }
 
+fn command(sequence: u64, command: u32) -> CommandPayload {
+    CommandPayload {
+        sequence,
+        command,
+        sender_pid: 4242,
+    }
+}
+
+#[test]
+fn every_command_is_received_in_order_and_none_from_history() {
+    let ipc = Ipc::open(&prefix("command")).unwrap();
+    let publisher = ipc.command_publisher().unwrap();
+    // Sent before anyone listened: a process that starts later must not act on it.
+    publisher.publish(&command(1, operator::STOP)).unwrap();
+    let sub = ipc.command_subscriber().unwrap();
+    let sent = [operator::STOP, operator::RESUME, operator::RESET];
+    for (i, &c) in sent.iter().enumerate() {
+        assert_eq!(publisher.publish(&command(2 + i as u64, c)).unwrap(), 1);
+    }
+    let mut got = Vec::new();
+    assert_eq!(sub.receive_each(|c| got.push(*c)).unwrap(), 3);
+    let want: Vec<CommandPayload> = (0..3).map(|i| command(2 + i as u64, sent[i])).collect();
+    assert_eq!(got, want, "all three, oldest first, none from history");
+    assert_eq!((sub.received(), sub.skipped()), (3, 0));
+    assert_eq!(sub.receive_each(|_| panic!("drained")).unwrap(), 0);
+}
+
+#[test]
+fn command_names_round_trip_and_unknown_names_are_none() {
+    for (i, name) in operator::NAMES.iter().enumerate().skip(1) {
+        assert_eq!(operator::from_name(name), Some(i as u32));
+    }
+    assert_eq!(operator::from_name("none"), None);
+    assert_eq!(operator::from_name("halt"), None);
+}
+
 #[test]
 fn a_name_used_by_another_payload_type_is_an_error_naming_the_service() {
     let shared = format!("{}/shared", prefix("clash"));
@@ -213,6 +249,7 @@ fn a_name_used_by_another_payload_type_is_an_error_naming_the_service() {
         plan: shared.clone(),
         state: shared.clone(),
         status: format!("{}/status", prefix("clash")),
+        command: format!("{}/command", prefix("clash")),
     };
     let ipc = Ipc::with_names(names).unwrap();
     let _plans = ipc.plan_publisher().unwrap();

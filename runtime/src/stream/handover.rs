@@ -54,6 +54,9 @@ pub struct DigRecord {
     pub tracking_max: f64,
     /// Deadline misses during the dig.
     pub deadline_misses: u64,
+    /// Whether the dig segment ran to its end; false: a supervisor stop cut
+    /// it short, and the bucket stopped in the ground.
+    pub complete: bool,
 }
 
 impl DigRecord {
@@ -69,6 +72,7 @@ impl DigRecord {
             tracking_sq_sum: 0.0,
             tracking_max: 0.0,
             deadline_misses: 0,
+            complete: false,
         }
     }
 
@@ -138,7 +142,7 @@ pub enum Event {
         /// Time, s.
         time_s: f64,
     },
-    /// A dig segment ended.
+    /// A dig segment ended, or a stop cut it short (`complete` false).
     DigDone(DigRecord),
     /// A motion ended normally.
     MotionDone {

@@ -5,6 +5,9 @@
 //! `SupervisorStatus` frame every `status_every` periods and at once on a
 //! state change, with the transition's reason) and
 //! publishes `excavator/state` (and `excavator/status` every N periods).
+//! Operator commands from `excavator/command` (stop, resume, reset) reach
+//! the supervisor at the start of the next period (a resume once the
+//! controlled stop has come to rest).
 //!
 //! Nothing on this path locks or allocates: motions arrive through the
 //! lock-free queues of [`handover`], statistics live in fixed storage, the
@@ -34,7 +37,9 @@ use planner_core::params::{JointLimits, MachineParams, SoilParams, SoilSmoothing
 use planner_core::soil::{bucket_soil, DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 
-use crate::ipc::{Ipc, Publisher, ServiceNames, StatePayload, StatusPayload};
+use crate::ipc::{
+    operator, CommandPayload, Ipc, Publisher, ServiceNames, StatePayload, StatusPayload, Subscriber,
+};
 use crate::supervisor::{Outcome, State, Supervisor, Trigger};
 
 use deadline::{realtime_setup, Deadline, RealtimeStatus};
@@ -130,6 +135,11 @@ pub struct StreamReport {
     pub transitions: u64,
     /// Events the cycle thread did not take in time (queue full).
     pub events_dropped: u64,
+    /// Operator commands received on `excavator/command`.
+    pub commands_received: u64,
+    /// Of those, ignored: an unknown command value, or more in one period
+    /// than [`OPERATOR_SLOTS`].
+    pub commands_ignored: u64,
     /// What the real-time set-up obtained.
     pub realtime: RealtimeStatus,
 }
@@ -197,7 +207,11 @@ struct Ports {
     _ipc: Ipc,
     state: Publisher<StatePayload>,
     status: Publisher<StatusPayload>,
+    commands: Subscriber<CommandPayload>,
 }
+
+/// Operator commands taken per period (more in one period are ignored).
+pub const OPERATOR_SLOTS: usize = 4;
 
 /// The streaming loop (see the module doc).
 pub struct Streamer<'q, T: CanTransport> {
@@ -223,6 +237,10 @@ pub struct Streamer<'q, T: CanTransport> {
     last_terrain: Option<Motion>,
     dig: Option<DigRecord>,
     ramp: Option<StopRamp>,
+    /// Operator commands received since the last period, oldest first.
+    operator: heapless::Vec<Trigger, OPERATOR_SLOTS>,
+    commands_received: u64,
+    commands_ignored: u64,
     local_estop: bool,
     estop_counter: u8,
     time_s: f64,
@@ -290,6 +308,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             last_terrain: None,
             dig: None,
             ramp: None,
+            operator: heapless::Vec::new(),
+            commands_received: 0,
+            commands_ignored: 0,
             local_estop: false,
             estop_counter: 0,
             time_s: 0.0,
@@ -320,10 +341,14 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 let status = ipc
                     .status_publisher()
                     .map_err(|e| StreamError::Ipc(e.to_string()))?;
+                let commands = ipc
+                    .command_subscriber()
+                    .map_err(|e| StreamError::Ipc(e.to_string()))?;
                 Some(Ports {
                     _ipc: ipc,
                     state,
                     status,
+                    commands,
                 })
             }
             None => None,
@@ -343,6 +368,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         loop {
             let wake = deadline.wait();
             self.jitter.record(wake.woke_ns, wake.missed);
+            if let Some(p) = &ports {
+                self.take_commands(&p.commands);
+            }
             if let Some(d) = self.dig.as_mut() {
                 d.deadline_misses += u64::from(wake.missed);
             }
@@ -380,8 +408,39 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             final_state: self.sup.state(),
             transitions: self.sup.transitions(),
             events_dropped: self.events_dropped,
+            commands_received: self.commands_received,
+            commands_ignored: self.commands_ignored,
             realtime: rt,
         })
+    }
+
+    /// Queues the operator's commands for the next period's supervisor step.
+    fn take_commands(&mut self, sub: &Subscriber<CommandPayload>) {
+        let taken = sub.receive_each(|c| {
+            self.commands_received += 1;
+            let t = match c.command {
+                operator::STOP => Trigger::OperatorStop,
+                operator::RESUME => Trigger::Resume,
+                operator::RESET => Trigger::Reset,
+                other => {
+                    self.commands_ignored += 1;
+                    // Rare and from outside: worth the formatting.
+                    log::warn!(
+                        target: "runtime::stream",
+                        "operator command {other} from pid {} ignored: not stop (1), resume (2) or reset (3)",
+                        c.sender_pid
+                    );
+                    return;
+                }
+            };
+            if self.operator.push(t).is_err() {
+                self.commands_ignored += 1;
+                log::warn!(target: "runtime::stream", "operator command {t} ignored: more than {OPERATOR_SLOTS} in one period");
+            }
+        });
+        if let Err(e) = taken {
+            log::warn!(target: "runtime::stream", "operator commands not received: {e}");
+        }
     }
 
     fn emit(&mut self, e: Event) {
@@ -520,6 +579,17 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
             self.trigger(t);
         }
+        // A resume while the controlled stop still decelerates waits until
+        // the machine stands: leaving Hold mid-ramp would drop the velocity
+        // setpoints to zero at once.
+        let ramping = self.ramp.as_ref().is_some_and(|r| !r.stands());
+        for t in core::mem::take(&mut self.operator) {
+            if ramping && t == Trigger::Resume {
+                let _ = self.operator.push(t);
+            } else {
+                self.trigger(t);
+            }
+        }
         self.receive();
         // Tracking: the previous setpoint against the feedback now.
         let following = self.sup.state() == State::Active && self.running.is_some();
@@ -569,7 +639,12 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         let state = self.sup.state();
         if state.stopping() {
             if let Some(r) = self.running.take() {
-                self.dig = None;
+                // What was dug up to here is gone from the ground all the
+                // same: the cycle thread lowers its terrain by it.
+                if let Some(mut d) = self.dig.take() {
+                    d.end_s = self.time_s;
+                    self.emit(Event::DigDone(d));
+                }
                 self.emit(Event::MotionAborted {
                     motion: r.motion.id,
                     cycle: r.motion.cycle,
@@ -644,6 +719,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 }
                 if let Some(mut d) = self.dig.take() {
                     d.end_s = end_s;
+                    d.complete = true;
                     self.emit(Event::DigDone(d));
                 }
             }

@@ -248,6 +248,11 @@ impl StopRamp {
         Self { q, qd, decel }
     }
 
+    /// Whether every joint has come to rest.
+    pub fn stands(&self) -> bool {
+        self.qd.iter().all(|&v| v == 0.0)
+    }
+
     /// Advances by `dt`; returns the deceleration used per joint.
     pub fn step(&mut self, dt: f64, limits: &[JointLimits; NJ]) -> [f64; NJ] {
         let mut a = [0.0; NJ];

@@ -700,6 +700,76 @@ fn operator_stop_then_resume_then_new_motion() {
 }
 
 #[test]
+fn operator_commands_over_iceoryx2_a_resume_waits_for_the_stop_to_end_and_a_cut_dig_is_reported() {
+    let mut e = env();
+    let names = crate::ipc::ServiceNames::with_prefix(&format!(
+        "excavator-test-{}-stream-operator",
+        std::process::id()
+    ));
+    e.setup.ipc = Some(names.clone());
+    let a = e.q0;
+    let mut b = a;
+    b[0] += 1.0;
+    // The swing move labelled as a dig: the stop cuts a dig short.
+    let mut m = simple_motion(&e, 1, a, b, &FLAT);
+    m.segments[0].kind = SegmentKind::Dig;
+    let out = run_loop(&e, |c| {
+        let ipc = crate::ipc::Ipc::with_names(names.clone()).unwrap();
+        let commands = ipc.command_publisher().unwrap();
+        let send = |sequence, command| {
+            let p = crate::ipc::CommandPayload {
+                sequence,
+                command,
+                sender_pid: 1,
+            };
+            assert_eq!(
+                commands.publish(&p).unwrap(),
+                1,
+                "the streaming thread listens"
+            );
+        };
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        assert!(c.cycle.motions.enqueue(m).is_ok());
+        assert!(wait_state(c.shared, State::Active, Duration::from_secs(1)));
+        std::thread::sleep(Duration::from_millis(1500));
+        send(1, crate::ipc::operator::STOP);
+        assert!(wait_state(c.shared, State::Hold, Duration::from_secs(1)));
+        // At once, while the swing still decelerates.
+        send(2, crate::ipc::operator::RESUME);
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(3)));
+        std::thread::sleep(Duration::from_millis(100));
+    });
+    // Resuming mid-ramp would have dropped the swing speed to 0 at once.
+    assert_controlled_stop(&out, 1.0);
+    assert_eq!(
+        transitions(&out.events),
+        vec![
+            (State::Init, State::Ready),
+            (State::Ready, State::Active),
+            (State::Active, State::Hold),
+            (State::Hold, State::Ready),
+        ]
+    );
+    let cut: Vec<_> = out
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::DigDone(d) => Some((d.motion, d.complete, d.end_s > d.start_s)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        cut,
+        vec![(1, false, true)],
+        "the dig up to the stop, marked cut short"
+    );
+    assert_eq!(
+        (out.report.commands_received, out.report.commands_ignored),
+        (2, 0)
+    );
+}
+
+#[test]
 fn a_motion_that_does_not_start_at_the_current_pose_is_rejected() {
     let e = env();
     let mut far = e.q0;
@@ -832,7 +902,9 @@ fn the_streaming_path_does_not_allocate() {
         events.push(ev);
     }
     assert!(
-        events.iter().any(|e| matches!(e, Event::DigDone(_))),
+        events
+            .iter()
+            .any(|e| matches!(e, Event::DigDone(d) if d.complete)),
         "{events:?}"
     );
     assert!(
