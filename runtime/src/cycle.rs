@@ -15,6 +15,16 @@
 //! without a last valid plan; the loop tries two cold plans and ends if
 //! neither is valid. A supervisor stop (hold, fault, e-stop) or a
 //! termination signal ends the loop too (after a controlled stop).
+//!
+//! Unless the operator is waited for (`[cycle] operator_wait_s` above 0):
+//! then a stop outside a dig waits that long for `excavator command resume`
+//! (Hold) or `reset` (Fault, a released EStop). Once the supervisor is
+//! Ready again, the machine goes from where it stopped to the dump pose and
+//! dwells there (so a loaded bucket is emptied), and the cycle whose dig had
+//! not started runs again from there, with the plan it had. A stop during a
+//! dig ends the loop whatever the setting: the bucket is in the ground, and
+//! no move from there is planned against the soil. What it dug up to the
+//! stop is taken off the terrain all the same.
 
 use std::time::{Duration, Instant};
 
@@ -89,6 +99,10 @@ pub type Waiter<'a> = &'a dyn Fn(Duration) -> bool;
 #[derive(Clone, Copy)]
 enum Stop {
     Supervisor(State),
+    /// The supervisor stopped during the dig of this cycle.
+    InGround(State, u32),
+    /// No operator resume or reset came within the wait.
+    Unresumed(State),
     Signal,
     Timeout(&'static str),
 }
@@ -105,6 +119,7 @@ pub struct CycleLoop<'a, 'q> {
     next_motion: u64,
     digs: Vec<DigRecord>,
     done: Vec<u64>,
+    aborted: Vec<u64>,
 }
 
 impl core::fmt::Debug for CycleLoop<'_, '_> {
@@ -142,6 +157,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             next_motion: 1,
             digs: Vec::new(),
             done: Vec::new(),
+            aborted: Vec::new(),
         }
     }
 
@@ -201,6 +217,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 } => {
                     log::warn!(target: "runtime::cycle", "cycle {cycle}: motion {motion} aborted at {time_s:.2} s");
                     self.note(format!("{time_s:.2} s motion aborted"));
+                    self.aborted.push(motion);
                 }
             }
         }
@@ -272,7 +289,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// Ends the loop: a controlled stop if the machine is still moving.
     fn finish(&mut self, why: Stop) {
         match why {
-            Stop::Supervisor(_) => {}
+            Stop::Supervisor(_) | Stop::InGround(..) | Stop::Unresumed(_) => {}
             Stop::Signal => {
                 log::warn!(target: "runtime::cycle", "termination signal: controlled stop");
                 self.control(Trigger::OperatorStop);
@@ -297,14 +314,151 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let text = match why {
             // The operator reads this line first: it names the trigger
             // that stopped the machine (the transitions are pumped by now).
-            Stop::Supervisor(s) => match self.report.transitions.iter().rev().find(|t| t.to == s) {
-                Some(t) => format!("supervisor {}: {}", s.name(), t.reason),
-                None => format!("supervisor {}", s.name()),
-            },
+            Stop::Supervisor(s) => self.stop_text(s),
+            Stop::InGround(s, k) => format!(
+                "{}; stopped in the dig of cycle {k} with the bucket in the ground, which the loop does not resume from",
+                self.stop_text(s)
+            ),
+            Stop::Unresumed(s) => format!(
+                "{}; no operator resume or reset within {} s",
+                self.stop_text(s),
+                self.settings.cycle.operator_wait
+            ),
             Stop::Signal => "termination signal (operator stop)".into(),
             Stop::Timeout(what) => format!("timed out waiting for {what}"),
         };
         self.report.stopped = Some(text);
+    }
+
+    /// "supervisor hold: <the trigger of the last transition into hold>".
+    fn stop_text(&self, s: State) -> String {
+        match self.report.transitions.iter().rev().find(|t| t.to == s) {
+            Some(t) => format!("supervisor {}: {}", s.name(), t.reason),
+            None => format!("supervisor {}", s.name()),
+        }
+    }
+
+    /// The stopping state the supervisor last went to (`now` if none).
+    fn last_stop(&self, now: State) -> State {
+        self.report
+            .transitions
+            .iter()
+            .rev()
+            .map(|t| t.to)
+            .find(|s| s.stopping())
+            .unwrap_or(now)
+    }
+
+    /// Hands `m` to the streaming thread (waiting while its queue is full).
+    fn hand_over(&mut self, m: crate::stream::motion::Motion) -> Result<(), Stop> {
+        let mut slot = Some(m);
+        while let Some(m) = slot.take() {
+            if let Err(back) = self.end.motions.enqueue(m) {
+                slot = Some(back);
+                if !(self.wait)(Duration::from_millis(5)) {
+                    return Err(Stop::Signal);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// After a supervisor stop outside a dig (see the module doc): waits
+    /// for the operator's resume or reset (unless it came already), then
+    /// moves from the stop to the dump pose and dwells there. `Ok`: the
+    /// machine is Ready at the dump pose. A stop during that move waits
+    /// for the operator again.
+    fn await_operator(&mut self, why: Stop, k: u32) -> Result<(), Stop> {
+        let mut why = why;
+        loop {
+            let Stop::Supervisor(held) = why else {
+                return Err(why);
+            };
+            let wait = self.settings.cycle.operator_wait;
+            if wait <= 0.0 {
+                return Err(why);
+            }
+            if self.state().stopping() {
+                let text = self.stop_text(held);
+                log::warn!(
+                    target: "runtime::cycle",
+                    "cycle {k}: {text}; waiting up to {wait} s for the operator (excavator command resume | reset)"
+                );
+                (self.progress)(&format!(
+                    "cycle {k}: {}, waiting for the operator",
+                    held.name()
+                ));
+            }
+            let until = Instant::now() + Duration::from_secs_f64(wait);
+            loop {
+                self.pump();
+                if self.state() == State::Ready && self.shared.pose().is_some() {
+                    break;
+                }
+                if Instant::now() > until {
+                    return Err(Stop::Unresumed(held));
+                }
+                if !(self.wait)(Duration::from_millis(5)) {
+                    return Err(Stop::Signal);
+                }
+            }
+            let from = self.shared.pose().unwrap_or(self.settings.cycle.dump_pose);
+            let m = match self.recovery_motion(k, &from) {
+                Ok(m) => m,
+                Err(e) => {
+                    log::error!(target: "runtime::cycle", "cycle {k}: move to the dump pose: {e}");
+                    self.control(Trigger::PlanRejected {
+                        cycle: k,
+                        family: "motion",
+                        fallback: false,
+                    });
+                    return Err(Stop::Supervisor(State::Hold));
+                }
+            };
+            self.note(format!(
+                "resumed after {}: to the dump pose in {:.1} s, then cycle {k} again",
+                held.name(),
+                m.duration()
+            ));
+            log::info!(target: "runtime::cycle", "cycle {k}: resumed, moving to the dump pose");
+            let id = m.id;
+            self.hand_over(m)?;
+            match self.wait_for_motion(id) {
+                Ok(()) => return Ok(()),
+                Err(e) => why = e,
+            }
+        }
+    }
+
+    /// From `from` to the dump pose within the transfer limits, then the dwell.
+    fn recovery_motion(
+        &mut self,
+        k: u32,
+        from: &[f64; NJ],
+    ) -> Result<crate::stream::motion::Motion, String> {
+        let c = &self.settings.cycle;
+        let e = |e: crate::stream::motion::MotionError| e.to_string();
+        let to_dump = joint_move(
+            from,
+            &c.dump_pose,
+            &self.settings.limits,
+            &self.settings.linkage,
+            c.transfer_speed_fraction,
+        )
+        .map_err(e)?;
+        let segments = [
+            Segment {
+                kind: SegmentKind::ToDump,
+                trajectory: to_dump,
+            },
+            Segment {
+                kind: SegmentKind::Dwell,
+                trajectory: dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
+            },
+        ];
+        let id = self.next_motion;
+        self.next_motion += 1;
+        motion(id, k, self.report.terrain, segments).map_err(e)
     }
 
     /// Runs `settings.cycles` cycles with `planner`.
@@ -369,8 +523,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     // cycle dump its bucket and return first.
                     (self.progress)(&format!("cycle {k}: no plan, finishing the running motion"));
                     if let Err(e) = self.wait_for_motion(id) {
-                        self.finish(e);
-                        return self.report;
+                        match self.await_operator(e, k) {
+                            Ok(()) => pose = self.settings.cycle.dump_pose,
+                            Err(e) => {
+                                self.finish(e);
+                                return self.report;
+                            }
+                        }
                     }
                 }
             }
@@ -440,58 +599,86 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     },
                 },
             };
-            let m = match self.build_motion(k, &pose, &plan) {
-                Ok(m) => m,
-                Err(e) => {
-                    log::error!(target: "runtime::cycle", "cycle {k}: motion: {e}");
-                    self.control(Trigger::PlanRejected {
-                        cycle: k,
-                        family: "motion",
-                        fallback: false,
-                    });
-                    let r =
-                        self.wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
-                    self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
-                    return self.report;
-                }
-            };
-            let id = m.id;
-            log::debug!(target: "runtime::cycle", "cycle {k}: motion {id}, {:.1} s", m.duration());
-            let mut slot = Some(m);
+            // Streams cycle k's motion until its dig has ended; after a stop
+            // the operator resumed, from the dump pose again.
             loop {
-                let Some(m) = slot.take() else { break };
-                match self.end.motions.enqueue(m) {
-                    Ok(()) => break,
-                    Err(back) => {
-                        slot = Some(back);
-                        if !(self.wait)(Duration::from_millis(5)) {
-                            self.finish(Stop::Signal);
+                // The last motion was stopped while this cycle was planned
+                // (and perhaps resumed already): first to the dump pose.
+                if last_motion.is_some_and(|id| self.aborted.contains(&id)) {
+                    let held = self.last_stop(State::Hold);
+                    match self.await_operator(Stop::Supervisor(held), k) {
+                        Ok(()) => pose = self.settings.cycle.dump_pose,
+                        Err(e) => {
+                            self.finish(e);
                             return self.report;
                         }
                     }
                 }
+                let m = match self.build_motion(k, &pose, &plan) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        log::error!(target: "runtime::cycle", "cycle {k}: motion: {e}");
+                        self.control(Trigger::PlanRejected {
+                            cycle: k,
+                            family: "motion",
+                            fallback: false,
+                        });
+                        let r = self
+                            .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
+                        self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                        return self.report;
+                    }
+                };
+                let id = m.id;
+                log::debug!(target: "runtime::cycle", "cycle {k}: motion {id}, {:.1} s", m.duration());
+                if let Err(e) = self.hand_over(m) {
+                    self.finish(e);
+                    return self.report;
+                }
+                self.report.cycles[k as usize].motion = Some(id);
+                last_motion = Some(id);
+                let r = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
+                    s.digs.iter().any(|d| d.motion == id)
+                });
+                let pos = self.digs.iter().position(|d| d.motion == id);
+                let dig = pos.map(|i| self.digs.remove(i));
+                if let Some(d) = &dig {
+                    self.report.cycles[k as usize].area_dug = self.lower_terrain(d);
+                }
+                let cut_short = dig.as_ref().is_some_and(|d| !d.complete);
+                self.report.cycles[k as usize].dig = dig;
+                if cut_short {
+                    let s = self.last_stop(self.state());
+                    self.finish(Stop::InGround(s, k));
+                    return self.report;
+                }
+                match r {
+                    Ok(()) => break,
+                    Err(e) => match self.await_operator(e, k) {
+                        Ok(()) => {
+                            // Recovered: the aborted motion is behind us.
+                            last_motion = None;
+                            pose = self.settings.cycle.dump_pose;
+                        }
+                        Err(e) => {
+                            self.finish(e);
+                            return self.report;
+                        }
+                    },
+                }
             }
-            self.report.cycles[k as usize].motion = Some(id);
-            last_motion = Some(id);
-            if let Err(e) = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
-                s.digs.iter().any(|d| d.motion == id)
-            }) {
-                self.finish(e);
-                return self.report;
-            }
-            let pos = self.digs.iter().position(|d| d.motion == id);
-            let dig = pos.map(|i| self.digs.remove(i));
-            if let Some(d) = &dig {
-                self.report.cycles[k as usize].area_dug = self.lower_terrain(d);
-            }
-            self.report.cycles[k as usize].dig = dig;
             pose = self.settings.cycle.dump_pose;
         }
         if let Some(id) = last_motion {
             (self.progress)("dumping the last bucket");
             if let Err(e) = self.wait_for_motion(id) {
-                self.finish(e);
-                return self.report;
+                // Resuming empties the bucket at the dump pose, and that is all
+                // that was left to do.
+                let k = self.report.cycles.len().saturating_sub(1) as u32;
+                if let Err(e) = self.await_operator(e, k) {
+                    self.finish(e);
+                    return self.report;
+                }
             }
         }
         self.pump();

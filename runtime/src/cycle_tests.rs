@@ -1,14 +1,17 @@
-//! The fallback rule of the cycle loop, on the in-process bus with the
-//! simulated machine: a planner that stops producing valid plans gets the
-//! last valid plan run again once, then (after that motion has finished)
-//! the supervisor holds.
+//! The cycle loop on the in-process bus with the simulated machine: the
+//! fallback rule (a planner that stops producing valid plans gets the last
+//! valid plan run again once, then, after that motion has finished, the
+//! supervisor holds), and an operator's stop and resume over iceoryx2.
 
 use excavator_config::Config;
 use planner_core::terrain::DefaultTerrain;
 
-use crate::cli::run::inproc_session;
+use std::time::{Duration, Instant};
+
+use crate::cli::run::{apply_prefix, inproc_session};
+use crate::ipc::{operator, supervisor, CommandPayload, Ipc, ServiceNames};
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure, SqpPlanner};
-use crate::supervisor::State;
+use crate::supervisor::{State, Trigger};
 
 /// The real planner for the cycles before `from`, a failure from then on.
 struct FailFrom {
@@ -84,5 +87,151 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
             .any(|t| t.to == State::Hold && t.from == State::Ready),
         "{:?}",
         report.transitions
+    );
+}
+
+/// The real planner; before planning cycle `at` it sends the operator's
+/// stop, so the machine holds right after the dig before it (in the settle,
+/// the bucket out of the ground and full), with a garbage command first.
+struct StopBefore {
+    inner: SqpPlanner,
+    at: u32,
+    names: ServiceNames,
+}
+
+impl CyclePlanner for StopBefore {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if cycle == self.at {
+            let ipc = Ipc::with_names(self.names.clone()).expect("ipc");
+            let commands = ipc.command_publisher().expect("command publisher");
+            for (sequence, command) in [(1, 99), (2, operator::STOP)] {
+                let sent = CommandPayload {
+                    sequence,
+                    command,
+                    sender_pid: std::process::id(),
+                };
+                assert_eq!(commands.publish(&sent).expect("publish"), 1);
+            }
+            // Let the streaming thread take them before the publisher goes.
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        self.inner.plan(cycle, terrain, previous)
+    }
+}
+
+#[test]
+fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle() {
+    if cfg!(debug_assertions) {
+        println!("SKIPPED: needs an optimised build (cargo test --release)");
+        return;
+    }
+    let config = Config::load_default().expect("config loads");
+    let mut rt = config.runtime().expect("runtime.toml loads");
+    apply_prefix(
+        &mut rt,
+        Some(&format!("excavator-test-{}-operator", std::process::id())),
+    );
+    rt.cycle.operator_wait = 60.0;
+    let names = crate::onboard::service_names(&rt);
+    let scenario = config
+        .scenario(&rt.planner.scenario)
+        .expect("scenario loads");
+    // The operator: resumes once the state shows the hold.
+    let operator_names = names.clone();
+    let resumer = std::thread::spawn(move || {
+        let ipc = Ipc::with_names(operator_names).expect("ipc");
+        let states = ipc.state_subscriber().expect("state subscriber");
+        let commands = ipc.command_publisher().expect("command publisher");
+        let until = Instant::now() + Duration::from_secs(120);
+        while Instant::now() < until {
+            let s = states
+                .receive_timeout(Duration::from_millis(50))
+                .expect("state");
+            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
+                let resume = CommandPayload {
+                    sequence: 1,
+                    command: operator::RESUME,
+                    sender_pid: std::process::id(),
+                };
+                let delivered = commands.publish(&resume).expect("publish");
+                std::thread::sleep(Duration::from_millis(100));
+                return delivered;
+            }
+        }
+        0
+    });
+    let stop_names = names.clone();
+    let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(StopBefore {
+            inner,
+            at: 1,
+            names: stop_names.clone(),
+        })
+    };
+    let (session, _plant, _) = inproc_session(
+        &config,
+        &rt,
+        &scenario,
+        2,
+        true,
+        None,
+        &mut |_| {},
+        Some(&mut hook),
+    )
+    .expect("session runs");
+    assert_eq!(
+        resumer.join().expect("operator thread"),
+        1,
+        "resume delivered"
+    );
+    let report = &session.cycles;
+    assert_eq!(report.stopped, None, "{:?}", report.transitions);
+    assert_eq!(report.cycles.len(), 2);
+    // The operator's stop and resume, in that order, then cycle 1 ran.
+    let path: Vec<(State, State, Trigger)> = report
+        .transitions
+        .iter()
+        .map(|t| (t.from, t.to, t.reason))
+        .collect();
+    let stop = path
+        .iter()
+        .position(|&(_, to, why)| to == State::Hold && why == Trigger::OperatorStop)
+        .unwrap_or_else(|| panic!("no operator stop in {path:?}"));
+    assert_eq!(
+        path.get(stop + 1).map(|&(from, to, why)| (from, to, why)),
+        Some((State::Hold, State::Ready, Trigger::Resume)),
+        "{path:?}"
+    );
+    // Cycle 0's dig was whole before the stop; cycle 1 dug after the move
+    // to the dump pose, from the plan it had.
+    for c in &report.cycles {
+        let dig = c
+            .dig
+            .as_ref()
+            .unwrap_or_else(|| panic!("cycle {} dug nothing", c.cycle));
+        assert!(dig.complete, "cycle {} dig cut short", c.cycle);
+        assert!(c.area_dug > 0.0, "cycle {}", c.cycle);
+    }
+    let c1 = &report.cycles[1];
+    assert!(c1.plan.as_ref().is_some_and(|p| p.valid()));
+    assert!(
+        c1.events
+            .iter()
+            .any(|e| e.contains("resumed after hold: to the dump pose")),
+        "{:?}",
+        c1.events
+    );
+    // The unknown command value was counted and changed nothing.
+    assert_eq!(
+        (
+            session.stream.commands_received,
+            session.stream.commands_ignored
+        ),
+        (3, 1)
     );
 }

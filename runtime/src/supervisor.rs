@@ -143,9 +143,7 @@ pub enum Trigger {
     OperatorStop,
     /// Leave Hold.
     Resume,
-    /// Leave Fault / EStop: an operator's reset. The process has no
-    /// operator input besides Ctrl-C yet, so only the tests send it.
-    #[allow(dead_code)]
+    /// Leave Fault / EStop: an operator's reset (`excavator command reset`).
     Reset,
 }
 

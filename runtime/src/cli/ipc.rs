@@ -1,6 +1,6 @@
 //! `excavator ipc-publish`: demo publisher of the iceoryx2 plan, state and
-//! status services, for monitors (tools/monitor/monitor.py) while the onboard
-//! loop does not exist yet.
+//! status services, for trying a monitor (tools/monitor/monitor.py) without
+//! running the onboard loop.
 //!
 //! The plan is the scenario's initial keypoints joined by straight lines in
 //! joint space (not a solved plan, status `NOT_SOLVED`): tip path by forward

@@ -2,6 +2,7 @@
 
 mod bench;
 mod check;
+mod command;
 mod demo;
 mod inspect;
 mod ipc;
@@ -53,6 +54,9 @@ pub enum Command {
     BenchStream(bench::BenchArgs),
     /// Show the live plan, state and status of a running `excavator run` (iceoryx2), redrawn in place.
     Monitor(monitor::MonitorArgs),
+    /// Send an operator command (stop, resume, reset) to a running `excavator run` (iceoryx2) and report what the supervisor did.
+    #[command(name = "command")]
+    Operator(command::CommandArgs),
 }
 
 /// Runs a parsed command line.
@@ -76,6 +80,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Plan(args) => plan::run(&config, args),
         Command::IpcPublish(args) => ipc::run(&config, args),
         Command::Monitor(args) => monitor::run(&config, args),
+        Command::Operator(args) => command::run(&config, args),
         Command::Run(args) => run::run(&config, args),
         Command::Demo(args) => demo::run(&config, args),
         Command::BenchStream(args) => bench::run(&config, args),
