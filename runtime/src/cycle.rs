@@ -406,12 +406,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let m = match self.recovery_motion(k, &from) {
                 Ok(m) => m,
                 Err(e) => {
-                    log::error!(target: "runtime::cycle", "cycle {k}: move to the dump pose: {e}");
-                    self.control(Trigger::PlanRejected {
-                        cycle: k,
-                        family: "motion",
-                        fallback: false,
-                    });
+                    self.reject_motion(k, "move to the dump pose", &e);
                     return Err(Stop::Supervisor(State::Hold));
                 }
             };
@@ -428,6 +423,16 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 Err(e) => why = e,
             }
         }
+    }
+
+    /// A motion that could not be built: the supervisor holds.
+    fn reject_motion(&mut self, k: u32, what: &str, e: &str) {
+        log::error!(target: "runtime::cycle", "cycle {k}: {what}: {e}");
+        self.control(Trigger::PlanRejected {
+            cycle: k,
+            family: "motion",
+            fallback: false,
+        });
     }
 
     /// From `from` to the dump pose within the transfer limits, then the dwell.
@@ -617,12 +622,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 let m = match self.build_motion(k, &pose, &plan) {
                     Ok(m) => m,
                     Err(e) => {
-                        log::error!(target: "runtime::cycle", "cycle {k}: motion: {e}");
-                        self.control(Trigger::PlanRejected {
-                            cycle: k,
-                            family: "motion",
-                            fallback: false,
-                        });
+                        self.reject_motion(k, "motion", &e);
                         let r = self
                             .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
                         self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));

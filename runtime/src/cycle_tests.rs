@@ -3,7 +3,7 @@
 //! valid plan run again once, then, after that motion has finished, the
 //! supervisor holds), and an operator's stop and resume over iceoryx2.
 
-use excavator_config::Config;
+use excavator_config::{Config, RuntimeConfig, Scenario};
 use planner_core::terrain::DefaultTerrain;
 
 use std::time::{Duration, Instant};
@@ -37,18 +37,26 @@ impl CyclePlanner for FailFrom {
     }
 }
 
-#[test]
-fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() {
+/// The shipped configuration and its scenario; None (the test skips) in a
+/// debug build, since the plant and the SQP must keep up with the wall clock.
+fn release_setup() -> Option<(Config, RuntimeConfig, Scenario)> {
     if cfg!(debug_assertions) {
-        // The plant and the SQP must keep up with the wall clock.
         println!("SKIPPED: needs an optimised build (cargo test --release)");
-        return;
+        return None;
     }
     let config = Config::load_default().expect("config loads");
     let rt = config.runtime().expect("runtime.toml loads");
     let scenario = config
         .scenario(&rt.planner.scenario)
         .expect("scenario loads");
+    Some((config, rt, scenario))
+}
+
+#[test]
+fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
     let mut hook =
         |inner: SqpPlanner| -> Box<dyn CyclePlanner> { Box::new(FailFrom { inner, from: 1 }) };
     let (session, _plant, _) = inproc_session(
@@ -126,21 +134,15 @@ impl CyclePlanner for StopBefore {
 
 #[test]
 fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle() {
-    if cfg!(debug_assertions) {
-        println!("SKIPPED: needs an optimised build (cargo test --release)");
+    let Some((config, mut rt, scenario)) = release_setup() else {
         return;
-    }
-    let config = Config::load_default().expect("config loads");
-    let mut rt = config.runtime().expect("runtime.toml loads");
+    };
     apply_prefix(
         &mut rt,
         Some(&format!("excavator-test-{}-operator", std::process::id())),
     );
     rt.cycle.operator_wait = 60.0;
     let names = crate::onboard::service_names(&rt);
-    let scenario = config
-        .scenario(&rt.planner.scenario)
-        .expect("scenario loads");
     // The operator: resumes once the state shows the hold.
     let operator_names = names.clone();
     let resumer = std::thread::spawn(move || {
