@@ -21,10 +21,13 @@
 //! (Hold) or `reset` (Fault, a released EStop). Once the supervisor is
 //! Ready again, the machine goes from where it stopped to the dump pose and
 //! dwells there (so a loaded bucket is emptied), and the cycle whose dig had
-//! not started runs again from there, with the plan it had. A stop during a
-//! dig ends the loop whatever the setting: the bucket is in the ground, and
-//! no move from there is planned against the soil. What it dug up to the
-//! stop is taken off the terrain all the same.
+//! not started runs again from there, with the plan it had. After a stop
+//! during a dig the bucket is in the ground: it leaves the way it went in
+//! (back onto the cut, then the dig backwards to its entry, through ground it
+//! has just emptied), then to the dump pose; the cycle ends with what it dug
+//! (taken off the terrain as any dig is), and the next one is planned on
+//! that ground. Without the operator's wait, or after a second stop on
+//! the way out, a stop in a dig ends the loop.
 
 use std::time::{Duration, Instant};
 
@@ -374,34 +377,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let Stop::Supervisor(held) = why else {
                 return Err(why);
             };
-            let wait = self.settings.cycle.operator_wait;
-            if wait <= 0.0 {
-                return Err(why);
-            }
-            if self.state().stopping() {
-                let text = self.stop_text(held);
-                log::warn!(
-                    target: "runtime::cycle",
-                    "cycle {k}: {text}; waiting up to {wait} s for the operator (excavator command resume | reset)"
-                );
-                (self.progress)(&format!(
-                    "cycle {k}: {}, waiting for the operator",
-                    held.name()
-                ));
-            }
-            let until = Instant::now() + Duration::from_secs_f64(wait);
-            loop {
-                self.pump();
-                if self.state() == State::Ready && self.shared.pose().is_some() {
-                    break;
-                }
-                if Instant::now() > until {
-                    return Err(Stop::Unresumed(held));
-                }
-                if !(self.wait)(Duration::from_millis(5)) {
-                    return Err(Stop::Signal);
-                }
-            }
+            self.wait_for_operator(held, k)?;
             let from = self.shared.pose().unwrap_or(self.settings.cycle.dump_pose);
             let m = match self.recovery_motion(k, &from) {
                 Ok(m) => m,
@@ -423,6 +399,115 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 Err(e) => why = e,
             }
         }
+    }
+
+    /// Waits up to `cycle.operator_wait` for the supervisor to be Ready
+    /// again after `held` (at once if it is); `Err(Supervisor(held))`
+    /// without waiting when the wait is 0.
+    fn wait_for_operator(&mut self, held: State, k: u32) -> Result<(), Stop> {
+        let wait = self.settings.cycle.operator_wait;
+        if wait <= 0.0 {
+            return Err(Stop::Supervisor(held));
+        }
+        if self.state().stopping() {
+            let text = self.stop_text(held);
+            log::warn!(
+                target: "runtime::cycle",
+                "cycle {k}: {text}; waiting up to {wait} s for the operator (excavator command resume | reset)"
+            );
+            (self.progress)(&format!(
+                "cycle {k}: {}, waiting for the operator",
+                held.name()
+            ));
+        }
+        let until = Instant::now() + Duration::from_secs_f64(wait);
+        loop {
+            self.pump();
+            if self.state() == State::Ready && self.shared.pose().is_some() {
+                return Ok(());
+            }
+            if Instant::now() > until {
+                return Err(Stop::Unresumed(held));
+            }
+            if !(self.wait)(Duration::from_millis(5)) {
+                return Err(Stop::Signal);
+            }
+        }
+    }
+
+    /// After a stop `dug_s` s into the dig of cycle `k` (plan `plan`):
+    /// waits for the operator, then takes the bucket out the way it went
+    /// in (back onto the cut where the stop began, the dig backwards to its
+    /// entry: through ground the bucket has just emptied), to the dump
+    /// pose, and dwells. A stop on that way out ends the loop: where it
+    /// stands then, no known path leads out.
+    fn retreat(&mut self, k: u32, plan: &CyclePlan, dug_s: f64, held: State) -> Result<(), Stop> {
+        match self.wait_for_operator(held, k) {
+            Err(Stop::Supervisor(s)) => return Err(Stop::InGround(s, k)),
+            Err(e) => return Err(e),
+            Ok(()) => {}
+        }
+        let from = self.shared.pose().unwrap_or(plan.keypoints[0]);
+        let m = match self.retreat_motion(k, &from, plan, dug_s) {
+            Ok(m) => m,
+            Err(e) => {
+                self.reject_motion(k, "retreat", &e);
+                return Err(Stop::InGround(State::Hold, k));
+            }
+        };
+        self.note(format!(
+            "resumed after {} in the dig: back along the cut {dug_s:.1} s to the entry, to the dump pose, {:.1} s",
+            held.name(),
+            m.duration()
+        ));
+        log::info!(target: "runtime::cycle", "cycle {k}: resumed, retreating along the cut");
+        let id = m.id;
+        self.hand_over(m)?;
+        self.wait_for_motion(id).map_err(|e| match e {
+            Stop::Supervisor(s) => Stop::InGround(s, k),
+            e => e,
+        })
+    }
+
+    /// The way out of a dig stopped `dug_s` s in (see [`Self::retreat`]).
+    fn retreat_motion(
+        &mut self,
+        k: u32,
+        from: &[f64; NJ],
+        plan: &CyclePlan,
+        dug_s: f64,
+    ) -> Result<crate::stream::motion::Motion, String> {
+        let c = &self.settings.cycle;
+        let (l, f) = (&self.settings.limits, c.transfer_speed_fraction);
+        let e = |e: crate::stream::motion::MotionError| e.to_string();
+        let dig = Trajectory::new(
+            plan.mode,
+            plan.waypoints_per_segment,
+            &plan.keypoints,
+            &plan.intervals,
+        )
+        .map_err(|e| e.to_string())?;
+        let back = Segment::backwards(SegmentKind::Retreat, dig, dug_s);
+        let entry = back.last();
+        let segments = [
+            // The stop ramp ran on past the cut's last pose: back onto it.
+            Segment::forward(
+                SegmentKind::Retreat,
+                joint_move(from, &back.first(), l, &self.settings.linkage, f).map_err(e)?,
+            ),
+            back,
+            Segment::forward(
+                SegmentKind::ToDump,
+                joint_move(&entry, &c.dump_pose, l, &self.settings.linkage, f).map_err(e)?,
+            ),
+            Segment::forward(
+                SegmentKind::Dwell,
+                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
+            ),
+        ];
+        let id = self.next_motion;
+        self.next_motion += 1;
+        motion(id, k, self.report.terrain, segments).map_err(e)
     }
 
     /// A motion that could not be built: the supervisor holds.
@@ -452,14 +537,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         )
         .map_err(e)?;
         let segments = [
-            Segment {
-                kind: SegmentKind::ToDump,
-                trajectory: to_dump,
-            },
-            Segment {
-                kind: SegmentKind::Dwell,
-                trajectory: dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
-            },
+            Segment::forward(SegmentKind::ToDump, to_dump),
+            Segment::forward(
+                SegmentKind::Dwell,
+                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
+            ),
         ];
         let id = self.next_motion;
         self.next_motion += 1;
@@ -645,12 +727,21 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 if let Some(d) = &dig {
                     self.report.cycles[k as usize].area_dug = self.lower_terrain(d);
                 }
-                let cut_short = dig.as_ref().is_some_and(|d| !d.complete);
+                let cut_short = dig.filter(|d| !d.complete).map(|d| d.end_s - d.start_s);
                 self.report.cycles[k as usize].dig = dig;
-                if cut_short {
-                    let s = self.last_stop(self.state());
-                    self.finish(Stop::InGround(s, k));
-                    return self.report;
+                if let Some(dug_s) = cut_short {
+                    let held = self.last_stop(self.state());
+                    match self.retreat(k, &plan, dug_s, held) {
+                        Ok(()) => {
+                            // Cycle k ends with what it dug; k + 1 starts at the dump pose.
+                            last_motion = None;
+                            break;
+                        }
+                        Err(e) => {
+                            self.finish(e);
+                            return self.report;
+                        }
+                    }
                 }
                 match r {
                     Ok(()) => break,
@@ -756,34 +847,24 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let end = plan.keypoints[plan.keypoints.len() - 1];
         let e = |e: crate::stream::motion::MotionError| e.to_string();
         let segments = [
-            Segment {
-                kind: SegmentKind::ToEntry,
-                trajectory: joint_move(from, &entry, l, &self.settings.linkage, f).map_err(e)?,
-            },
+            Segment::forward(
+                SegmentKind::ToEntry,
+                joint_move(from, &entry, l, &self.settings.linkage, f).map_err(e)?,
+            ),
             // Stand at the entry before the dig: the cylinders lag the
             // transfer move, and a dig that starts with the tip still
             // catching up trips the tracking limit (seen under load).
-            Segment {
-                kind: SegmentKind::Settle,
-                trajectory: dwell(&entry, c.settle).map_err(e)?,
-            },
-            Segment {
-                kind: SegmentKind::Dig,
-                trajectory: dig,
-            },
-            Segment {
-                kind: SegmentKind::Settle,
-                trajectory: dwell(&end, c.settle).map_err(e)?,
-            },
-            Segment {
-                kind: SegmentKind::ToDump,
-                trajectory: joint_move(&end, &c.dump_pose, l, &self.settings.linkage, f)
-                    .map_err(e)?,
-            },
-            Segment {
-                kind: SegmentKind::Dwell,
-                trajectory: dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
-            },
+            Segment::forward(SegmentKind::Settle, dwell(&entry, c.settle).map_err(e)?),
+            Segment::forward(SegmentKind::Dig, dig),
+            Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
+            Segment::forward(
+                SegmentKind::ToDump,
+                joint_move(&end, &c.dump_pose, l, &self.settings.linkage, f).map_err(e)?,
+            ),
+            Segment::forward(
+                SegmentKind::Dwell,
+                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
+            ),
         ];
         let id = self.next_motion;
         self.next_motion += 1;

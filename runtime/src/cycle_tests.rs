@@ -1,7 +1,8 @@
 //! The cycle loop on the in-process bus with the simulated machine: the
 //! fallback rule (a planner that stops producing valid plans gets the last
 //! valid plan run again once, then, after that motion has finished, the
-//! supervisor holds), and an operator's stop and resume over iceoryx2.
+//! supervisor holds), and an operator's stop and resume over iceoryx2,
+//! after a dig and in one.
 
 use excavator_config::{Config, RuntimeConfig, Scenario};
 use planner_core::terrain::DefaultTerrain;
@@ -236,4 +237,89 @@ fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle
         ),
         (3, 1)
     );
+}
+
+#[test]
+fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cycle_digs() {
+    let Some((config, mut rt, scenario)) = release_setup() else {
+        return;
+    };
+    apply_prefix(
+        &mut rt,
+        Some(&format!("excavator-test-{}-retreat", std::process::id())),
+    );
+    rt.cycle.operator_wait = 60.0;
+    let names = crate::onboard::service_names(&rt);
+    // The operator: 3 s after the first motion starts (the dig of cycle 0
+    // runs from about 1 s to 7 s), a stop; a resume once the state shows
+    // the hold (it takes effect when the machine stands).
+    let operator = std::thread::spawn(move || {
+        let ipc = Ipc::with_names(names).expect("ipc");
+        let states = ipc.state_subscriber().expect("state subscriber");
+        let commands = ipc.command_publisher().expect("command publisher");
+        let send = |sequence, command| {
+            let c = CommandPayload {
+                sequence,
+                command,
+                sender_pid: std::process::id(),
+            };
+            commands.publish(&c).expect("publish")
+        };
+        let until = Instant::now() + Duration::from_secs(120);
+        let mut wanted = supervisor::ACTIVE;
+        let mut delivered = 0;
+        while Instant::now() < until {
+            let s = states
+                .receive_timeout(Duration::from_millis(20))
+                .expect("state");
+            if s.is_none_or(|s| s.supervisor_state != wanted) {
+                continue;
+            }
+            if wanted == supervisor::ACTIVE {
+                std::thread::sleep(Duration::from_secs(3));
+                delivered += send(1, operator::STOP);
+                wanted = supervisor::HOLD;
+            } else {
+                delivered += send(2, operator::RESUME);
+                std::thread::sleep(Duration::from_millis(100));
+                break;
+            }
+        }
+        delivered
+    });
+    let (session, plant, _) =
+        inproc_session(&config, &rt, &scenario, 2, true, None, &mut |_| {}, None)
+            .expect("session runs");
+    assert_eq!(
+        operator.join().expect("operator thread"),
+        2,
+        "stop and resume delivered"
+    );
+    let report = &session.cycles;
+    assert_eq!(report.stopped, None, "{:?}", report.transitions);
+    assert_eq!(report.cycles.len(), 2);
+    let (c0, c1) = (&report.cycles[0], &report.cycles[1]);
+    let d0 = c0.dig.as_ref().expect("cycle 0 dug");
+    assert!(!d0.complete, "the stop cut dig 0 short: {:?}", c0.events);
+    assert!(c0.area_dug > 0.0, "what dig 0 cut is off the terrain");
+    assert!(
+        c0.events.iter().any(|e| e.contains("back along the cut")),
+        "{:?}",
+        c0.events
+    );
+    // The way out went through emptied ground: no second stop (the tip
+    // followed within the tracking limit), and cycle 1 dug in full.
+    let stops = report
+        .transitions
+        .iter()
+        .filter(|t| t.to.stopping())
+        .count();
+    assert_eq!(stops, 1, "{:?}", report.transitions);
+    let d1 = c1.dig.as_ref().expect("cycle 1 dug");
+    assert!(d1.complete && c1.area_dug > 0.0);
+    // Planned on the ground the cut-short dig left (warm, or the cheaper
+    // cold plan of the comparison).
+    assert!(c1.plan.as_ref().is_some_and(|p| p.valid()));
+    // The plant closed a work cycle for the cut-short dig and one for cycle 1.
+    assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
 }

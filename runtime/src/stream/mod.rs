@@ -640,9 +640,18 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         if state.stopping() {
             if let Some(r) = self.running.take() {
                 // What was dug up to here is gone from the ground all the
-                // same: the cycle thread lowers its terrain by it.
+                // same: the cycle thread lowers its terrain by it, and the
+                // plant (or a real machine's logger) closes its work cycle.
                 if let Some(mut d) = self.dig.take() {
                     d.end_s = self.time_s;
+                    let (cycle, dug_s) = (r.motion.cycle, d.end_s - d.start_s);
+                    if self
+                        .out
+                        .cycle_marker(can_io::CycleEvent::End, cycle, dug_s)
+                        .is_err()
+                    {
+                        self.send_errors += 1;
+                    }
                     self.emit(Event::DigDone(d));
                 }
                 self.emit(Event::MotionAborted {
@@ -690,9 +699,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         while let Some(r) = self.running.as_mut() {
             let seg = &r.motion.segments[r.segment];
             let local = t - r.segment_start_s;
-            let total = seg.trajectory.total_time();
+            let total = seg.duration();
             if local < total {
-                if let Ok((q, qd, qdd)) = seg.trajectory.sample(local.max(0.0)) {
+                if let Ok((q, qd, qdd)) = seg.sample(local.max(0.0)) {
                     self.sp_q = q;
                     self.sp_qd = qd;
                     self.sp_qdd = qdd;
@@ -700,7 +709,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 break;
             }
             // Segment over: end exactly on its last keypoint, then the next.
-            if let Ok((q, _, _)) = seg.trajectory.sample(total) {
+            if let Ok((q, _, _)) = seg.sample(total) {
                 self.sp_q = q;
             }
             self.sp_qd = [0.0; NJ];

@@ -12,7 +12,7 @@
 use planner_core::linkage::Linkage;
 use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
+use planner_core::trajectory::{InterpolationMode, Sample, Trajectory, TrajectoryError};
 
 /// Most segments per motion.
 pub const MAX_SEGMENTS: usize = 6;
@@ -30,6 +30,8 @@ pub enum SegmentKind {
     ToDump,
     /// Standing at the dump pose.
     Dwell,
+    /// Out of the ground after a stop in a dig: back along the cut.
+    Retreat,
 }
 
 impl SegmentKind {
@@ -41,17 +43,84 @@ impl SegmentKind {
             SegmentKind::Settle => "settle",
             SegmentKind::ToDump => "to-dump",
             SegmentKind::Dwell => "dwell",
+            SegmentKind::Retreat => "retreat",
         }
     }
 }
 
-/// One segment.
+/// One segment: a trajectory played forwards, or backwards from a time
+/// on it to its start (the way back along a cut).
 #[derive(Debug, Clone)]
 pub struct Segment {
     /// Purpose.
     pub kind: SegmentKind,
     /// The path in time.
     pub trajectory: Trajectory,
+    /// `Some(t)`: played from `t` (s on `trajectory`) back to 0.
+    backwards_from: Option<f64>,
+}
+
+impl Segment {
+    /// `trajectory` from start to end.
+    pub fn forward(kind: SegmentKind, trajectory: Trajectory) -> Self {
+        Self {
+            kind,
+            trajectory,
+            backwards_from: None,
+        }
+    }
+
+    /// `trajectory` from `from_s` (clamped to its span) back to its start,
+    /// at the same speed: every pose it passes, it passed before.
+    pub fn backwards(kind: SegmentKind, trajectory: Trajectory, from_s: f64) -> Self {
+        let from_s = if from_s.is_finite() {
+            from_s.clamp(0.0, trajectory.total_time())
+        } else {
+            0.0
+        };
+        Self {
+            kind,
+            trajectory,
+            backwards_from: Some(from_s),
+        }
+    }
+
+    /// Duration, s.
+    pub fn duration(&self) -> f64 {
+        self.backwards_from
+            .unwrap_or_else(|| self.trajectory.total_time())
+    }
+
+    /// Pose, velocity and acceleration `t` s into the segment.
+    pub fn sample(&self, t: f64) -> Result<Sample, TrajectoryError> {
+        match self.backwards_from {
+            None => self.trajectory.sample(t),
+            Some(from) => {
+                // Time reversed: the velocity changes sign, the acceleration does not.
+                let (q, qd, qdd) = self.trajectory.sample((from - t).max(0.0))?;
+                Ok((q, qd.map(|v| -v), qdd))
+            }
+        }
+    }
+
+    /// First pose, rad.
+    pub fn first(&self) -> [f64; NJ] {
+        match self.backwards_from {
+            None => self.trajectory.keypoints()[0],
+            Some(from) => self
+                .trajectory
+                .sample(from)
+                .map_or(self.trajectory.keypoints()[0], |(q, _, _)| q),
+        }
+    }
+
+    /// Last pose, rad.
+    pub fn last(&self) -> [f64; NJ] {
+        match self.backwards_from {
+            None => self.trajectory.keypoints()[self.trajectory.n_keypoints() - 1],
+            Some(_) => self.trajectory.keypoints()[0],
+        }
+    }
 }
 
 /// A sequence of segments for one dig cycle.
@@ -70,15 +139,12 @@ pub struct Motion {
 impl Motion {
     /// Total duration, s.
     pub fn duration(&self) -> f64 {
-        self.segments
-            .iter()
-            .map(|s| s.trajectory.total_time())
-            .sum()
+        self.segments.iter().map(Segment::duration).sum()
     }
 
     /// First pose, rad.
     pub fn start(&self) -> Option<[f64; NJ]> {
-        self.segments.first().map(|s| s.trajectory.keypoints()[0])
+        self.segments.first().map(Segment::first)
     }
 }
 
@@ -209,8 +275,8 @@ pub fn motion(
     let mut v: heapless::Vec<Segment, MAX_SEGMENTS> = heapless::Vec::new();
     for s in segments {
         if let Some(prev) = v.last() {
-            let end = prev.trajectory.keypoints()[prev.trajectory.n_keypoints() - 1];
-            let start = s.trajectory.keypoints()[0];
+            let end = prev.last();
+            let start = s.first();
             let gap = (0..NJ)
                 .map(|j| (end[j] - start[j]).abs())
                 .fold(0.0, f64::max);
@@ -279,6 +345,37 @@ mod tests {
 
     fn linkage() -> Linkage {
         Linkage::new(&Config::load_default().unwrap().machine.hydraulics)
+    }
+
+    #[test]
+    fn a_segment_played_backwards_passes_the_same_poses_in_reverse() {
+        let kp = [
+            [0.0, 0.3, -1.4, -2.3],
+            [0.1, 0.5, -1.2, -2.0],
+            [0.2, 0.4, -1.0, -1.6],
+        ];
+        let tr = Trajectory::new(InterpolationMode::Smooth, 8, &kp, &[1.5, 2.0]).unwrap();
+        let back = Segment::backwards(SegmentKind::Retreat, tr.clone(), 2.2);
+        assert_eq!(back.duration(), 2.2);
+        assert_eq!(back.first(), tr.sample(2.2).unwrap().0);
+        assert_eq!(back.last(), kp[0]);
+        for i in 0..=22 {
+            let t = 0.1 * i as f64;
+            let (q, qd, qdd) = back.sample(t).unwrap();
+            let (fq, fqd, fqdd) = tr.sample((2.2 - t).max(0.0)).unwrap();
+            assert_eq!(q, fq, "t = {t}");
+            assert_eq!(qd, fqd.map(|v| -v), "t = {t}");
+            assert_eq!(qdd, fqdd, "t = {t}");
+        }
+        // Past the end, or not a time: clamped, never a panic.
+        let long = Segment::backwards(SegmentKind::Retreat, tr.clone(), 99.0);
+        assert_eq!(long.duration(), tr.total_time());
+        let nan = Segment::backwards(SegmentKind::Retreat, tr.clone(), f64::NAN);
+        assert_eq!((nan.duration(), nan.first()), (0.0, kp[0]));
+        // Forwards is the trajectory itself.
+        let fwd = Segment::forward(SegmentKind::Dig, tr.clone());
+        assert_eq!(fwd.duration(), tr.total_time());
+        assert_eq!((fwd.first(), fwd.last()), (kp[0], kp[2]));
     }
 
     #[test]
@@ -353,14 +450,11 @@ mod tests {
             0,
             terrain,
             [
-                Segment {
-                    kind: SegmentKind::ToDump,
-                    trajectory: joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
-                },
-                Segment {
-                    kind: SegmentKind::Dwell,
-                    trajectory: dwell(&b, 0.5).unwrap(),
-                },
+                Segment::forward(
+                    SegmentKind::ToDump,
+                    joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
+                ),
+                Segment::forward(SegmentKind::Dwell, dwell(&b, 0.5).unwrap()),
             ],
         )
         .unwrap();
@@ -370,14 +464,11 @@ mod tests {
             0,
             terrain,
             [
-                Segment {
-                    kind: SegmentKind::ToDump,
-                    trajectory: joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
-                },
-                Segment {
-                    kind: SegmentKind::Dwell,
-                    trajectory: dwell(&a, 0.5).unwrap(),
-                },
+                Segment::forward(
+                    SegmentKind::ToDump,
+                    joint_move(&a, &b, &l, &linkage(), 0.5).unwrap(),
+                ),
+                Segment::forward(SegmentKind::Dwell, dwell(&a, 0.5).unwrap()),
             ],
         );
         assert!(matches!(

@@ -311,14 +311,11 @@ fn simple_motion(
         id as u32,
         t,
         [
-            Segment {
-                kind: SegmentKind::ToDump,
-                trajectory: joint_move(&from, &to, &limits, &linkage, 0.5).unwrap(),
-            },
-            Segment {
-                kind: SegmentKind::Dwell,
-                trajectory: dwell(&to, 0.05).unwrap(),
-            },
+            Segment::forward(
+                SegmentKind::ToDump,
+                joint_move(&from, &to, &limits, &linkage, 0.5).unwrap(),
+            ),
+            Segment::forward(SegmentKind::Dwell, dwell(&to, 0.05).unwrap()),
         ],
     )
     .unwrap()
@@ -858,14 +855,11 @@ fn the_streaming_path_does_not_allocate() {
         0,
         planner_core::terrain::DefaultTerrain::new(&FLAT).unwrap(),
         [
-            Segment {
-                kind: SegmentKind::Dig,
-                trajectory: joint_move(&e.q0, &b, &limits, &linkage, 0.5).unwrap(),
-            },
-            Segment {
-                kind: SegmentKind::Dwell,
-                trajectory: dwell(&b, 0.2).unwrap(),
-            },
+            Segment::forward(
+                SegmentKind::Dig,
+                joint_move(&e.q0, &b, &limits, &linkage, 0.5).unwrap(),
+            ),
+            Segment::forward(SegmentKind::Dwell, dwell(&b, 0.2).unwrap()),
         ],
     )
     .unwrap();
