@@ -379,7 +379,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             };
             self.wait_for_operator(held, k)?;
             let from = self.shared.pose().unwrap_or(self.settings.cycle.dump_pose);
-            let m = match self.recovery_motion(k, &from) {
+            let m = match self.ending_at_dump(k, &from, &[], self.report.terrain) {
                 Ok(m) => m,
                 Err(e) => {
                     self.reject_motion(k, "move to the dump pose", &e);
@@ -478,36 +478,18 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         dug_s: f64,
     ) -> Result<crate::stream::motion::Motion, String> {
         let c = &self.settings.cycle;
-        let (l, f) = (&self.settings.limits, c.transfer_speed_fraction);
-        let e = |e: crate::stream::motion::MotionError| e.to_string();
-        let dig = Trajectory::new(
-            plan.mode,
-            plan.waypoints_per_segment,
-            &plan.keypoints,
-            &plan.intervals,
+        let back = Segment::backwards(SegmentKind::Retreat, dig_trajectory(plan)?, dug_s);
+        // The stop ramp ran on past the cut's last pose: back onto it first.
+        let onto = joint_move(
+            from,
+            &back.first(),
+            &self.settings.limits,
+            &self.settings.linkage,
+            c.transfer_speed_fraction,
         )
         .map_err(|e| e.to_string())?;
-        let back = Segment::backwards(SegmentKind::Retreat, dig, dug_s);
-        let entry = back.last();
-        let segments = [
-            // The stop ramp ran on past the cut's last pose: back onto it.
-            Segment::forward(
-                SegmentKind::Retreat,
-                joint_move(from, &back.first(), l, &self.settings.linkage, f).map_err(e)?,
-            ),
-            back,
-            Segment::forward(
-                SegmentKind::ToDump,
-                joint_move(&entry, &c.dump_pose, l, &self.settings.linkage, f).map_err(e)?,
-            ),
-            Segment::forward(
-                SegmentKind::Dwell,
-                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
-            ),
-        ];
-        let id = self.next_motion;
-        self.next_motion += 1;
-        motion(id, k, self.report.terrain, segments).map_err(e)
+        let lead = [Segment::forward(SegmentKind::Retreat, onto), back];
+        self.ending_at_dump(k, from, &lead, self.report.terrain)
     }
 
     /// A motion that could not be built: the supervisor holds.
@@ -520,23 +502,27 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         });
     }
 
-    /// From `from` to the dump pose within the transfer limits, then the dwell.
-    fn recovery_motion(
+    /// Motion `k`: `lead` (from `from` if it is empty), then to the dump
+    /// pose within the transfer limits and the dwell there.
+    fn ending_at_dump(
         &mut self,
         k: u32,
         from: &[f64; NJ],
+        lead: &[Segment],
+        terrain: DefaultTerrain,
     ) -> Result<crate::stream::motion::Motion, String> {
         let c = &self.settings.cycle;
         let e = |e: crate::stream::motion::MotionError| e.to_string();
+        let start = lead.last().map_or(*from, Segment::last);
         let to_dump = joint_move(
-            from,
+            &start,
             &c.dump_pose,
             &self.settings.limits,
             &self.settings.linkage,
             c.transfer_speed_fraction,
         )
         .map_err(e)?;
-        let segments = [
+        let tail = [
             Segment::forward(SegmentKind::ToDump, to_dump),
             Segment::forward(
                 SegmentKind::Dwell,
@@ -545,7 +531,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         ];
         let id = self.next_motion;
         self.next_motion += 1;
-        motion(id, k, self.report.terrain, segments).map_err(e)
+        motion(id, k, terrain, lead.iter().cloned().chain(tail)).map_err(e)
     }
 
     /// Runs `settings.cycles` cycles with `planner`.
@@ -834,41 +820,27 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         plan: &CyclePlan,
     ) -> Result<crate::stream::motion::Motion, String> {
         let c = &self.settings.cycle;
-        let l = &self.settings.limits;
-        let f = c.transfer_speed_fraction;
-        let dig = Trajectory::new(
-            plan.mode,
-            plan.waypoints_per_segment,
-            &plan.keypoints,
-            &plan.intervals,
-        )
-        .map_err(|e| e.to_string())?;
         let entry = plan.keypoints[0];
         let end = plan.keypoints[plan.keypoints.len() - 1];
         let e = |e: crate::stream::motion::MotionError| e.to_string();
-        let segments = [
-            Segment::forward(
-                SegmentKind::ToEntry,
-                joint_move(from, &entry, l, &self.settings.linkage, f).map_err(e)?,
-            ),
+        let to_entry = joint_move(
+            from,
+            &entry,
+            &self.settings.limits,
+            &self.settings.linkage,
+            c.transfer_speed_fraction,
+        )
+        .map_err(e)?;
+        let lead = [
+            Segment::forward(SegmentKind::ToEntry, to_entry),
             // Stand at the entry before the dig: the cylinders lag the
             // transfer move, and a dig that starts with the tip still
             // catching up trips the tracking limit (seen under load).
             Segment::forward(SegmentKind::Settle, dwell(&entry, c.settle).map_err(e)?),
-            Segment::forward(SegmentKind::Dig, dig),
+            Segment::forward(SegmentKind::Dig, dig_trajectory(plan)?),
             Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
-            Segment::forward(
-                SegmentKind::ToDump,
-                joint_move(&end, &c.dump_pose, l, &self.settings.linkage, f).map_err(e)?,
-            ),
-            Segment::forward(
-                SegmentKind::Dwell,
-                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
-            ),
         ];
-        let id = self.next_motion;
-        self.next_motion += 1;
-        motion(id, k, plan.terrain, segments).map_err(e)
+        self.ending_at_dump(k, from, &lead, plan.terrain)
     }
 
     /// Lowers the runtime's terrain copy with the executed tip path; returns the area removed.
@@ -896,6 +868,17 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
         }
     }
+}
+
+/// A plan's dig as the streaming thread samples it.
+fn dig_trajectory(plan: &CyclePlan) -> Result<Trajectory, String> {
+    Trajectory::new(
+        plan.mode,
+        plan.waypoints_per_segment,
+        &plan.keypoints,
+        &plan.intervals,
+    )
+    .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use planner_core::terrain::DefaultTerrain;
 use std::time::{Duration, Instant};
 
 use crate::cli::run::{apply_prefix, inproc_session};
-use crate::ipc::{operator, supervisor, CommandPayload, Ipc, ServiceNames};
+use crate::ipc::{operator, supervisor, CommandPayload, Ipc, Publisher, ServiceNames};
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure, SqpPlanner};
 use crate::supervisor::{State, Trigger};
 
@@ -99,6 +99,27 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
     );
 }
 
+/// As [`release_setup`], on services of this test's own (`tag`), with
+/// the operator waited for up to 60 s after a stop.
+fn operator_setup(tag: &str) -> Option<(Config, RuntimeConfig, Scenario, ServiceNames)> {
+    let (config, mut rt, scenario) = release_setup()?;
+    let prefix = format!("excavator-test-{}-{tag}", std::process::id());
+    apply_prefix(&mut rt, Some(&prefix));
+    rt.cycle.operator_wait = 60.0;
+    let names = crate::onboard::service_names(&rt);
+    Some((config, rt, scenario, names))
+}
+
+/// Publishes one operator command; returns how many subscribers got it.
+fn send(commands: &Publisher<CommandPayload>, sequence: u64, command: u32) -> usize {
+    let c = CommandPayload {
+        sequence,
+        command,
+        sender_pid: std::process::id(),
+    };
+    commands.publish(&c).expect("publish")
+}
+
 /// The real planner; before planning cycle `at` it sends the operator's
 /// stop, so the machine holds right after the dig before it (in the settle,
 /// the bucket out of the ground and full), with a garbage command first.
@@ -119,12 +140,7 @@ impl CyclePlanner for StopBefore {
             let ipc = Ipc::with_names(self.names.clone()).expect("ipc");
             let commands = ipc.command_publisher().expect("command publisher");
             for (sequence, command) in [(1, 99), (2, operator::STOP)] {
-                let sent = CommandPayload {
-                    sequence,
-                    command,
-                    sender_pid: std::process::id(),
-                };
-                assert_eq!(commands.publish(&sent).expect("publish"), 1);
+                assert_eq!(send(&commands, sequence, command), 1);
             }
             // Let the streaming thread take them before the publisher goes.
             std::thread::sleep(Duration::from_millis(100));
@@ -135,15 +151,9 @@ impl CyclePlanner for StopBefore {
 
 #[test]
 fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle() {
-    let Some((config, mut rt, scenario)) = release_setup() else {
+    let Some((config, rt, scenario, names)) = operator_setup("operator") else {
         return;
     };
-    apply_prefix(
-        &mut rt,
-        Some(&format!("excavator-test-{}-operator", std::process::id())),
-    );
-    rt.cycle.operator_wait = 60.0;
-    let names = crate::onboard::service_names(&rt);
     // The operator: resumes once the state shows the hold.
     let operator_names = names.clone();
     let resumer = std::thread::spawn(move || {
@@ -156,12 +166,7 @@ fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle
                 .receive_timeout(Duration::from_millis(50))
                 .expect("state");
             if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
-                let resume = CommandPayload {
-                    sequence: 1,
-                    command: operator::RESUME,
-                    sender_pid: std::process::id(),
-                };
-                let delivered = commands.publish(&resume).expect("publish");
+                let delivered = send(&commands, 1, operator::RESUME);
                 std::thread::sleep(Duration::from_millis(100));
                 return delivered;
             }
@@ -241,15 +246,9 @@ fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle
 
 #[test]
 fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cycle_digs() {
-    let Some((config, mut rt, scenario)) = release_setup() else {
+    let Some((config, rt, scenario, names)) = operator_setup("retreat") else {
         return;
     };
-    apply_prefix(
-        &mut rt,
-        Some(&format!("excavator-test-{}-retreat", std::process::id())),
-    );
-    rt.cycle.operator_wait = 60.0;
-    let names = crate::onboard::service_names(&rt);
     // The operator: 3 s after the first motion starts (the dig of cycle 0
     // runs from about 1 s to 7 s), a stop; a resume once the state shows
     // the hold (it takes effect when the machine stands).
@@ -257,14 +256,6 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
         let ipc = Ipc::with_names(names).expect("ipc");
         let states = ipc.state_subscriber().expect("state subscriber");
         let commands = ipc.command_publisher().expect("command publisher");
-        let send = |sequence, command| {
-            let c = CommandPayload {
-                sequence,
-                command,
-                sender_pid: std::process::id(),
-            };
-            commands.publish(&c).expect("publish")
-        };
         let until = Instant::now() + Duration::from_secs(120);
         let mut wanted = supervisor::ACTIVE;
         let mut delivered = 0;
@@ -277,10 +268,10 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
             }
             if wanted == supervisor::ACTIVE {
                 std::thread::sleep(Duration::from_secs(3));
-                delivered += send(1, operator::STOP);
+                delivered += send(&commands, 1, operator::STOP);
                 wanted = supervisor::HOLD;
             } else {
-                delivered += send(2, operator::RESUME);
+                delivered += send(&commands, 2, operator::RESUME);
                 std::thread::sleep(Duration::from_millis(100));
                 break;
             }
