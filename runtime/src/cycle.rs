@@ -597,7 +597,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     (self.progress)(&format!("cycle {k}: no plan, finishing the running motion"));
                     if let Err(e) = self.wait_for_motion(id) {
                         match self.await_operator(e, k) {
-                            Ok(()) => pose = self.settings.cycle.dump_pose,
+                            Ok(()) => {
+                                // Recovered: the aborted motion is behind us.
+                                last_motion = None;
+                                pose = self.settings.cycle.dump_pose;
+                            }
                             Err(e) => {
                                 self.finish(e);
                                 return self.report;

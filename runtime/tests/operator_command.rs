@@ -1,7 +1,8 @@
 //! `excavator command` against a running `excavator run --can inproc
 //! --operator-wait 60`: the operator's stop holds the machine before its
 //! first dig, a reset is refused in Hold, a resume sends the machine to the
-//! dump pose and the cycle then digs; and a command with no runtime
+//! dump pose and the cycle then digs (a reset then has nothing to do and is
+//! not sent); and a command with no runtime
 //! listening is an error that names the service.
 
 use std::process::{Command, Output, Stdio};
@@ -90,6 +91,14 @@ fn stop_reset_and_resume_reach_the_supervisor_of_a_running_excavator_run() {
         text(&resume).contains("supervisor hold -> "),
         "{}",
         text(&resume)
+    );
+    // Running again: a reset has nothing to do and is not sent.
+    let idle = command(&prefix, "reset", 2000);
+    assert!(idle.status.success(), "{}", text(&idle));
+    assert!(
+        text(&idle).contains("nothing to reset, not sent"),
+        "{}",
+        text(&idle)
     );
     let status = run.wait().expect("excavator run");
     assert!(status.success(), "excavator run failed: {status}");

@@ -30,7 +30,18 @@ impl OperatorCommand {
         }
     }
 
-    /// Whether the supervisor, in state `s`, has done what was asked.
+    /// Whether the supervisor in state `s` is where the command leads, or
+    /// past it: nothing to send.
+    fn nothing_to_do(self, s: u8) -> bool {
+        match self {
+            OperatorCommand::Stop => s >= supervisor::HOLD,
+            OperatorCommand::Resume | OperatorCommand::Reset => {
+                s == supervisor::READY || s == supervisor::ACTIVE
+            }
+        }
+    }
+
+    /// Whether the supervisor, in state `s` after the command, did what was asked.
     fn done_in(self, s: u8) -> bool {
         match self {
             OperatorCommand::Stop => s == supervisor::HOLD,
@@ -70,8 +81,8 @@ pub fn run(config: &Config, a: CommandArgs) -> Result<(), String> {
     let states = ipc.state_subscriber().map_err(|e| e.to_string())?;
     let timeout = Duration::from_millis(a.timeout_ms);
     let until = Instant::now() + timeout;
-    // The supervisor refuses a stop during its self test (nothing moves
-    // then): a stop waits for the test to end.
+    // The supervisor refuses every command during its self test (nothing
+    // moves then): a command waits for the test to end.
     let mut seen = None;
     let before = loop {
         if let Some(s) = states
@@ -79,16 +90,17 @@ pub fn run(config: &Config, a: CommandArgs) -> Result<(), String> {
             .map_err(|e| e.to_string())?
         {
             seen = Some(s.supervisor_state);
-            if !(a.command == OperatorCommand::Stop && s.supervisor_state == supervisor::INIT) {
+            if s.supervisor_state != supervisor::INIT {
                 break s.supervisor_state;
             }
         }
         if Instant::now() > until {
             return Err(match seen {
                 Some(s) => format!(
-                    "supervisor still {} after {} ms: no stop sent",
+                    "supervisor still {} after {} ms: no {} sent",
                     state_name(s),
-                    a.timeout_ms
+                    a.timeout_ms,
+                    operator::NAMES[a.command.value() as usize]
                 ),
                 None => format!(
                     "no runtime publishes on {} (waited {} ms): nothing to command",
@@ -98,8 +110,11 @@ pub fn run(config: &Config, a: CommandArgs) -> Result<(), String> {
         }
     };
     let name = operator::NAMES[a.command.value() as usize];
-    if a.command.done_in(before) && a.command != OperatorCommand::Reset {
-        println!("supervisor already {}: {name} not sent", state_name(before));
+    if a.command.nothing_to_do(before) {
+        println!(
+            "supervisor {}: nothing to {name}, not sent",
+            state_name(before)
+        );
         return Ok(());
     }
     let commands = ipc.command_publisher().map_err(|e| e.to_string())?;
