@@ -420,14 +420,24 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 held.name()
             ));
         }
-        let until = Instant::now() + Duration::from_secs_f64(wait);
+        match self.wait_ready(Duration::from_secs_f64(wait))? {
+            true => Ok(()),
+            false => Err(Stop::Unresumed(held)),
+        }
+    }
+
+    /// Waits up to `timeout` for the supervisor to be Ready with a known
+    /// pose, through a stop (where [`Self::wait_for`] gives up); `Ok(false)`
+    /// when the time ran out.
+    fn wait_ready(&mut self, timeout: Duration) -> Result<bool, Stop> {
+        let until = Instant::now() + timeout;
         loop {
             self.pump();
             if self.state() == State::Ready && self.shared.pose().is_some() {
-                return Ok(());
+                return Ok(true);
             }
             if Instant::now() > until {
-                return Err(Stop::Unresumed(held));
+                return Ok(false);
             }
             if !(self.wait)(Duration::from_millis(5)) {
                 return Err(Stop::Signal);
@@ -792,22 +802,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             if !p.valid() {
                 continue;
             }
-            // Let the controlled stop end before resuming.
-            let mut last = self.shared.pose();
-            for _ in 0..250 {
-                std::thread::sleep(Duration::from_millis(20));
-                let now = self.shared.pose();
-                if now == last {
-                    break;
-                }
-                last = now;
-            }
+            // The streaming thread holds the resume until the stop ramp
+            // ends. (`wait_for` would give up at once: the state is Hold.)
             self.control(Trigger::Resume);
-            let r = self.wait_for(Duration::from_secs(1), "resume", |s| {
-                s.state() == State::Ready
-            });
+            let ready = self.wait_ready(Duration::from_secs(10));
             self.pump();
-            if r.is_ok() {
+            if matches!(ready, Ok(true)) {
                 self.note(format!("recovered with a cold plan (attempt {attempt})"));
                 self.report.cycles[k as usize].plan = Some(p.clone());
                 return Some(p);

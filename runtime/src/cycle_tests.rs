@@ -99,6 +99,75 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
     );
 }
 
+/// The real planner, except that its first `failures` calls from cycle
+/// `from` on fail.
+struct FailCalls {
+    inner: SqpPlanner,
+    from: u32,
+    failures: u32,
+}
+
+impl CyclePlanner for FailCalls {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if cycle >= self.from && self.failures > 0 {
+            self.failures -= 1;
+            return Err(PlanFailure {
+                cycle,
+                reason: "test",
+                message: format!("cycle {cycle}: no plan (test planner)"),
+            });
+        }
+        self.inner.plan(cycle, terrain, previous)
+    }
+}
+
+#[test]
+fn a_hold_for_want_of_a_plan_resumes_with_a_cold_plan_once_the_planner_recovers() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // Cycle 1: the warm plan and its cold retry fail, cycle 0's plan runs
+    // again; cycle 2: both fail again, the supervisor holds, and the first
+    // of the loop's cold replans succeeds.
+    let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(FailCalls {
+            inner,
+            from: 1,
+            failures: 4,
+        })
+    };
+    let (session, _plant, _) = inproc_session(
+        &config,
+        &rt,
+        &scenario,
+        3,
+        false,
+        None,
+        &mut |_| {},
+        Some(&mut hook),
+    )
+    .expect("session runs");
+    let report = &session.cycles;
+    assert_eq!(report.stopped, None, "{:?}", report.transitions);
+    assert_eq!(report.cycles.len(), 3);
+    assert_eq!(report.cycles[1].fallback, Some(0));
+    let c2 = &report.cycles[2];
+    assert!(
+        c2.events
+            .iter()
+            .any(|e| e.contains("recovered with a cold plan (attempt 1)")),
+        "{:?}",
+        c2.events
+    );
+    assert!(c2.plan.as_ref().is_some_and(|p| p.valid() && !p.warm));
+    assert!(c2.dig.as_ref().is_some_and(|d| d.complete) && c2.area_dug > 0.0);
+}
+
 /// As [`release_setup`], on services of this test's own (`tag`), with
 /// the operator waited for up to 60 s after a stop.
 fn operator_setup(tag: &str) -> Option<(Config, RuntimeConfig, Scenario, ServiceNames)> {

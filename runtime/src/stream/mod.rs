@@ -239,6 +239,8 @@ pub struct Streamer<'q, T: CanTransport> {
     ramp: Option<StopRamp>,
     /// Operator commands received since the last period, oldest first.
     operator: heapless::Vec<Trigger, OPERATOR_SLOTS>,
+    /// A resume that came during the stop ramp, for when the machine stands.
+    resume_pending: bool,
     commands_received: u64,
     commands_ignored: u64,
     local_estop: bool,
@@ -309,6 +311,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             dig: None,
             ramp: None,
             operator: heapless::Vec::new(),
+            resume_pending: false,
             commands_received: 0,
             commands_ignored: 0,
             local_estop: false,
@@ -412,6 +415,16 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             commands_ignored: self.commands_ignored,
             realtime: rt,
         })
+    }
+
+    /// A trigger from the cycle thread or the operator; a resume during the
+    /// stop ramp is kept until the machine stands.
+    fn take_trigger(&mut self, t: Trigger, ramping: bool) {
+        if ramping && t == Trigger::Resume {
+            self.resume_pending = true;
+        } else {
+            self.trigger(t);
+        }
     }
 
     /// Queues the operator's commands for the next period's supervisor step.
@@ -573,22 +586,22 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     /// the period, s.
     pub fn period(&mut self, time_s: f64, dt: f64) {
         self.time_s = time_s;
-        while let Some(t) = self.ends.control.dequeue() {
-            if t == (Trigger::EmergencyStop { sender: 0xFF }) {
-                self.local_estop = true;
-            }
-            self.trigger(t);
-        }
         // A resume while the controlled stop still decelerates waits until
         // the machine stands: leaving Hold mid-ramp would drop the velocity
         // setpoints to zero at once.
         let ramping = self.ramp.as_ref().is_some_and(|r| !r.stands());
-        for t in core::mem::take(&mut self.operator) {
-            if ramping && t == Trigger::Resume {
-                let _ = self.operator.push(t);
-            } else {
-                self.trigger(t);
+        while let Some(t) = self.ends.control.dequeue() {
+            if t == (Trigger::EmergencyStop { sender: 0xFF }) {
+                self.local_estop = true;
             }
+            self.take_trigger(t, ramping);
+        }
+        for t in core::mem::take(&mut self.operator) {
+            self.take_trigger(t, ramping);
+        }
+        if self.resume_pending && !ramping {
+            self.resume_pending = false;
+            self.trigger(Trigger::Resume);
         }
         self.receive();
         // Tracking: the previous setpoint against the feedback now.
