@@ -14,30 +14,6 @@ use crate::ipc::{operator, supervisor, CommandPayload, Ipc, Publisher, ServiceNa
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure, SqpPlanner};
 use crate::supervisor::{State, Trigger};
 
-/// The real planner for the cycles before `from`, a failure from then on.
-struct FailFrom {
-    inner: SqpPlanner,
-    from: u32,
-}
-
-impl CyclePlanner for FailFrom {
-    fn plan(
-        &mut self,
-        cycle: u32,
-        terrain: &DefaultTerrain,
-        previous: Option<&CyclePlan>,
-    ) -> Result<CyclePlan, PlanFailure> {
-        if cycle < self.from {
-            return self.inner.plan(cycle, terrain, previous);
-        }
-        Err(PlanFailure {
-            cycle,
-            reason: "test",
-            message: format!("cycle {cycle}: no plan (test planner)"),
-        })
-    }
-}
-
 /// The shipped configuration and its scenario; None (the test skips) in a
 /// debug build, since the plant and the SQP must keep up with the wall clock.
 fn release_setup() -> Option<(Config, RuntimeConfig, Scenario)> {
@@ -53,13 +29,45 @@ fn release_setup() -> Option<(Config, RuntimeConfig, Scenario)> {
     Some((config, rt, scenario))
 }
 
+/// The real planner, except that its first `failures` calls from cycle
+/// `from` on fail.
+struct FailCalls {
+    inner: SqpPlanner,
+    from: u32,
+    failures: u32,
+}
+
+impl CyclePlanner for FailCalls {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if cycle >= self.from && self.failures > 0 {
+            self.failures -= 1;
+            return Err(PlanFailure {
+                cycle,
+                reason: "test",
+                message: format!("cycle {cycle}: no plan (test planner)"),
+            });
+        }
+        self.inner.plan(cycle, terrain, previous)
+    }
+}
+
 #[test]
 fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() {
     let Some((config, rt, scenario)) = release_setup() else {
         return;
     };
-    let mut hook =
-        |inner: SqpPlanner| -> Box<dyn CyclePlanner> { Box::new(FailFrom { inner, from: 1 }) };
+    let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(FailCalls {
+            inner,
+            from: 1,
+            failures: u32::MAX,
+        })
+    };
     let (session, _plant, _) = inproc_session(
         &config,
         &rt,
@@ -97,33 +105,6 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
         "{:?}",
         report.transitions
     );
-}
-
-/// The real planner, except that its first `failures` calls from cycle
-/// `from` on fail.
-struct FailCalls {
-    inner: SqpPlanner,
-    from: u32,
-    failures: u32,
-}
-
-impl CyclePlanner for FailCalls {
-    fn plan(
-        &mut self,
-        cycle: u32,
-        terrain: &DefaultTerrain,
-        previous: Option<&CyclePlan>,
-    ) -> Result<CyclePlan, PlanFailure> {
-        if cycle >= self.from && self.failures > 0 {
-            self.failures -= 1;
-            return Err(PlanFailure {
-                cycle,
-                reason: "test",
-                message: format!("cycle {cycle}: no plan (test planner)"),
-            });
-        }
-        self.inner.plan(cycle, terrain, previous)
-    }
 }
 
 #[test]
