@@ -386,15 +386,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     return Err(Stop::Supervisor(State::Hold));
                 }
             };
-            self.note(format!(
+            let text = format!(
                 "resumed after {}: to the dump pose in {:.1} s, then cycle {k} again",
                 held.name(),
                 m.duration()
-            ));
-            log::info!(target: "runtime::cycle", "cycle {k}: resumed, moving to the dump pose");
-            let id = m.id;
-            self.hand_over(m)?;
-            match self.wait_for_motion(id) {
+            );
+            match self.run_recovery(k, m, text) {
                 Ok(()) => return Ok(()),
                 Err(e) => why = e,
             }
@@ -465,18 +462,30 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 return Err(Stop::InGround(State::Hold, k));
             }
         };
-        self.note(format!(
+        let text = format!(
             "resumed after {} in the dig: back along the cut {dug_s:.1} s to the entry, to the dump pose, {:.1} s",
             held.name(),
             m.duration()
-        ));
-        log::info!(target: "runtime::cycle", "cycle {k}: resumed, retreating along the cut");
-        let id = m.id;
-        self.hand_over(m)?;
-        self.wait_for_motion(id).map_err(|e| match e {
+        );
+        self.run_recovery(k, m, text).map_err(|e| match e {
             Stop::Supervisor(s) => Stop::InGround(s, k),
             e => e,
         })
+    }
+
+    /// Streams a recovery motion to its end; `text` says what it does
+    /// (logged and kept in the cycle's events).
+    fn run_recovery(
+        &mut self,
+        k: u32,
+        m: crate::stream::motion::Motion,
+        text: String,
+    ) -> Result<(), Stop> {
+        log::info!(target: "runtime::cycle", "cycle {k}: {text}");
+        self.note(text);
+        let id = m.id;
+        self.hand_over(m)?;
+        self.wait_for_motion(id)
     }
 
     /// The way out of a dig stopped `dug_s` s in (see [`Self::retreat`]).
