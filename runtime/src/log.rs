@@ -12,7 +12,14 @@
 //! (`info,runtime::stream=debug`); the longest matching target prefix wins.
 //! `runtime::` (explicit targets) and `excavator::` (module paths of the
 //! binary) are stripped from targets to keep the lines short.
+//!
+//! A record is formatted into a [`LINE_CAPACITY`]-byte buffer on the stack
+//! and written to stderr in one call, so logging never touches the heap:
+//! the streaming thread may log (an operator command it ignores) without
+//! breaking its no-allocation rule. A longer line is cut at a character
+//! boundary and ends in `...`.
 
+use core::fmt;
 use std::io::Write;
 use std::sync::OnceLock;
 use std::time::Instant;
@@ -80,13 +87,89 @@ struct Logger {
     filter: Filter,
 }
 
-/// One formatted line (without the newline).
-pub fn format_line(seconds: f64, level: Level, target: &str, message: &str) -> String {
-    let target = target
-        .strip_prefix("runtime::")
-        .or_else(|| target.strip_prefix("excavator::"))
-        .unwrap_or(target);
-    format!("{seconds:>12.6} {:<5} {target}: {message}", level.as_str())
+/// Bytes of one log line, newline included; the rest of a longer line is
+/// cut.
+pub const LINE_CAPACITY: usize = 512;
+
+/// Marks a cut line.
+const CUT: &[u8] = b"...";
+
+/// One log line being formatted, on the stack.
+pub struct Line {
+    bytes: [u8; LINE_CAPACITY],
+    len: usize,
+    cut: bool,
+}
+
+impl Line {
+    /// Formats `<seconds> <LEVEL> <target>: <message>` and the newline.
+    pub fn format(seconds: f64, level: Level, target: &str, message: fmt::Arguments<'_>) -> Self {
+        let target = target
+            .strip_prefix("runtime::")
+            .or_else(|| target.strip_prefix("excavator::"))
+            .unwrap_or(target);
+        let mut line = Self {
+            bytes: [0; LINE_CAPACITY],
+            len: 0,
+            cut: false,
+        };
+        // `write_str` below never fails, so neither does the formatting.
+        let _ = fmt::write(
+            &mut line,
+            format_args!("{seconds:>12.6} {:<5} {target}: {message}", level.as_str()),
+        );
+        line.finish();
+        line
+    }
+
+    /// The line, newline included.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+
+    /// The line without its newline (lossless: only whole characters are
+    /// kept).
+    #[cfg(test)]
+    pub fn text(&self) -> &str {
+        core::str::from_utf8(&self.bytes[..self.len - 1]).unwrap_or("")
+    }
+
+    /// Ends the line: `...` where it was cut, then the newline.
+    fn finish(&mut self) {
+        let room = LINE_CAPACITY - 1;
+        if self.cut {
+            let mut end = room - CUT.len();
+            while end > 0 && !is_char_start(self.bytes[end]) {
+                end -= 1;
+            }
+            self.bytes[end..end + CUT.len()].copy_from_slice(CUT);
+            self.len = end + CUT.len();
+        }
+        self.bytes[self.len] = b'\n';
+        self.len += 1;
+    }
+}
+
+/// Whether `b` begins a UTF-8 character (is not a continuation byte).
+fn is_char_start(b: u8) -> bool {
+    b & 0xC0 != 0x80
+}
+
+impl fmt::Write for Line {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        // One byte stays free for the newline.
+        let room = LINE_CAPACITY - 1 - self.len;
+        let mut take = s.len().min(room);
+        if take < s.len() {
+            self.cut = true;
+            while take > 0 && !s.is_char_boundary(take) {
+                take -= 1;
+            }
+        }
+        self.bytes[self.len..self.len + take].copy_from_slice(&s.as_bytes()[..take]);
+        self.len += take;
+        Ok(())
+    }
 }
 
 impl Log for Logger {
@@ -99,9 +182,9 @@ impl Log for Logger {
             return;
         }
         let t = self.start.elapsed().as_secs_f64();
-        let line = format_line(t, r.level(), r.target(), &r.args().to_string());
+        let line = Line::format(t, r.level(), r.target(), *r.args());
         // A closed stderr cannot be reported anywhere; drop the line.
-        let _ = writeln!(std::io::stderr().lock(), "{line}");
+        let _ = std::io::stderr().lock().write_all(line.as_bytes());
     }
 
     fn flush(&self) {
@@ -153,11 +236,82 @@ mod tests {
         assert!(e.contains("\"loud\""), "{e}");
     }
 
+    fn line(seconds: f64, level: Level, target: &str, message: &str) -> String {
+        Line::format(seconds, level, target, format_args!("{message}"))
+            .text()
+            .to_string()
+    }
+
     #[test]
     fn line_format_is_compact() {
-        let l = format_line(1.5, Level::Warn, "runtime::supervisor", "active -> hold");
+        let l = line(1.5, Level::Warn, "runtime::supervisor", "active -> hold");
         assert_eq!(l, "    1.500000 WARN  supervisor: active -> hold");
-        let l = format_line(0.25, Level::Info, "excavator::stream::deadline", "mlockall");
+        let l = line(0.25, Level::Info, "excavator::stream::deadline", "mlockall");
         assert_eq!(l, "    0.250000 INFO  stream::deadline: mlockall");
+        let l = Line::format(0.0, Level::Info, "x", format_args!("a"));
+        assert_eq!(l.as_bytes().last(), Some(&b'\n'));
+    }
+
+    #[test]
+    fn a_long_line_is_cut_at_a_character_and_marked() {
+        // 'ü' is two bytes: some cut lands inside one for every offset.
+        for pad in 0..3 {
+            let message = format!("{}{}", "x".repeat(pad), "ü".repeat(400));
+            let l = Line::format(
+                1.0,
+                Level::Warn,
+                "runtime::stream",
+                format_args!("{message}"),
+            );
+            assert!(l.as_bytes().len() <= LINE_CAPACITY);
+            assert!(l.as_bytes().ends_with(b"...\n"), "{:?}", l.text());
+            let text = l.text();
+            assert!(text.starts_with("    1.000000 WARN  stream: "), "{text}");
+            assert!(text.len() > LINE_CAPACITY - 8, "{}", text.len());
+            let kept = text.trim_end_matches("...");
+            assert!(message.starts_with(kept.split(": ").nth(1).unwrap()));
+        }
+        // Exactly full is not cut.
+        let head = "    1.000000 WARN  stream: ".len();
+        let exact = "y".repeat(LINE_CAPACITY - 1 - head);
+        let l = Line::format(1.0, Level::Warn, "runtime::stream", format_args!("{exact}"));
+        assert_eq!(l.as_bytes().len(), LINE_CAPACITY);
+        assert!(l.text().ends_with('y'));
+    }
+
+    #[test]
+    fn formatting_a_line_does_not_allocate() {
+        let before = crate::alloc_count::count();
+        let pid = 4242_u32;
+        let l = Line::format(
+            12.5,
+            Level::Warn,
+            "runtime::stream",
+            format_args!("operator command {} from pid {pid} ignored: {}", 9, 0.5),
+        );
+        let allocs = crate::alloc_count::count() - before;
+        assert_eq!(allocs, 0);
+        assert!(l.text().ends_with("pid 4242 ignored: 0.5"), "{}", l.text());
+    }
+
+    #[test]
+    fn logging_a_record_to_stderr_does_not_allocate() {
+        let logger = Logger {
+            start: Instant::now(),
+            filter: Filter::parse("warn").unwrap(),
+        };
+        let pid = 4242_u32;
+        // The first write may set up stderr's lock; count from the second.
+        let args = format_args!("test record from pid {pid}, ignore");
+        let record = Record::builder()
+            .args(args)
+            .level(Level::Warn)
+            .target("runtime::stream")
+            .build();
+        logger.log(&record);
+        let before = crate::alloc_count::count();
+        logger.log(&record);
+        logger.log(&Record::builder().args(args).level(Level::Debug).build());
+        assert_eq!(crate::alloc_count::count() - before, 0);
     }
 }

@@ -3,6 +3,8 @@
 //! Subcommands live in [`cli`]; each is a thin shell over planner-core and
 //! the config loader. Start with `excavator --help`.
 
+#[cfg(test)]
+mod alloc_count;
 mod cli;
 mod cycle;
 mod evaluate;

@@ -437,7 +437,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 operator::RESET => Trigger::Reset,
                 other => {
                     self.commands_ignored += 1;
-                    // Rare and from outside: worth the formatting.
+                    // The logger formats on the stack: no allocation here.
                     log::warn!(
                         target: "runtime::stream",
                         "operator command {other} from pid {} ignored: not stop (1), resume (2) or reset (3)",

@@ -789,43 +789,6 @@ fn a_motion_that_does_not_start_at_the_current_pose_is_rejected() {
     ));
 }
 
-/// Counts the heap allocations of the calling thread (the test binary's
-/// global allocator; other threads are not counted).
-#[allow(unsafe_code)]
-mod counting {
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
-    thread_local! {
-        static COUNT: Cell<u64> = const { Cell::new(0) };
-    }
-
-    pub struct Counting;
-
-    // SAFETY: forwards to the system allocator; the counter is thread-local
-    // and const-initialised, so counting never allocates.
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            unsafe { System.alloc(l) }
-        }
-        unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-            unsafe { System.dealloc(p, l) }
-        }
-        unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            unsafe { System.realloc(p, l, n) }
-        }
-    }
-
-    #[global_allocator]
-    static A: Counting = Counting;
-
-    pub fn count() -> u64 {
-        COUNT.with(|c| c.get())
-    }
-}
-
 #[test]
 fn the_streaming_path_does_not_allocate() {
     let e = env();
@@ -882,12 +845,12 @@ fn the_streaming_path_does_not_allocate() {
         }
         assert_eq!(shared.state.load(Ordering::Acquire), State::Ready.code());
         assert!(cycle.motions.enqueue(m).is_ok());
-        let before = counting::count();
+        let before = crate::alloc_count::count();
         // Motion start, dig, dig end, dwell, motion end, back to Ready.
         for _ in 0..250 {
             tick(&mut s, &mut k);
         }
-        let allocs = counting::count() - before;
+        let allocs = crate::alloc_count::count() - before;
         stop.store(true, Ordering::Release);
         (allocs, shared.state.load(Ordering::Acquire))
     });
