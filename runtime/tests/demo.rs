@@ -72,6 +72,9 @@ fn demo_two_cycles_feasible_and_tracked() {
             ["converged", "iteration_limit", "time_limit"].contains(&c["status"].as_str().unwrap()),
             "{c}"
         );
+        // Bare names, as `plan` and `run` give them; the detail beside it.
+        assert!(c["infeasible_family"].is_null(), "{c}");
+        assert!(c["invalid_input_field"].is_null(), "{c}");
         for key in ["plan_time_ms", "torque_cost", "swept_volume_m3"] {
             assert!(c[key].as_f64().unwrap() > 0.0, "cycle {k} {key}: {c}");
         }

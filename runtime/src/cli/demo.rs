@@ -208,7 +208,6 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         let mut row = loop_rows[i].clone();
         if let Value::Object(fields) = &mut row {
             fields.extend([
-                ("status".into(), json!(p.map(|p| p.status.name()))),
                 (
                     "executed_plan_of_cycle".into(),
                     json!(run_plan.map(|p| p.cycle)),

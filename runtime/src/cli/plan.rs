@@ -419,11 +419,7 @@ fn family_map(v: &[f64]) -> Value {
 /// The JSON report of one plan.
 pub fn plan_json(r: &PlanResult) -> Value {
     let o = &r.outcome;
-    let (family, field) = match o.status {
-        SqpStatus::Infeasible(f) => (Some(f.name()), None),
-        SqpStatus::InvalidInput(w) => (None, Some(w)),
-        _ => (None, None),
-    };
+    let (family, field) = status_detail(&o.status);
     let violations = r.report.as_ref().ok().map(|rep| {
         let v: Vec<f64> = rep.families.iter().map(|f| f.max_violation()).collect();
         family_map(&v)
@@ -775,4 +771,31 @@ fn run_on_thread(config: &Config, a: PlanArgs) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The family an `Infeasible` status names and the field an `InvalidInput`
+/// names, as the JSON reports (`infeasible_family`,
+/// `invalid_input_field`) give them beside the bare status name. Shared
+/// with `run` and `demo`.
+pub fn status_detail(status: &SqpStatus) -> (Option<&'static str>, Option<&'static str>) {
+    match *status {
+        SqpStatus::Infeasible(f) => (Some(f.name()), None),
+        SqpStatus::InvalidInput(w) => (None, Some(w)),
+        _ => (None, None),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_status_names_its_family_or_field_beside_the_bare_name() {
+        let infeasible = SqpStatus::Infeasible(Family::EntryHeading);
+        assert_eq!(infeasible.name(), "infeasible");
+        assert_eq!(status_detail(&infeasible), (Some("entry_heading"), None));
+        let invalid = SqpStatus::InvalidInput("terrain");
+        assert_eq!(status_detail(&invalid), (None, Some("terrain")));
+        assert_eq!(status_detail(&SqpStatus::Converged), (None, None));
+    }
 }

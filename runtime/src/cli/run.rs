@@ -16,6 +16,7 @@ use excavator_config::{CanInterface, Config, RuntimeConfig, Scenario};
 use hil_sim::{Plant, PlantSettings};
 use serde_json::{json, Value};
 
+use super::plan::status_detail;
 use crate::onboard::{run_session, PlannerHook, SessionResult};
 use crate::planner::{Alternative, CyclePlan};
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
@@ -142,10 +143,13 @@ pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
         .iter()
         .map(|c| {
             let p = c.plan.as_ref();
+            let (family, field) = p.map_or((None, None), |p| status_detail(&p.status));
             json!({
                 "cycle": c.cycle,
                 "warm": p.map(|p| p.warm),
-                "status": p.map(|p| p.status.to_string()),
+                "status": p.map(|p| p.status.name()),
+                "infeasible_family": family,
+                "invalid_input_field": field,
                 "feasible": p.map(|p| p.feasible),
                 "fallback_to_cycle": c.fallback,
                 "failure": c.failure,
