@@ -2,8 +2,9 @@
 //! --operator-wait 60`: the operator's stop holds the machine before its
 //! first dig, a reset is refused in Hold, a resume sends the machine to the
 //! dump pose and the cycle then digs (a reset then has nothing to do and is
-//! not sent); and a command with no runtime
-//! listening is an error that names the service.
+//! not sent); another user's command does not reach it (run as root: the
+//! check runs `excavator command` as `nobody`); and a command with no
+//! runtime listening is an error that names the service.
 
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -17,6 +18,32 @@ fn command(prefix: &str, what: &str, timeout_ms: u64) -> Output {
         .arg(timeout_ms.to_string())
         .output()
         .expect("run excavator command")
+}
+
+/// `excavator command` as user `nobody` (uid and gid 65534), or `None`
+/// when this test does not run as root and so cannot change user.
+fn command_as_nobody(prefix: &str, what: &str) -> Option<Output> {
+    use std::os::unix::fs::MetadataExt;
+    use std::os::unix::process::CommandExt;
+    // /proc/self belongs to the effective user.
+    if std::fs::metadata("/proc/self").ok()?.uid() != 0 {
+        return None;
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_excavator"))
+        .args([
+            "command",
+            what,
+            "--ipc-prefix",
+            prefix,
+            "--timeout-ms",
+            "500",
+        ])
+        .current_dir("/")
+        .uid(65534)
+        .gid(65534)
+        .output()
+        .expect("run excavator command as nobody");
+    Some(o)
 }
 
 fn text(o: &Output) -> String {
@@ -77,6 +104,20 @@ fn stop_reset_and_resume_reach_the_supervisor_of_a_running_excavator_run() {
     };
     assert!(stop.status.success(), "{}", text(&stop));
     assert!(text(&stop).contains("-> hold (stop)"), "{}", text(&stop));
+    // Another user cannot reach the services at all (iceoryx2's files are
+    // their creator's), and is told why; the hold stays (the reset below
+    // still finds it) and the command never arrives (3 received in all).
+    match command_as_nobody(&prefix, "resume") {
+        Some(o) => {
+            assert!(!o.status.success(), "{}", text(&o));
+            assert!(
+                text(&o).contains("is not readable by this user"),
+                "{}",
+                text(&o)
+            );
+        }
+        None => println!("not root: the other-user check is skipped"),
+    }
     // Hold is left by resume, not reset.
     let reset = command(&prefix, "reset", 500);
     assert!(!reset.status.success());

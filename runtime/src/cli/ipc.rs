@@ -157,9 +157,6 @@ pub fn run(config: &Config, a: IpcPublishArgs) -> Result<(), String> {
     let base = demo_plan(config, &a.scenario)?;
     let plan_time_us = started.elapsed().as_micros() as u64;
 
-    // iceoryx2 logs at warning level that no config file exists (defaults
-    // are used); keep its output to errors unless IOX2_LOG_LEVEL says otherwise.
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let ipc = Ipc::open(&a.prefix).map_err(|e| e.to_string())?;
     let plans = ipc.plan_publisher().map_err(|e| e.to_string())?;
     let states = ipc.state_publisher().map_err(|e| e.to_string())?;

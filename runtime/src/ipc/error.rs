@@ -38,6 +38,9 @@ pub enum IpcError {
         service: String,
         /// iceoryx2's reason.
         source: NodeCreationFailure,
+        /// iceoryx2's root directory when this user may not read it (its
+        /// files are their creator's alone: another user's runtime).
+        denied_root: Option<String>,
     },
     /// The publish-subscribe service could not be opened or created (e.g. a
     /// different payload type or layout already uses the name).
@@ -150,7 +153,22 @@ impl fmt::Display for IpcError {
             Self::InvalidServiceName { source, .. } => {
                 write!(f, "invalid iceoryx2 service name {s:?}: {source:?}")
             }
-            Self::Node { source, .. } => write!(f, "iceoryx2 node {s:?}: {source:?}"),
+            Self::Node {
+                source,
+                denied_root,
+                ..
+            } => {
+                write!(f, "iceoryx2 node {s:?}: {source:?}")?;
+                if let Some(root) = denied_root {
+                    write!(
+                        f,
+                        "; {root} is not readable by this user: iceoryx2's files belong to \
+                         the user who started the runtime, and only that user (or root) can \
+                         talk to it"
+                    )?;
+                }
+                Ok(())
+            }
             Self::Service { source, .. } => write!(f, "service {s:?}: {source:?}"),
             Self::Event { source, .. } => write!(f, "event service {s:?}: {source:?}"),
             Self::Publisher { source, .. } => write!(f, "publisher on {s:?}: {source:?}"),

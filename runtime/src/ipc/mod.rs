@@ -79,6 +79,21 @@ pub struct Ipc {
     dead_nodes_cleaned: u64,
 }
 
+/// iceoryx2's root directory (`/tmp/iceoryx2/` by default) if it exists
+/// and this process may not list it: iceoryx2 creates it, and every file
+/// under it and in `/dev/shm`, for its creator alone, so a second user's
+/// node fails with an `InternalError` that does not say why.
+fn denied_root() -> Option<String> {
+    let root = iceoryx2::config::Config::global_config()
+        .global
+        .root_path()
+        .to_string();
+    match std::fs::read_dir(&root) {
+        Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => Some(root),
+        _ => None,
+    }
+}
+
 impl Ipc {
     /// Opens a node using `<prefix>/plan`, `<prefix>/state`, `<prefix>/status`.
     pub fn open(prefix: &str) -> Result<Self, IpcError> {
@@ -89,6 +104,13 @@ impl Ipc {
     /// dead processes (a killed run) are cleaned up first so they cannot
     /// block the services.
     pub fn with_names(names: ServiceNames) -> Result<Self, IpcError> {
+        // iceoryx2 warns on every start that no config file exists (its
+        // defaults are what we use): errors only, unless IOX2_LOG_LEVEL
+        // says otherwise.
+        static QUIET: std::sync::Once = std::sync::Once::new();
+        QUIET.call_once(|| {
+            iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+        });
         let node_name = format!("excavator-{}", std::process::id());
         let name = NodeName::new(&node_name).map_err(|source| IpcError::InvalidName {
             name: node_name.clone(),
@@ -100,6 +122,7 @@ impl Ipc {
             .map_err(|source| IpcError::Node {
                 service: node_name,
                 source,
+                denied_root: denied_root(),
             })?;
         let cleaned = node.try_cleanup_dead_nodes();
         Ok(Self {
