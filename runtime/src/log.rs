@@ -138,7 +138,8 @@ impl Line {
     fn finish(&mut self) {
         let room = LINE_CAPACITY - 1;
         if self.cut {
-            let mut end = room - CUT.len();
+            // `len` is a character boundary; so is every start byte before it.
+            let mut end = (room - CUT.len()).min(self.len);
             while end > 0 && !is_char_start(self.bytes[end]) {
                 end -= 1;
             }
@@ -157,6 +158,11 @@ fn is_char_start(b: u8) -> bool {
 
 impl fmt::Write for Line {
     fn write_str(&mut self, s: &str) -> fmt::Result {
+        // Nothing after a cut: a shorter piece that would still fit must
+        // not follow the characters that did not.
+        if self.cut {
+            return Ok(());
+        }
         // One byte stays free for the newline.
         let room = LINE_CAPACITY - 1 - self.len;
         let mut take = s.len().min(room);
@@ -254,9 +260,10 @@ mod tests {
 
     #[test]
     fn a_long_line_is_cut_at_a_character_and_marked() {
-        // 'ü' is two bytes: some cut lands inside one for every offset.
-        for pad in 0..3 {
-            let message = format!("{}{}", "x".repeat(pad), "ü".repeat(400));
+        // 'ü' is two bytes and '😀' four: cuts land inside them at every
+        // offset; the message's pieces come in separate writes.
+        for (pad, wide) in (0..4).flat_map(|p| [(p, "ü"), (p, "😀")]) {
+            let message = format!("{}{}", "x".repeat(pad), wide.repeat(300));
             let l = Line::format(
                 1.0,
                 Level::Warn,
@@ -268,8 +275,17 @@ mod tests {
             let text = l.text();
             assert!(text.starts_with("    1.000000 WARN  stream: "), "{text}");
             assert!(text.len() > LINE_CAPACITY - 8, "{}", text.len());
+            assert!(!text.contains('\0'), "{text:?}");
             let kept = text.trim_end_matches("...");
             assert!(message.starts_with(kept.split(": ").nth(1).unwrap()));
+            // A piece written after the cut does not appear.
+            let l = Line::format(
+                1.0,
+                Level::Warn,
+                "runtime::stream",
+                format_args!("{message}{}", "z"),
+            );
+            assert!(!l.text().contains('z'), "{:?}", l.text());
         }
         // Exactly full is not cut.
         let head = "    1.000000 WARN  stream: ".len();
