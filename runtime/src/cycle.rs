@@ -33,10 +33,12 @@ use std::time::{Duration, Instant};
 
 use excavator_config::CycleSettings;
 use planner_core::linkage::Linkage;
+use planner_core::model::{Data, Model};
 use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::Trajectory;
 
+use crate::clearance::check_transfer;
 use crate::planner::{CyclePlan, CyclePlanner};
 use crate::stream::handover::{CycleEnd, DigRecord, Event};
 use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
@@ -56,6 +58,8 @@ pub struct LoopSettings {
     pub linkage: Linkage,
     /// Bucket width, m (volume from the dug area).
     pub bucket_width: f64,
+    /// The arm (the transfer moves' ground clearance, [`crate::clearance`]).
+    pub model: Model,
     /// How long to wait for the supervisor to become ready.
     pub ready_timeout: Duration,
 }
@@ -123,6 +127,8 @@ pub struct CycleLoop<'a, 'q> {
     digs: Vec<DigRecord>,
     done: Vec<u64>,
     aborted: Vec<u64>,
+    /// Kinematics workspace of `settings.model`.
+    data: Data,
 }
 
 impl core::fmt::Debug for CycleLoop<'_, '_> {
@@ -144,10 +150,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         publish: &'a mut dyn FnMut(&CyclePlan),
         progress: &'a mut dyn FnMut(&str),
     ) -> Self {
+        let data = Data::new(&settings.model);
         Self {
             end,
             shared,
             settings,
+            data,
             wait,
             publish,
             progress,
@@ -514,6 +522,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// A motion that could not be built: the supervisor holds.
     fn reject_motion(&mut self, k: u32, what: &str, e: &str) {
         log::error!(target: "runtime::cycle", "cycle {k}: {what}: {e}");
+        self.note(format!("{what} rejected: {e}"));
         self.control(Trigger::PlanRejected {
             cycle: k,
             family: "motion",
@@ -541,6 +550,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             c.transfer_speed_fraction,
         )
         .map_err(e)?;
+        check_transfer(
+            &self.settings.model,
+            &mut self.data,
+            &terrain,
+            "the move to the dump pose",
+            &to_dump,
+        )?;
         let tail = [
             Segment::forward(SegmentKind::ToDump, to_dump),
             Segment::forward(
@@ -844,6 +860,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             c.transfer_speed_fraction,
         )
         .map_err(e)?;
+        check_transfer(
+            &self.settings.model,
+            &mut self.data,
+            &plan.terrain,
+            "the move to the entry",
+            &to_entry,
+        )?;
         let lead = [
             Segment::forward(SegmentKind::ToEntry, to_entry),
             // Stand at the entry before the dig: the cylinders lag the

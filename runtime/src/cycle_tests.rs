@@ -1,8 +1,9 @@
 //! The cycle loop on the in-process bus with the simulated machine: the
 //! fallback rule (a planner that stops producing valid plans gets the last
 //! valid plan run again once, then, after that motion has finished, the
-//! supervisor holds), and an operator's stop and resume over iceoryx2,
-//! after a dig and in one.
+//! supervisor holds), an operator's stop and resume over iceoryx2, after a
+//! dig and in one, and a transfer move through the ground refused before
+//! anything moves.
 
 use excavator_config::{Config, RuntimeConfig, Scenario};
 use planner_core::terrain::DefaultTerrain;
@@ -363,4 +364,95 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
     assert!(c1.plan.as_ref().is_some_and(|p| p.valid()));
     // The plant closed a work cycle for the cut-short dig and one for cycle 1.
     assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
+}
+
+/// The real planner, with a narrow spoil heap added to cycle 0's ground
+/// between the dump pose and the entry, as high as the dump pose: the dig
+/// itself stays as planned, the transfer moves to and from it would hit
+/// the heap (the one back to the dump pose does, on the shipped config).
+struct SpoilHeap {
+    inner: SqpPlanner,
+    model: planner_core::model::Model,
+    dump: [f64; 4],
+}
+
+impl CyclePlanner for SpoilHeap {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        let mut plan = self.inner.plan(cycle, terrain, previous)?;
+        let mut data = planner_core::model::Data::new(&self.model);
+        let mut tip = |q: &[f64; 4]| {
+            planner_core::constraints::keypoint_geometry(&self.model, &mut data, q)
+                .tip
+                .rz()
+        };
+        let (from, to) = (tip(&self.dump), tip(&plan.keypoints[0]));
+        let r = 0.5 * (from[0] + to[0]);
+        assert!((from[0] - to[0]).abs() > 0.3, "{from:?} {to:?}");
+        let heap = [
+            [3.0, 0.0],
+            [r - 0.05, 0.0],
+            [r, from[1] + 0.5],
+            [r + 0.05, 0.0],
+            [12.0, 0.0],
+        ];
+        plan.terrain = DefaultTerrain::new(&heap).expect("heap");
+        Ok(plan)
+    }
+}
+
+#[test]
+fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let dump = rt.cycle.dump_pose;
+    let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(SpoilHeap {
+            inner,
+            model: model.clone(),
+            dump,
+        })
+    };
+    let (session, plant, _) = inproc_session(
+        &config,
+        &rt,
+        &scenario,
+        2,
+        false,
+        None,
+        &mut |_| {},
+        Some(&mut hook),
+    )
+    .expect("session runs");
+    let report = &session.cycles;
+    assert_eq!(report.cycles.len(), 1, "{:?}", report.stopped);
+    let c0 = &report.cycles[0];
+    assert!(c0.plan.as_ref().is_some_and(|p| p.valid()));
+    assert!(c0.motion.is_none(), "{c0:?}");
+    assert!(
+        c0.events
+            .iter()
+            .any(|e| e.starts_with("motion rejected: the move to the")
+                && e.contains("would take the bucket")
+                && e.contains("into the ground at r = ")),
+        "{:?}",
+        c0.events
+    );
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: plan for cycle 0 rejected by the checker (motion), no valid plan to fall back on")
+    );
+    // Nothing moved: the supervisor never went active, the plant dug nothing.
+    assert!(
+        !report.transitions.iter().any(|t| t.to == State::Active),
+        "{:?}",
+        report.transitions
+    );
+    assert!(plant.cycles.is_empty(), "{:?}", plant.cycles);
 }

@@ -5,6 +5,7 @@
 
 #[cfg(test)]
 mod alloc_count;
+mod clearance;
 mod cli;
 mod cycle;
 mod evaluate;

@@ -101,7 +101,7 @@ pub fn run_session<T: CanTransport + Send>(
     };
     let terrain =
         DefaultTerrain::new(&scenario.params.terrain).map_err(|e| format!("terrain: {e}"))?;
-    // For the plan payloads (tip path, torques).
+    // For the plan payloads (tip path, torques) and the transfer moves.
     let model = Model::new(&config.machine).map_err(|e| format!("model: {e:?}"))?;
     let mut data = Data::new(&model);
     let (soil, elements) = bucket_soil(
@@ -130,6 +130,7 @@ pub fn run_session<T: CanTransport + Send>(
         limits: config.machine.limits(),
         linkage: planner_core::linkage::Linkage::new(&config.machine.hydraulics),
         bucket_width: config.machine.bucket_shape.width,
+        model: model.clone(),
         ready_timeout: Duration::from_secs_f64(rt.supervisor.startup_timeout + 1.0),
     };
     let mut seq = 0u64;
