@@ -131,14 +131,16 @@ mod tests {
     use super::*;
     use planner_core::trajectory::InterpolationMode;
 
-    fn setup() -> (Model, [f64; 4], [f64; 4]) {
+    /// The model, the dump pose and Exp I's initial keypoints.
+    fn setup() -> (Model, [f64; 4], Vec<[f64; 4]>) {
         let cfg = excavator_config::Config::load_default().expect("config/");
         let model = Model::new(&cfg.machine).expect("model");
         let sc = cfg
             .scenario("exp1_constraint_satisfaction")
             .expect("scenario");
         let rt = cfg.runtime().expect("runtime.toml");
-        (model, rt.cycle.dump_pose, sc.params.initial_keypoints[0])
+        let k = sc.params.initial_keypoints.to_vec();
+        (model, rt.cycle.dump_pose, k)
     }
 
     fn transfer(a: [f64; 4], b: [f64; 4]) -> Trajectory {
@@ -147,7 +149,8 @@ mod tests {
 
     #[test]
     fn the_move_from_the_dump_pose_onto_the_entry_clears_flat_ground() {
-        let (model, dump, entry) = setup();
+        let (model, dump, k) = setup();
+        let entry = k[0];
         let mut data = Data::new(&model);
         let flat = DefaultTerrain::new(&[[3.0, 0.0], [12.0, 0.0]]).unwrap();
         let m = transfer(dump, entry);
@@ -178,14 +181,8 @@ mod tests {
 
     #[test]
     fn a_straight_move_between_two_surface_points_cuts_the_soil_and_is_named() {
-        let cfg = excavator_config::Config::load_default().expect("config/");
-        let model = Model::new(&cfg.machine).expect("model");
+        let (model, _, k) = setup();
         let mut data = Data::new(&model);
-        let k = cfg
-            .scenario("exp1_constraint_satisfaction")
-            .expect("scenario")
-            .params
-            .initial_keypoints;
         let flat = DefaultTerrain::new(&[[3.0, 0.0], [12.0, 0.0]]).unwrap();
         // Entry a (r = 7.37 m) to soil exit d (5.39 m), both on the surface:
         // in joint space a straight line, for the bucket a cut.
@@ -221,7 +218,8 @@ mod tests {
 
     #[test]
     fn a_move_from_a_pose_in_the_ground_is_judged_against_its_own_ends() {
-        let (model, dump, entry) = setup();
+        let (model, dump, k) = setup();
+        let entry = k[0];
         let mut data = Data::new(&model);
         // Ground 30 cm above the entry: the move to the dump pose starts
         // with the tip in the soil (as after a stop in a dig) and rises.
