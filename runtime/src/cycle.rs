@@ -3,7 +3,10 @@
 //! entry, settle, dig, settle, move to the dump pose, dwell), wait for the dig to
 //! end, lower the runtime's terrain copy with the executed tip path, and
 //! replan cycle k+1 while the machine settles, dumps and waits; the next
-//! motion starts at the dump pose with the move to the new entry.
+//! motion starts at the dump pose with the move to the new entry. Every
+//! move to the entry or to the dump pose is checked against the ground
+//! before the motion is handed over ([`crate::clearance`]); one that would
+//! cut it makes the motion a rejected one, and the supervisor holds.
 //!
 //! Plans the checker rejects and planner failures go to the supervisor; the
 //! last valid plan is executed again if there is one, once: when the next
