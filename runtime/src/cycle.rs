@@ -344,7 +344,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         self.report.stopped = Some(text);
     }
 
-    /// "supervisor hold: <the trigger of the last transition into hold>".
+    /// `"supervisor hold: <the trigger of the last transition into hold>"`.
     fn stop_text(&self, s: State) -> String {
         match self.report.transitions.iter().rev().find(|t| t.to == s) {
             Some(t) => format!("supervisor {}: {}", s.name(), t.reason),

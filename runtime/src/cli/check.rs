@@ -36,7 +36,7 @@ pub struct CheckArgs {
     /// Scenario file, or a name in config/scenarios.
     #[arg(long)]
     scenario: String,
-    /// Plan report JSON with `keypoints` (rad, list of [4]) and `intervals`
+    /// Plan report JSON with `keypoints` (rad, list of `[4]`) and `intervals`
     /// (s); optional `mode` and `waypoints_per_segment`. Default: the
     /// scenario's initial trajectory at its initial intervals.
     #[arg(long)]
