@@ -542,24 +542,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         lead: &[Segment],
         terrain: DefaultTerrain,
     ) -> Result<crate::stream::motion::Motion, String> {
-        let c = &self.settings.cycle;
         let e = |e: crate::stream::motion::MotionError| e.to_string();
         let start = lead.last().map_or(*from, Segment::last);
-        let to_dump = joint_move(
-            &start,
-            &c.dump_pose,
-            &self.settings.limits,
-            &self.settings.linkage,
-            c.transfer_speed_fraction,
-        )
-        .map_err(e)?;
-        check_transfer(
-            &self.settings.model,
-            &mut self.data,
-            &terrain,
-            "the move to the dump pose",
-            &to_dump,
-        )?;
+        let dump_pose = self.settings.cycle.dump_pose;
+        let to_dump = self.transfer(&start, &dump_pose, &terrain, "the move to the dump pose")?;
+        let c = &self.settings.cycle;
         let tail = [
             Segment::forward(SegmentKind::ToDump, to_dump),
             Segment::forward(
@@ -570,6 +557,28 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let id = self.next_motion;
         self.next_motion += 1;
         motion(id, k, terrain, lead.iter().cloned().chain(tail)).map_err(e)
+    }
+
+    /// A transfer move `from -> to` (called `what` in an error) within the
+    /// cycle's speed fraction, checked against `ground`
+    /// ([`check_transfer`]).
+    fn transfer(
+        &mut self,
+        from: &[f64; NJ],
+        to: &[f64; NJ],
+        ground: &DefaultTerrain,
+        what: &str,
+    ) -> Result<Trajectory, String> {
+        let m = joint_move(
+            from,
+            to,
+            &self.settings.limits,
+            &self.settings.linkage,
+            self.settings.cycle.transfer_speed_fraction,
+        )
+        .map_err(|e| e.to_string())?;
+        check_transfer(&self.settings.model, &mut self.data, ground, what, &m)?;
+        Ok(m)
     }
 
     /// Runs `settings.cycles` cycles with `planner`.
@@ -851,25 +860,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         from: &[f64; NJ],
         plan: &CyclePlan,
     ) -> Result<crate::stream::motion::Motion, String> {
-        let c = &self.settings.cycle;
         let entry = plan.keypoints[0];
         let end = plan.keypoints[plan.keypoints.len() - 1];
         let e = |e: crate::stream::motion::MotionError| e.to_string();
-        let to_entry = joint_move(
-            from,
-            &entry,
-            &self.settings.limits,
-            &self.settings.linkage,
-            c.transfer_speed_fraction,
-        )
-        .map_err(e)?;
-        check_transfer(
-            &self.settings.model,
-            &mut self.data,
-            &plan.terrain,
-            "the move to the entry",
-            &to_entry,
-        )?;
+        let to_entry = self.transfer(from, &entry, &plan.terrain, "the move to the entry")?;
+        let c = &self.settings.cycle;
         let lead = [
             Segment::forward(SegmentKind::ToEntry, to_entry),
             // Stand at the entry before the dig: the cylinders lag the
