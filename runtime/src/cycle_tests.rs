@@ -12,7 +12,9 @@ use std::time::{Duration, Instant};
 
 use crate::cli::run::{apply_prefix, inproc_session};
 use crate::ipc::{operator, supervisor, CommandPayload, Ipc, Publisher, ServiceNames};
+use crate::onboard::{PlannerHook, SessionResult};
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure, SqpPlanner};
+use crate::plant_thread::PlantRun;
 use crate::supervisor::{State, Trigger};
 
 /// The shipped configuration and its scenario; None (the test skips) in a
@@ -28,6 +30,30 @@ fn release_setup() -> Option<(Config, RuntimeConfig, Scenario)> {
         .scenario(&rt.planner.scenario)
         .expect("scenario loads");
     Some((config, rt, scenario))
+}
+
+/// An in-process session of `cycles` cycles (`publish`: on iceoryx2)
+/// with the real planner wrapped by `hook`.
+fn hooked_session(
+    config: &Config,
+    rt: &RuntimeConfig,
+    scenario: &Scenario,
+    cycles: u32,
+    publish: bool,
+    hook: PlannerHook<'_>,
+) -> (SessionResult, PlantRun) {
+    let (session, plant, _) = inproc_session(
+        config,
+        rt,
+        scenario,
+        cycles,
+        publish,
+        None,
+        &mut |_| {},
+        Some(hook),
+    )
+    .expect("session runs");
+    (session, plant)
 }
 
 /// The real planner, except that its first `failures` calls from cycle
@@ -69,17 +95,7 @@ fn a_second_cycle_without_a_valid_plan_holds_instead_of_rerunning_the_old_one() 
             failures: u32::MAX,
         })
     };
-    let (session, _plant, _) = inproc_session(
-        &config,
-        &rt,
-        &scenario,
-        4,
-        false,
-        None,
-        &mut |_| {},
-        Some(&mut hook),
-    )
-    .expect("session runs");
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 4, false, &mut hook);
     let report = &session.cycles;
     // Cycle 0 planned and ran; cycle 1 ran cycle 0's plan again; cycle 2
     // had no plan either, so the supervisor held, the two cold retries
@@ -123,17 +139,7 @@ fn a_hold_for_want_of_a_plan_resumes_with_a_cold_plan_once_the_planner_recovers(
             failures: 4,
         })
     };
-    let (session, _plant, _) = inproc_session(
-        &config,
-        &rt,
-        &scenario,
-        3,
-        false,
-        None,
-        &mut |_| {},
-        Some(&mut hook),
-    )
-    .expect("session runs");
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 3, false, &mut hook);
     let report = &session.cycles;
     assert_eq!(report.stopped, None, "{:?}", report.transitions);
     assert_eq!(report.cycles.len(), 3);
@@ -232,17 +238,7 @@ fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle
             names: stop_names.clone(),
         })
     };
-    let (session, _plant, _) = inproc_session(
-        &config,
-        &rt,
-        &scenario,
-        2,
-        true,
-        None,
-        &mut |_| {},
-        Some(&mut hook),
-    )
-    .expect("session runs");
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 2, true, &mut hook);
     assert_eq!(
         resumer.join().expect("operator thread"),
         1,
@@ -419,17 +415,7 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
             dump,
         })
     };
-    let (session, plant, _) = inproc_session(
-        &config,
-        &rt,
-        &scenario,
-        2,
-        false,
-        None,
-        &mut |_| {},
-        Some(&mut hook),
-    )
-    .expect("session runs");
+    let (session, plant) = hooked_session(&config, &rt, &scenario, 2, false, &mut hook);
     let report = &session.cycles;
     assert_eq!(report.cycles.len(), 1, "{:?}", report.stopped);
     let c0 = &report.cycles[0];
