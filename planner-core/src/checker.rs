@@ -42,8 +42,8 @@ use core::fmt;
 use nalgebra::Vector3;
 
 use crate::constraints::{
-    check_task, Family, FamilySummary, Location, Part, WorstRow, CAPACITY_FACTOR, DIG_KEYPOINTS,
-    N_FAMILIES, SURFACE_BAND,
+    check_scenario, check_task, ConstraintError, Family, FamilySummary, Location, Part, WorstRow,
+    CAPACITY_FACTOR, DIG_KEYPOINTS, N_FAMILIES, SURFACE_BAND,
 };
 use crate::kinematics::{bucket_point, forward_kinematics_unchecked, heading};
 use crate::linkage::Linkage;
@@ -96,6 +96,13 @@ pub enum CheckError {
         /// The bucket's capacity, m^3.
         capacity: f64,
     },
+    /// A scenario number the verdicts depend on is not finite or out of
+    /// order (volume or depth window, dig zone, interval bounds, heading
+    /// cones); `what` names it and its allowed range.
+    Scenario {
+        /// The field and its range.
+        what: &'static str,
+    },
     /// The keypoints, intervals or `Q` were refused.
     Trajectory(TrajectoryError),
     /// The scenario's terrain was refused (empty, r not increasing, NaN).
@@ -131,6 +138,7 @@ impl fmt::Display for CheckError {
                 f,
                 "task infeasible ({family}): volume_min {volume_min} m^3 exceeds {CAPACITY_FACTOR} x the bucket capacity {capacity} m^3"
             ),
+            CheckError::Scenario { what } => write!(f, "scenario: {what}"),
             CheckError::Trajectory(e) => write!(f, "plan: {e}"),
             CheckError::Terrain(e) => write!(f, "terrain: {e}"),
             CheckError::Soil(e) => write!(f, "{e}"),
@@ -443,9 +451,9 @@ impl Env<'_> {
 
 /// Checks a plan (`keypoints`, rad; `intervals`, s) against `scenario`.
 ///
-/// `data` is scratch. Errors, in this order: task sanity, the plan
-/// ([`Trajectory::new`]), keypoint count and lift keypoints, the terrain, the
-/// soil, the grid step.
+/// `data` is scratch. Errors, in this order: the scenario's numbers, task
+/// sanity, the plan ([`Trajectory::new`]), keypoint count and lift
+/// keypoints, the terrain, the soil, the grid step.
 pub fn check(
     model: &Model,
     data: &mut Data,
@@ -454,6 +462,10 @@ pub fn check(
     intervals: &[f64],
     settings: &CheckSettings,
 ) -> Result<CheckReport, CheckError> {
+    check_scenario(scenario).map_err(|e| match e {
+        ConstraintError::InvalidScenario { what } => CheckError::Scenario { what },
+        _ => CheckError::Scenario { what: "scenario" },
+    })?;
     check_task(model, scenario).map_err(|_| CheckError::TaskInfeasible {
         family: Family::SweptVolume,
         volume_min: scenario.task.volume_min,

@@ -226,7 +226,19 @@ fn bad_plans_and_terrains_are_typed_errors() {
         Err(CheckError::Terrain(_))
     ));
     let mut p = sc.params.clone();
+    p.task.volume_min = f64::NAN;
+    let e = check(&model, &mut data, &p, &k, &[1.0; 6], &s).unwrap_err();
+    assert!(matches!(e, CheckError::Scenario { .. }), "{e:?}");
+    assert!(e.to_string().contains("volume_min"), "{e}");
+    let mut p = sc.params.clone();
+    p.constraints.dig_zone_r = [8.0, 5.0];
+    assert!(matches!(
+        check(&model, &mut data, &p, &k, &[1.0; 6], &s),
+        Err(CheckError::Scenario { what }) if what.contains("dig_zone_r")
+    ));
+    let mut p = sc.params.clone();
     p.task.volume_min = 10.0;
+    p.task.volume_max = 12.0;
     let e = check(&model, &mut data, &p, &k, &[1.0; 6], &s).unwrap_err();
     assert!(matches!(
         e,

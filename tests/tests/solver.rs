@@ -280,6 +280,15 @@ fn garbage_gets_a_named_status() {
     };
     let out = f.plan_from_status(&k, &t, &bad, &mut ws);
     assert_eq!(out, SqpStatus::InvalidInput("penalty_factor (> 1)"));
+    let bad = SqpSettings {
+        stall_tolerance: f64::NAN,
+        ..s
+    };
+    let out = f.plan_from_status(&k, &t, &bad, &mut ws);
+    assert_eq!(
+        out,
+        SqpStatus::InvalidInput("stall_tolerance (finite, >= 0)")
+    );
 
     // A volume window above what the bucket holds is rejected before solving.
     let mut big = Fixture::new("exp1_constraint_satisfaction");
@@ -287,6 +296,22 @@ fn garbage_gets_a_named_status() {
     big.scenario.task.volume_max = 4.0 * big.model.bucket.capacity;
     let out = big.plan_from_status(&k, &t, &s, &mut ws);
     assert_eq!(out, SqpStatus::Infeasible(Family::SweptVolume));
+    // A NaN in the window is bad input, not an infeasible task.
+    let mut nan = Fixture::new("exp1_constraint_satisfaction");
+    nan.scenario.task.volume_min = f64::NAN;
+    let out = nan.plan_from_status(&k, &t, &s, &mut ws);
+    assert_eq!(
+        out,
+        SqpStatus::InvalidInput("volume_min <= volume_max, finite")
+    );
+    // More keypoints than a plan may have: named, not cut short (which
+    // once indexed past the shortened copy and panicked).
+    let long_k: Vec<_> = (0..=planner_core::params::MAX_KEYPOINTS)
+        .map(|i| k[i.min(k.len() - 1)])
+        .collect();
+    let long_t = vec![1.0; long_k.len() - 1];
+    let out = f.plan_from_status(&long_k, &long_t, &s, &mut ws);
+    assert_eq!(out, SqpStatus::InvalidInput("keypoints: count"));
 
     // A dig zone out of reach: the search names it, and so does the SQP.
     let mut far = Fixture::new("exp1_constraint_satisfaction");

@@ -684,8 +684,10 @@ fn validate<S: Surface + ?Sized, const E: usize>(
     problem: &Problem<'_, S, E>,
     trajectory: &Trajectory,
 ) -> Result<(), ConstraintError> {
-    check_task(problem.model, problem.scenario)?;
+    // A NaN window is bad input, not an infeasible task: look at the
+    // numbers before judging the task by them.
     check_scenario(problem.scenario)?;
+    check_task(problem.model, problem.scenario)?;
     let n = trajectory.n_keypoints();
     if n < MIN_KEYPOINTS {
         return Err(ConstraintError::TooFewKeypoints {

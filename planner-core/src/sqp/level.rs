@@ -7,7 +7,8 @@ use super::rows::{pass, HalfScratch, Measure, PassError, PassScratch, Slots, Tar
 use super::settings::{Clock, IterationRecord, Phase, SqpSettings, SqpStatus, MAX_HISTORY};
 use super::workspace::SqpWorkspace;
 use crate::constraints::{
-    check_task, ConstraintError, Family, Problem, VariableLayout, Workspace, MAX_VARIABLES,
+    check_scenario, check_task, ConstraintError, Family, Problem, VariableLayout, Workspace,
+    MAX_VARIABLES,
 };
 use crate::fork::Fork;
 use crate::params::{IntervalMode, NJ};
@@ -396,7 +397,8 @@ pub(super) fn solve_level<S: Surface + ?Sized, const E: usize, const M: usize, C
 ) -> Result<Solved, SqpStatus> {
     let settings = run.settings;
     settings.validate().map_err(SqpStatus::InvalidInput)?;
-    check_task(problem.model, problem.scenario)
+    check_scenario(problem.scenario)
+        .and_then(|()| check_task(problem.model, problem.scenario))
         .map_err(|e| pass_status(PassError::Constraints(e)))?;
     let traj = Trajectory::new(mode, q_per_segment, keypoints, intervals)
         .map_err(|e| SqpStatus::InvalidInput(trajectory_field(&e)))?;

@@ -164,6 +164,10 @@ impl SqpSettings {
         if !(self.accept_ratio > 0.0 && self.accept_ratio < 1.0) {
             return Err("accept_ratio (in (0, 1))");
         }
+        // 0 switches the stall test off; NaN used to do the same, silently.
+        if !(self.stall_tolerance.is_finite() && self.stall_tolerance >= 0.0) {
+            return Err("stall_tolerance (finite, >= 0)");
+        }
         if !(self.limit_margin >= 0.0 && self.limit_margin < 0.5) {
             return Err("limit_margin (in [0, 0.5))");
         }

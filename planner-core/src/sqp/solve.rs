@@ -111,6 +111,16 @@ pub fn solve_forked<S: Surface + ?Sized, const E: usize, const M: usize, C: Cloc
         warm_started: false,
         solve_time_us: 0,
     };
+    // The levels below copy at most this many; a longer plan must not be
+    // cut short silently (its layout would then index past the copy).
+    if keypoints.len() > crate::params::MAX_KEYPOINTS {
+        out.status = SqpStatus::InvalidInput("keypoints: count");
+        return out;
+    }
+    if intervals.len() > crate::trajectory::MAX_SEGMENTS {
+        out.status = SqpStatus::InvalidInput("intervals: count (keypoints - 1)");
+        return out;
+    }
     // Continuation (cold solves): converge on coarser soils first, coarsest
     // first, each level starting from the previous one's plan.
     let mut start_k: heapless::Vec<[f64; NJ], { crate::params::MAX_KEYPOINTS }> = keypoints
