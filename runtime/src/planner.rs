@@ -134,7 +134,7 @@ impl Clock for Wall {
     }
 }
 
-/// The SQP planner (see the module doc). Allocates its workspace (~0.5 MB;
+/// The SQP planner (see the module doc). Allocates its workspace (~0.7 MB;
 /// a second one for `planner.compare_cold`) and the reachability map once.
 pub struct SqpPlanner {
     model: Model,

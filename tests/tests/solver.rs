@@ -424,3 +424,37 @@ fn a_time_budget_ends_the_solve_wherever_it_runs_out_with_every_iteration_record
             .all(|v| v.is_finite()));
     }
 }
+
+#[test]
+fn the_default_workspace_holds_a_plan_of_the_most_keypoints_a_scenario_may_have() {
+    // The configuration accepts up to MAX_KEYPOINTS keypoints; a solve on
+    // the default workspace must then plan, not refuse the row count.
+    let mut f = Fixture::new("exp3_soft_soil");
+    let mut ws = Box::new(DefaultSqpWorkspace::new(&f.model));
+    let (k, _) = f.initial();
+    let mut long = k.clone();
+    // Further lift keypoints above the last one: boom up, bucket curled on.
+    while long.len() < planner_core::params::MAX_KEYPOINTS {
+        let mut next = *long.last().unwrap();
+        next[1] += 0.08;
+        long.push(next);
+    }
+    let t = vec![1.0; long.len() - 1];
+    // Every keypoint after the exit a lift keypoint: the most keypoint rows.
+    f.scenario.constraints.lift_keypoints = (5..long.len()).collect();
+    let settings = SqpSettings {
+        max_iterations: 2,
+        ..SqpSettings::default()
+    };
+    for mode in [InterpolationMode::Smooth, InterpolationMode::Paper] {
+        for pump in [true, false] {
+            let p = f.plan_from(mode, pump, &long, &t, false, &settings, &mut ws);
+            assert!(
+                !matches!(p.outcome.status, SqpStatus::InvalidInput(_)),
+                "{mode:?}, pump {pump}: {} keypoints: {}",
+                long.len(),
+                p.outcome.status
+            );
+        }
+    }
+}

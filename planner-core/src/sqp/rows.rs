@@ -62,9 +62,12 @@ pub(crate) struct Slots {
     pub family: [Family; Slots::CAPACITY],
 }
 
+const _: () = assert!(Slots::CAPACITY >= super::SQP_ROWS);
+
 impl Slots {
-    /// Most slots.
-    pub const CAPACITY: usize = 256;
+    /// Most slots: at least [`super::SQP_ROWS`] (a const assertion below
+    /// keeps them in step), so the default workspace's rows all get one.
+    pub const CAPACITY: usize = 512;
 
     pub const fn new() -> Self {
         Self {

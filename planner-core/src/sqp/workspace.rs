@@ -13,10 +13,13 @@ use crate::trajectory::Trajectory;
 /// QP rows of [`DefaultSqpWorkspace`]: the keypoint rows (about 40 for 7
 /// keypoints) plus two per (family, segment, joint) group (velocity,
 /// torque, pump flow and its three cylinder reversal rows, smooth-mode
-/// joint limits: at most `(4 + 4 + 4 + 4) M` groups, 96 for 6 segments).
+/// joint limits: at most `(4 + 4 + 4 + 4)` groups per segment, 96 for 6
+/// segments, 144 for the 9 of [`crate::params::MAX_KEYPOINTS`]).
 /// The 7-keypoint scenarios use 228 rows in smooth mode and 180 in paper
-/// mode with the pump-flow limit (180 and 132 without it).
-pub const SQP_ROWS: usize = 240;
+/// mode with the pump-flow limit (180 and 132 without it); 10 keypoints
+/// with every keypoint after the exit a lift keypoint need more than 336
+/// and at most 352 (tested). 384 leaves 32 rows of margin over that.
+pub const SQP_ROWS: usize = 384;
 
 /// The workspace for up to [`crate::params::MAX_KEYPOINTS`] keypoints.
 pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
@@ -29,7 +32,7 @@ pub type DefaultSqpWorkspace = SqpWorkspace<SQP_ROWS>;
 /// history. [`SqpWorkspace::BYTES`] is its exact size; nothing else is
 /// allocated during a solve (the stack holds a few kilobytes).
 ///
-/// It is large (about 0.5 MB for `M` = 240): on a host, build it once with
+/// It is large (about 0.7 MB for `M` = 384): on a host, build it once with
 /// `Box::new(SqpWorkspace::new(&model))` and reuse it for every solve; warm
 /// starts need the same workspace.
 #[derive(Clone)]
