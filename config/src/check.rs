@@ -3,6 +3,10 @@
 
 use crate::ConfigError;
 
+/// Longest keypoint interval a scenario may set, s: a whole dig cycle lasts
+/// 15-20 s.
+pub const MAX_INTERVAL_S: f64 = 60.0;
+
 /// Collects the file name so each check only names its key.
 pub(crate) struct Checker<'a> {
     pub file: &'a str,
@@ -73,6 +77,30 @@ impl Checker<'_> {
             self.positive(&format!("{key}[{i}]"), *x)?;
         }
         Ok(v)
+    }
+
+    /// A keypoint interval: `0 < v <= MAX_INTERVAL_S`.
+    pub fn within_interval(&self, key: &str, v: f64) -> Result<f64, ConfigError> {
+        if v.is_finite() && v > 0.0 && v <= MAX_INTERVAL_S {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, &format!("(0, {MAX_INTERVAL_S}] s")))
+        }
+    }
+
+    /// `lo <= v < hi`.
+    pub fn within_half_open(
+        &self,
+        key: &str,
+        v: f64,
+        lo: f64,
+        hi: f64,
+    ) -> Result<f64, ConfigError> {
+        if v.is_finite() && v >= lo && v < hi {
+            Ok(v)
+        } else {
+            Err(self.invalid(key, v, &format!("[{lo}, {hi})")))
+        }
     }
 
     /// `lo < hi`, both finite; the error names the lower key.

@@ -269,20 +269,29 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
     }
 
     let cs = &raw.constraints;
+    // A cone of half-angle 90 degrees is a half-space: the planner's rows
+    // need the cone's axis to stay inside it, so 90 itself is refused.
     let tol_key = "constraints.entry_heading_tolerance_deg";
-    c.within(tol_key, cs.entry_heading_tolerance_deg, 0.0, 90.0)?;
+    c.within_half_open(tol_key, cs.entry_heading_tolerance_deg, 0.0, 90.0)?;
     let tol_key = "constraints.lift_heading_tolerance_deg";
-    c.within(tol_key, cs.lift_heading_tolerance_deg, 0.0, 90.0)?;
-    let mut lift_keypoints = heapless::Vec::new();
+    c.within_half_open(tol_key, cs.lift_heading_tolerance_deg, 0.0, 90.0)?;
+    let mut lift_keypoints: heapless::Vec<usize, MAX_KEYPOINTS> = heapless::Vec::new();
     for (i, &idx) in cs.lift_keypoints.iter().enumerate() {
+        let key = format!("constraints.lift_keypoints[{i}]");
         if idx < 5 || idx as usize >= k.len() {
             return Err(c.invalid(
-                &format!("constraints.lift_keypoints[{i}]"),
+                &key,
                 idx,
                 &format!("a keypoint index after d: 5..{}", k.len() - 1),
             ));
         }
-        let _ = lift_keypoints.push(idx as usize);
+        if lift_keypoints.contains(&(idx as usize)) {
+            return Err(c.invalid(&key, idx, "a keypoint index not listed before"));
+        }
+        // Distinct indices below k.len() <= MAX_KEYPOINTS always fit.
+        if lift_keypoints.push(idx as usize).is_err() {
+            return Err(c.invalid(&key, idx, "at most one entry per keypoint"));
+        }
     }
     c.ordered(
         "constraints.dig_zone_r[0]",
@@ -290,6 +299,8 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
         "constraints.dig_zone_r[1]",
         cs.dig_zone_r[1],
     )?;
+    // r is a distance from the swing axis.
+    c.non_negative("constraints.dig_zone_r[0]", cs.dig_zone_r[0])?;
     let constraints = ConstraintParams {
         entry_heading_tolerance: cs.entry_heading_tolerance_deg.to_radians(),
         lift_heading_tolerance: cs.lift_heading_tolerance_deg.to_radians(),
@@ -309,9 +320,11 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
             ))
         }
     };
-    let t0 = c.positive("timing.initial_interval", tm.initial_interval)?;
-    let tlo = c.positive("timing.interval_min", tm.interval_min)?;
-    let thi = c.positive("timing.interval_max", tm.interval_max)?;
+    // A dig cycle lasts 15-20 s; an interval of minutes is a typo, and one of
+    // 1e300 s would overflow the planner's waypoint arithmetic.
+    let t0 = c.within_interval("timing.initial_interval", tm.initial_interval)?;
+    let tlo = c.within_interval("timing.interval_min", tm.interval_min)?;
+    let thi = c.within_interval("timing.interval_max", tm.interval_max)?;
     if tlo > thi {
         return Err(c.invalid(
             "timing.interval_min",
@@ -356,13 +369,41 @@ pub fn parse_scenario(text: &str, file: &str, soils: &Soils) -> Result<Scenario,
             "true exactly when initial.violates is empty",
         ));
     }
-    let stated = raw.initial.stated.clone().map(|s| StatedValues {
-        tip: s.tip,
-        heading_deg: s.heading_deg,
-        swept_volume: s.swept_volume,
-        depth_b: s.depth_b,
-        depth_c: s.depth_c,
-    });
+    let stated = match raw.initial.stated.clone() {
+        None => None,
+        Some(s) => {
+            // Checked like the keypoints: monitors publish these as stated.
+            let n = k.len();
+            for (key, len) in [
+                ("initial.stated.tip", s.tip.len()),
+                ("initial.stated.heading_deg", s.heading_deg.len()),
+            ] {
+                if len != n {
+                    return Err(c.invalid(
+                        key,
+                        format!("{len} entries"),
+                        &format!("one per keypoint ({n})"),
+                    ));
+                }
+            }
+            for (i, p) in s.tip.iter().enumerate() {
+                c.finite_array(&format!("initial.stated.tip[{i}]"), *p)?;
+            }
+            for (i, h) in s.heading_deg.iter().enumerate() {
+                c.finite(&format!("initial.stated.heading_deg[{i}]"), *h)?;
+            }
+            c.non_negative("initial.stated.swept_volume", s.swept_volume)?;
+            c.finite("initial.stated.depth_b", s.depth_b)?;
+            c.finite("initial.stated.depth_c", s.depth_c)?;
+            Some(StatedValues {
+                tip: s.tip,
+                heading_deg: s.heading_deg,
+                swept_volume: s.swept_volume,
+                depth_b: s.depth_b,
+                depth_c: s.depth_c,
+            })
+        }
+    };
 
     Ok(Scenario {
         name: raw.name,

@@ -154,6 +154,52 @@ fn scenario_errors() {
         invalid_key(parse_scenario(&t, "s", &soils)).0,
         "initial.keypoints[0][1]"
     );
+    // The planner needs a cone's axis inside it: 90 degrees is refused.
+    let t = set(&base, "constraints", "entry_heading_tolerance_deg", "90.0");
+    let (key, msg) = invalid_key(parse_scenario(&t, "s", &soils));
+    assert_eq!(key, "constraints.entry_heading_tolerance_deg");
+    assert!(msg.contains("[0, 90)"), "{msg}");
+    let t = set(&base, "constraints", "lift_heading_tolerance_deg", "90.0");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "constraints.lift_heading_tolerance_deg"
+    );
+    let t = set(&base, "constraints", "dig_zone_r", "[-2.0, 8.37]");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "constraints.dig_zone_r[0]"
+    );
+    // A duplicate lift keypoint used to be kept, and entries past the
+    // tenth silently dropped (so keypoint 6 lost its lift rows).
+    let t = set(&base, "constraints", "lift_keypoints", "[5, 5, 6]");
+    let (key, msg) = invalid_key(parse_scenario(&t, "s", &soils));
+    assert_eq!(key, "constraints.lift_keypoints[1]");
+    assert!(msg.contains("not listed before"), "{msg}");
+    let t = set(
+        &base,
+        "constraints",
+        "lift_keypoints",
+        "[5, 5, 5, 5, 5, 5, 5, 5, 5, 5, 6]",
+    );
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "constraints.lift_keypoints[1]"
+    );
+    for key in ["initial_interval", "interval_min", "interval_max"] {
+        let t = set(&base, "timing", key, "1e300");
+        let (k, msg) = invalid_key(parse_scenario(&t, "s", &soils));
+        assert_eq!(k, format!("timing.{key}"));
+        assert!(msg.contains("(0, 60]"), "{msg}");
+    }
+    let t = set(&base, "initial.stated", "swept_volume", "nan");
+    assert_eq!(
+        invalid_key(parse_scenario(&t, "s", &soils)).0,
+        "initial.stated.swept_volume"
+    );
+    let t = set(&base, "initial.stated", "heading_deg", "[]");
+    let (key, msg) = invalid_key(parse_scenario(&t, "s", &soils));
+    assert_eq!(key, "initial.stated.heading_deg");
+    assert!(msg.contains("one per keypoint (7)"), "{msg}");
     let bad_soil = parse_soils(
         "[soft]\nrho = -1.0\nKp = 1.0\nKv = 300.0\nKs = 0.5\n",
         "soils.toml",
