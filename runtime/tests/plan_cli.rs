@@ -248,6 +248,35 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 }
 
 #[test]
+fn an_unwritable_json_path_fails_before_any_work() {
+    // The report used to be written only at the end: after a solve, or
+    // after a whole session of digging whose summary was then lost.
+    let bad = "/nonexistent-excavator-dir/report.json";
+    for args in [
+        &[
+            "plan",
+            "--scenario",
+            "exp1_constraint_satisfaction",
+            "--json",
+            bad,
+        ][..],
+        &["plan", "--compare", "exp2", "--svg", "/tmp", "--json", bad],
+        &["run", "--cycles", "1", "--no-ipc", "--json", bad],
+        &["demo", "--cycles", "1", "--json", bad],
+    ] {
+        let (ok, stdout, stderr) = excavator(args);
+        assert!(!ok, "{args:?}: accepted\n{stdout}");
+        assert!(
+            stderr.contains("--json") && stderr.contains(bad),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        // Nothing was planned or dug: no summary, no cycle table.
+        assert!(stdout.trim().is_empty(), "{args:?}: {stdout}");
+    }
+}
+
+#[test]
 fn comparison_figures() {
     let dir = tmp("compare");
     for (which, file) in [("exp2", "fig5_exp2.svg"), ("exp3", "fig6_exp3.svg")] {

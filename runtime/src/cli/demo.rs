@@ -79,6 +79,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         .scenario(&rt.planner.scenario)
         .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let report = super::JsonReport::create_if(a.json.as_deref(), "--json")?;
     let progress = Progress {
         start: Instant::now(),
         tty: std::io::stderr().is_terminal(),
@@ -269,9 +270,8 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         "figures": a.out.display().to_string(),
         "can_log_frames": can_lines,
     });
-    if let Some(p) = &a.json {
-        let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
-        std::fs::write(p, text).map_err(|e| format!("--json {}: {e}", p.display()))?;
+    if let Some(r) = report {
+        r.write(&doc)?;
     }
     match &session.cycles.stopped {
         Some(why) => Err(format!("demo stopped early: {why}")),

@@ -110,6 +110,46 @@ pub fn parse_vector<const N: usize>(s: &str, what: &str) -> Result<[f64; N], Str
     Ok(out)
 }
 
+/// A `--json` report, its file created (emptied) before the work starts:
+/// a path that cannot be written then fails at once, not after a session of
+/// digging or a solve whose report would be lost.
+#[derive(Debug)]
+pub struct JsonReport {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+}
+
+impl JsonReport {
+    /// Creates `path`; the error names `flag` and the path.
+    pub fn create(path: &std::path::Path, flag: &str) -> Result<Self, String> {
+        let file =
+            std::fs::File::create(path).map_err(|e| format!("{flag} {}: {e}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    /// Opens the report of an optional `flag`.
+    pub fn create_if(path: Option<&std::path::Path>, flag: &str) -> Result<Option<Self>, String> {
+        path.map(|p| Self::create(p, flag)).transpose()
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+
+    /// Writes `v`, pretty-printed, and a final newline.
+    pub fn write(mut self, v: &serde_json::Value) -> Result<(), String> {
+        use std::io::Write;
+        let text = serde_json::to_string_pretty(v).map_err(|e| e.to_string())?;
+        writeln!(self.file, "{text}")
+            .and_then(|()| self.file.flush())
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+}
+
 /// Prints a JSON document to stdout; a closed pipe (`| head`) is not an error.
 pub fn print_json(v: &serde_json::Value) -> Result<(), String> {
     use std::io::Write;

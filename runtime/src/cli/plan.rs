@@ -26,6 +26,7 @@ use serde_json::{json, Map, Value};
 
 use super::check::{Mode, Switch};
 use super::plot_plan;
+use super::JsonReport;
 use plan_threads::{PlanThreads, PLAN_STACK};
 
 /// Where the solver starts.
@@ -626,11 +627,6 @@ pub fn summary(r: &PlanResult) -> String {
     out
 }
 
-fn write_json(path: &Path, v: &Value) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| e.to_string())?;
-    std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))
-}
-
 fn options(a: &PlanArgs) -> Result<PlanOptions, String> {
     let mut settings = SqpSettings::default();
     if let Some(n) = a.max_iterations {
@@ -677,6 +673,7 @@ fn compare(config: &Config, which: Compare, o: &PlanOptions, a: &PlanArgs) -> Re
         Compare::Exp2 => ("exp1_constraint_satisfaction", "exp2_variable_time"),
         Compare::Exp3 => ("exp3_soft_soil", "exp3_hard_soil"),
     };
+    let report = JsonReport::create_if(a.json.as_deref(), "--json")?;
     let r1 = plan_scenario(config, first, o)?;
     let r2 = plan_scenario(config, second, o)?;
     print!("{}\n{}\n", summary(&r1), summary(&r2));
@@ -698,13 +695,14 @@ fn compare(config: &Config, which: Compare, o: &PlanOptions, a: &PlanArgs) -> Re
         ),
     };
     println!("{verdict}");
-    if let Some(path) = &a.json {
+    if let Some(report) = report {
         let v = json!({
             "compare": match which { Compare::Exp2 => "exp2", Compare::Exp3 => "exp3" },
             "verdict": verdict,
             "plans": [plan_json(&r1), plan_json(&r2)],
         });
-        write_json(path, &v)?;
+        let path = report.path().to_path_buf();
+        report.write(&v)?;
         println!("wrote {}", path.display());
     }
     invalid(&r1)?;
@@ -750,10 +748,12 @@ fn run_on_thread(config: &Config, a: PlanArgs) -> Result<(), String> {
         .scenario
         .as_deref()
         .ok_or("--scenario NAME|FILE is required")?;
+    let report = JsonReport::create_if(a.json.as_deref(), "--json")?;
     let r = plan_scenario(config, name, &o)?;
     print!("{}", summary(&r));
-    if let Some(path) = &a.json {
-        write_json(path, &plan_json(&r))?;
+    if let Some(report) = report {
+        let path = report.path().to_path_buf();
+        report.write(&plan_json(&r))?;
         println!("wrote {}", path.display());
     }
     invalid(&r)?;

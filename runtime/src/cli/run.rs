@@ -228,6 +228,7 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
     let scenario = config
         .scenario(&rt.planner.scenario)
         .map_err(|e| format!("runtime.toml planner.scenario: {e}"))?;
+    let report = super::JsonReport::create_if(a.json.as_deref(), "--json")?;
     let cycles = a.cycles.unwrap_or(u32::MAX);
     let mut progress = |s: &str| log::info!(target: "runtime::cycle", "{s}");
     log::info!(
@@ -282,9 +283,8 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
         "plant_volumes_dug_m3": plant.as_ref().map(|p| p.cycles.iter().map(|c| c.volume).collect::<Vec<_>>()),
         "plant_late_ticks": plant.as_ref().map(|p| p.late_ticks),
     });
-    if let Some(p) = &a.json {
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
-        std::fs::write(p, text).map_err(|e| format!("--json {}: {e}", p.display()))?;
+    if let Some(r) = report {
+        r.write(&summary)?;
     }
     super::print_json(&summary["stream"])?;
     match &session.cycles.stopped {
