@@ -65,6 +65,19 @@ pub struct LoopSettings {
     pub model: Model,
     /// How long to wait for the supervisor to become ready.
     pub ready_timeout: Duration,
+    /// The longest a controlled stop can take: from each joint's speed
+    /// limit at its `supervisor.stop_deceleration` ([`stop_time`]).
+    pub stop_time: Duration,
+}
+
+/// The longest controlled stop: `max_j velocity_max_j / deceleration_j`, s.
+pub fn stop_time(limits: &[JointLimits; NJ], deceleration: &[f64; NJ]) -> Duration {
+    let s = limits
+        .iter()
+        .zip(deceleration)
+        .map(|(l, a)| l.velocity_max / a)
+        .fold(0.0, f64::max);
+    Duration::try_from_secs_f64(s).unwrap_or(Duration::from_secs(60))
 }
 
 /// One cycle as the loop saw it.
@@ -267,6 +280,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
             let s = self.state();
             if s.stopping() {
+                // The streaming thread queues a stop's events (a cut-short
+                // dig) before it stores the state: take them before judging,
+                // or a stop in a dig passes for one outside it.
+                self.pump();
+                if pred(self) {
+                    return Ok(());
+                }
                 return Err(Stop::Supervisor(s));
             }
             if Instant::now() > until {
@@ -279,10 +299,18 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     }
 
     /// Waits until motion `id` (its dump and return included) has finished.
+    /// A motion the supervisor aborted is `Err(Supervisor(the stop))`, even
+    /// when the operator has resumed already: it will never finish, and the
+    /// bucket still has to be taken to the dump pose.
     fn wait_for_motion(&mut self, id: u64) -> Result<(), Stop> {
         self.wait_for(Duration::from_secs(600), "the last motion", |s| {
-            s.done.contains(&id)
-        })
+            s.done.contains(&id) || s.aborted.contains(&id)
+        })?;
+        if self.done.contains(&id) {
+            Ok(())
+        } else {
+            Err(Stop::Supervisor(self.last_stop(State::Hold)))
+        }
     }
 
     fn control(&mut self, t: Trigger) {
@@ -314,7 +342,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
         }
         // Let the controlled stop run out: the setpoint pose stops changing.
-        let until = Instant::now() + Duration::from_secs(5);
+        // A slow deceleration takes longer than 5 s (0.785 rad/s at 0.05
+        // rad/s^2: 15.7 s), and leaving early would end the session with
+        // the last setpoint still moving.
+        let until = Instant::now()
+            + self.settings.stop_time.max(Duration::from_secs(4))
+            + Duration::from_secs(1);
         let mut last = self.shared.pose();
         let mut still = 0;
         while Instant::now() < until && still < 10 {

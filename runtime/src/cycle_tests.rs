@@ -442,3 +442,103 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
     );
     assert!(plant.cycles.is_empty(), "{:?}", plant.cycles);
 }
+
+/// The real planner, except that every call from cycle 1 on fails; before
+/// failing cycle `stop_at` the first time, it has the operator stop the
+/// running motion and resume it once the machine holds.
+struct StopResumeThenFail {
+    inner: SqpPlanner,
+    stop_at: u32,
+    names: ServiceNames,
+    stopped: bool,
+}
+
+impl CyclePlanner for StopResumeThenFail {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if cycle == 0 {
+            return self.inner.plan(cycle, terrain, previous);
+        }
+        if cycle == self.stop_at && !self.stopped {
+            self.stopped = true;
+            let ipc = Ipc::with_names(self.names.clone()).expect("ipc");
+            let states = ipc.state_subscriber().expect("state subscriber");
+            let commands = ipc.command_publisher().expect("command publisher");
+            assert_eq!(send(&commands, 1, operator::STOP), 1);
+            let until = Instant::now() + Duration::from_secs(30);
+            let mut wanted = supervisor::HOLD;
+            while Instant::now() < until {
+                let s = states
+                    .receive_timeout(Duration::from_millis(20))
+                    .expect("state");
+                if s.is_some_and(|s| s.supervisor_state == wanted) {
+                    if wanted == supervisor::READY {
+                        break;
+                    }
+                    assert_eq!(send(&commands, 2, operator::RESUME), 1);
+                    wanted = supervisor::READY;
+                }
+            }
+            assert_eq!(wanted, supervisor::READY, "the machine never held");
+        }
+        Err(PlanFailure {
+            cycle,
+            reason: "test",
+            message: format!("cycle {cycle}: no plan (test planner)"),
+        })
+    }
+}
+
+#[test]
+fn a_motion_stopped_and_resumed_while_no_plan_comes_is_dumped_not_waited_for() {
+    let Some((config, rt, scenario, names)) = operator_setup("no-plan") else {
+        return;
+    };
+    // Cycle 1 has no plan and runs cycle 0's again; while cycle 2 is
+    // planned, that motion is stopped and resumed, and cycle 2 has no plan
+    // either. The loop used to wait 600 s for the aborted motion to
+    // finish, then end with the bucket still full.
+    let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(StopResumeThenFail {
+            inner,
+            stop_at: 2,
+            names: names.clone(),
+            stopped: false,
+        })
+    };
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 4, true, &mut hook);
+    let report = &session.cycles;
+    assert_eq!(report.cycles.len(), 3, "{:?}", report.stopped);
+    assert_eq!(report.cycles[1].fallback, Some(0));
+    let c2 = &report.cycles[2];
+    assert!(
+        c2.events
+            .iter()
+            .any(|e| e.contains("resumed after hold: to the dump pose")),
+        "{:?}",
+        c2.events
+    );
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: planner failed for cycle 2 (test), no valid plan to fall back on"),
+        "{:?}",
+        c2.events
+    );
+}
+
+#[test]
+fn the_wait_for_a_controlled_stop_covers_the_slowest_joint() {
+    let config = Config::load_default().expect("config loads");
+    let limits = config.machine.limits();
+    let decel = [1.0, 1.0, 0.05, 1.0];
+    let t = crate::cycle::stop_time(&limits, &decel);
+    let expected = limits[2].velocity_max / 0.05;
+    assert!((t.as_secs_f64() - expected).abs() < 1e-9, "{t:?}");
+    // The shipped limits at 0.05 rad/s^2 take longer than the 5 s the
+    // loop used to wait.
+    assert!(t > Duration::from_secs(5), "{t:?}");
+}

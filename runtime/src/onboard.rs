@@ -132,6 +132,10 @@ pub fn run_session<T: CanTransport + Send>(
         bucket_width: config.machine.bucket_shape.width,
         model: model.clone(),
         ready_timeout: Duration::from_secs_f64(rt.supervisor.startup_timeout + 1.0),
+        stop_time: crate::cycle::stop_time(
+            &config.machine.limits(),
+            &rt.supervisor.stop_deceleration,
+        ),
     };
     let mut seq = 0u64;
     let mut publish_plan = |p: &crate::planner::CyclePlan| {
