@@ -299,6 +299,14 @@ pub fn motion(
 
 /// Controlled stop: from the current setpoint `(q, qd)` every joint
 /// decelerates at its rate until it stands, then holds.
+///
+/// Where that rate would carry a joint past the end of its range, it
+/// decelerates at `v^2 / (2 d)` instead (`d`: what is left of the range in
+/// the direction of motion), the least deceleration that stops it at the
+/// end; a joint at the end of its range gets velocity 0. The setpoint stays
+/// physically consistent: the position moves as the velocity says (clamping
+/// the position alone pinned it within a period while the velocity ramped
+/// down for a second, and the ramp did not end).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StopRamp {
     /// Setpoint position, rad.
@@ -319,15 +327,27 @@ impl StopRamp {
         self.qd.iter().all(|&v| v == 0.0)
     }
 
-    /// Advances by `dt`; returns the deceleration used per joint.
+    /// Advances by `dt`; returns the acceleration used per joint (rad/s^2).
     pub fn step(&mut self, dt: f64, limits: &[JointLimits; NJ]) -> [f64; NJ] {
         let mut a = [0.0; NJ];
         for j in 0..NJ {
-            let v0 = self.qd[j];
-            let dv = (self.decel[j] * dt).min(v0.abs());
-            let v1 = v0 - dv * v0.signum();
+            let (lo, hi) = (limits[j].q_min, limits[j].q_max);
+            let (q0, v0) = (self.q[j], self.qd[j]);
+            // Range left in the direction of motion.
+            let left = if v0 > 0.0 { hi - q0 } else { q0 - lo };
+            let mut v1 = if v0 == 0.0 || left <= 0.0 {
+                0.0
+            } else {
+                let decel = self.decel[j].max(v0 * v0 / (2.0 * left));
+                let dv = (decel * dt).min(v0.abs());
+                v0 - dv * v0.signum()
+            };
+            let q1 = (q0 + 0.5 * (v0 + v1) * dt).clamp(lo, hi);
+            if (v1 > 0.0 && q1 >= hi) || (v1 < 0.0 && q1 <= lo) {
+                v1 = 0.0;
+            }
             a[j] = (v1 - v0) / dt;
-            self.q[j] = (self.q[j] + 0.5 * (v0 + v1) * dt).clamp(limits[j].q_min, limits[j].q_max);
+            self.q[j] = q1;
             self.qd[j] = v1;
         }
         a
@@ -505,6 +525,70 @@ mod tests {
             (q[3] - (-2.0 + 0.785f64.powi(2) / 2.0)).abs() < 0.01,
             "{}",
             q[3]
+        );
+    }
+
+    #[test]
+    fn a_stop_near_the_end_of_a_joints_range_stops_at_the_end() {
+        let l = limits();
+        let dt = 0.01;
+        // The boom at 0.7 rad/s, 0.05 rad short of its upper end: at 1 rad/s^2
+        // it would need 0.245 rad. The stick moves away from its end and
+        // stops at its own rate; the bucket starts exactly at its lower end,
+        // moving towards it.
+        let q0 = [0.0, l[1].q_max - 0.05, l[2].q_max - 0.01, l[3].q_min];
+        let v0 = [0.0, 0.7, -0.3, -0.4];
+        let mut r = StopRamp::new(q0, v0, [1.0; NJ]);
+        let needed = 0.7f64.powi(2) / (2.0 * 0.05);
+        let mut steps = 0;
+        while !r.stands() {
+            let (q, qd) = (r.q, r.qd);
+            let a = r.step(dt, &l);
+            for j in 0..NJ {
+                let (lo, hi) = (l[j].q_min, l[j].q_max);
+                assert!(r.q[j] >= lo && r.q[j] <= hi, "joint {j} left its range");
+                assert!(r.qd[j].abs() <= qd[j].abs(), "joint {j}: speed grew");
+                assert!(
+                    r.qd[j] == 0.0 || r.qd[j].signum() == qd[j].signum(),
+                    "joint {j} reversed"
+                );
+                assert!((a[j] - (r.qd[j] - qd[j]) / dt).abs() < 1e-9);
+                // The position moves as the commanded velocity says ...
+                let dq = 0.5 * (qd[j] + r.qd[j]) * dt;
+                let at_end = r.q[j] == lo || r.q[j] == hi;
+                assert!(
+                    (r.q[j] - q[j] - dq).abs() < 1e-12 || (at_end && r.qd[j] == 0.0),
+                    "joint {j}: moved {} rad, the velocity says {dq}",
+                    r.q[j] - q[j]
+                );
+                // ... and the velocity is 0 at the end of the range.
+                if at_end && q[j] == r.q[j] {
+                    assert_eq!(r.qd[j], 0.0, "joint {j} commands speed at its end");
+                }
+            }
+            // The boom decelerates at the least rate that stops it at its end.
+            if r.qd[1] > 0.0 {
+                assert!(
+                    (-a[1] - needed).abs() < 1e-6 * needed,
+                    "boom deceleration {} vs {needed}",
+                    -a[1]
+                );
+            } else {
+                assert!(-a[1] <= needed * (1.0 + 1e-9), "boom {}", -a[1]);
+            }
+            assert!(a[2].abs() <= 1.0 + 1e-9, "stick {}", a[2]);
+            steps += 1;
+            assert!(steps <= 35, "not at rest after {steps} steps: {:?}", r.qd);
+        }
+        // 0.7 rad/s at 4.9 rad/s^2: 15 periods; the stick's 0.3 rad/s at its
+        // own 1 rad/s^2: 30.
+        assert!((29..=31).contains(&steps), "{steps}");
+        assert_eq!(r.q[1], l[1].q_max, "the boom stops at its end");
+        assert_eq!(r.q[3], l[3].q_min, "the bucket stays at its end");
+        assert!(
+            (r.q[2] - (q0[2] - 0.3f64.powi(2) / 2.0)).abs() < 0.01,
+            "{}",
+            r.q[2]
         );
     }
 }
