@@ -6,8 +6,10 @@
 //! state change, with the transition's reason) and
 //! publishes `excavator/state` (and `excavator/status` every N periods).
 //! Operator commands from `excavator/command` (stop, resume, reset) reach
-//! the supervisor at the start of the next period (a resume once the
-//! controlled stop has come to rest).
+//! the supervisor at the start of the next period. A resume waits until the
+//! machine is at rest: the running motion taken off and the controlled
+//! stop ended, also when the stop came in the same period; a later stop
+//! drops a waiting resume.
 //!
 //! Nothing on this path locks or allocates: motions arrive through the
 //! lock-free queues of [`handover`], statistics live in fixed storage, the
@@ -239,8 +241,9 @@ pub struct Streamer<'q, T: CanTransport> {
     ramp: Option<StopRamp>,
     /// Operator commands received since the last period, oldest first.
     operator: heapless::Vec<Trigger, OPERATOR_SLOTS>,
-    /// A resume that came during the stop ramp, for when the machine stands.
-    resume_pending: bool,
+    /// Resumes that came while the machine was still being stopped, for
+    /// when it is at rest ([`Streamer::settling`]).
+    deferred: heapless::Vec<Trigger, 2>,
     commands_received: u64,
     commands_ignored: u64,
     local_estop: bool,
@@ -311,7 +314,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             dig: None,
             ramp: None,
             operator: heapless::Vec::new(),
-            resume_pending: false,
+            deferred: heapless::Vec::new(),
             commands_received: 0,
             commands_ignored: 0,
             local_estop: false,
@@ -417,14 +420,32 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         })
     }
 
-    /// A trigger from the cycle thread or the operator; a resume during the
-    /// stop ramp is kept until the machine stands.
-    fn take_trigger(&mut self, t: Trigger, ramping: bool) {
-        if ramping && t == Trigger::Resume {
-            self.resume_pending = true;
-        } else {
-            self.trigger(t);
+    /// A trigger from the cycle thread or the operator. A resume that comes
+    /// while the machine is still being stopped ([`Self::settling`]) waits
+    /// until it is at rest: leaving Hold mid-ramp would drop the velocity
+    /// setpoints to zero in one period (and, with the stop in the same
+    /// period, leave the running motion in place, so that no other motion
+    /// would ever start). A later stop drops it ([`Self::trigger`]).
+    fn take_trigger(&mut self, t: Trigger) {
+        match t {
+            Trigger::Resume if self.settling() => {
+                if !self.deferred.contains(&t) {
+                    // At most one of each kind: never full.
+                    let _ = self.deferred.push(t);
+                }
+            }
+            _ => self.trigger(t),
         }
+    }
+
+    /// Whether the supervisor stops the machine and it is not at rest yet:
+    /// the running motion is not taken off (the stop came this period), or
+    /// a setpoint velocity is not 0 (the controlled stop still runs).
+    fn settling(&self) -> bool {
+        self.sup.state().stopping()
+            && (self.running.is_some()
+                || self.sp_qd.iter().any(|&v| v != 0.0)
+                || self.ramp.as_ref().is_some_and(|r| !r.stands()))
     }
 
     /// Queues the operator's commands for the next period's supervisor step.
@@ -464,6 +485,13 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     fn trigger(&mut self, t: Trigger) {
         let out = self.sup.handle(t, self.time_s);
+        // A stop after a waiting resume wins: the operator's or an e-stop
+        // (also when already stopped), or any transition into a stop.
+        if matches!(t, Trigger::OperatorStop | Trigger::EmergencyStop { .. })
+            || matches!(out, Outcome::Changed(tr) if tr.to.stopping())
+        {
+            self.deferred.clear();
+        }
         let e = match out {
             Outcome::Changed(tr) => Event::Transition(tr),
             Outcome::Noted => Event::Noted {
@@ -586,22 +614,21 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     /// the period, s.
     pub fn period(&mut self, time_s: f64, dt: f64) {
         self.time_s = time_s;
-        // A resume while the controlled stop still decelerates waits until
-        // the machine stands: leaving Hold mid-ramp would drop the velocity
-        // setpoints to zero at once.
-        let ramping = self.ramp.as_ref().is_some_and(|r| !r.stands());
+        // What waited for the machine to come to rest first (the oldest),
+        // then this period's triggers (see `take_trigger`).
+        if !self.settling() {
+            for t in core::mem::take(&mut self.deferred) {
+                self.trigger(t);
+            }
+        }
         while let Some(t) = self.ends.control.dequeue() {
             if t == (Trigger::EmergencyStop { sender: 0xFF }) {
                 self.local_estop = true;
             }
-            self.take_trigger(t, ramping);
+            self.take_trigger(t);
         }
         for t in core::mem::take(&mut self.operator) {
-            self.take_trigger(t, ramping);
-        }
-        if self.resume_pending && !ramping {
-            self.resume_pending = false;
-            self.trigger(Trigger::Resume);
+            self.take_trigger(t);
         }
         self.receive();
         // Tracking: the previous setpoint against the feedback now.

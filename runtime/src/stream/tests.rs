@@ -60,69 +60,75 @@ impl Fake {
         let mut next = Instant::now();
         let mut estop_counter = 0u8;
         while Instant::now() < until && !stop.load(Ordering::Acquire) {
-            while let Ok(Some(r)) = self.node.try_recv() {
-                if let Rx::Frame(f) = r.rx {
-                    if let Ok(Message::Setpoint(sp)) = decode(&f, &self.addrs) {
-                        let j = sp.axis as usize;
-                        let sc = self.script.lock().unwrap().clone();
-                        if !sc.frozen {
-                            self.pos[j] = sp.position;
-                        }
-                        self.seen.lock().unwrap().setpoints[j].push((
-                            r.at.0,
-                            sp.counter,
-                            sp.mode,
-                            sp.position,
-                            sp.velocity,
-                        ));
-                    }
-                }
-            }
-            let sc = self.script.lock().unwrap().clone();
-            for j in 0..NJ {
-                if sc.silent == Some(j) {
-                    continue;
-                }
-                let fb = Message::AxisFeedback(AxisFeedback {
-                    axis: AXES[j],
-                    counter: self.tx[j].next_counter(),
-                    mode: SetpointMode::Track,
-                    position: self.pos[j],
-                    velocity: 0.0,
-                    status: AxisStatus::EMPTY,
-                });
-                let _ = self.node.send(&encode(&fb, &self.addrs).unwrap());
-                if k.is_multiple_of(2) {
-                    let vf = Message::ValveFeedback(ValveFeedback {
-                        axis: AXES[j],
-                        counter: self.tx[NJ + j].next_counter(),
-                        pressure_a: 5e6,
-                        pressure_b: 5e6,
-                        spool: 0.0,
-                        faults: if j == 2 {
-                            ValveFaults::from_bits(sc.valve_faults)
-                        } else {
-                            ValveFaults::EMPTY
-                        },
-                    });
-                    let _ = self.node.send(&encode(&vf, &self.addrs).unwrap());
-                }
-            }
-            if sc.estop {
-                estop_counter = estop_counter.wrapping_add(1);
-                let m = Message::EmergencyStop(EmergencyStop {
-                    sender: Node::Ecu(Axis::Boom),
-                    active: true,
-                    reason: StopReason::Operator,
-                    counter: estop_counter,
-                });
-                let _ = self.node.send(&encode(&m, &self.addrs).unwrap());
-            }
+            self.step(k, &mut estop_counter);
             k += 1;
             next += Duration::from_millis(10);
             if let Some(d) = next.checked_duration_since(Instant::now()) {
                 std::thread::sleep(d);
             }
+        }
+    }
+
+    /// One 10 ms step `k` of the ECUs: take the setpoints received, send
+    /// the axis feedback (and the valve feedback every second step).
+    fn step(&mut self, k: u64, estop_counter: &mut u8) {
+        while let Ok(Some(r)) = self.node.try_recv() {
+            if let Rx::Frame(f) = r.rx {
+                if let Ok(Message::Setpoint(sp)) = decode(&f, &self.addrs) {
+                    let j = sp.axis as usize;
+                    let sc = self.script.lock().unwrap().clone();
+                    if !sc.frozen {
+                        self.pos[j] = sp.position;
+                    }
+                    self.seen.lock().unwrap().setpoints[j].push((
+                        r.at.0,
+                        sp.counter,
+                        sp.mode,
+                        sp.position,
+                        sp.velocity,
+                    ));
+                }
+            }
+        }
+        let sc = self.script.lock().unwrap().clone();
+        for j in 0..NJ {
+            if sc.silent == Some(j) {
+                continue;
+            }
+            let fb = Message::AxisFeedback(AxisFeedback {
+                axis: AXES[j],
+                counter: self.tx[j].next_counter(),
+                mode: SetpointMode::Track,
+                position: self.pos[j],
+                velocity: 0.0,
+                status: AxisStatus::EMPTY,
+            });
+            let _ = self.node.send(&encode(&fb, &self.addrs).unwrap());
+            if k.is_multiple_of(2) {
+                let vf = Message::ValveFeedback(ValveFeedback {
+                    axis: AXES[j],
+                    counter: self.tx[NJ + j].next_counter(),
+                    pressure_a: 5e6,
+                    pressure_b: 5e6,
+                    spool: 0.0,
+                    faults: if j == 2 {
+                        ValveFaults::from_bits(sc.valve_faults)
+                    } else {
+                        ValveFaults::EMPTY
+                    },
+                });
+                let _ = self.node.send(&encode(&vf, &self.addrs).unwrap());
+            }
+        }
+        if sc.estop {
+            *estop_counter = estop_counter.wrapping_add(1);
+            let m = Message::EmergencyStop(EmergencyStop {
+                sender: Node::Ecu(Axis::Boom),
+                active: true,
+                reason: StopReason::Operator,
+                counter: *estop_counter,
+            });
+            let _ = self.node.send(&encode(&m, &self.addrs).unwrap());
         }
     }
 }
@@ -875,4 +881,220 @@ fn the_streaming_path_does_not_allocate() {
         allocs, 0,
         "the streaming thread allocated {allocs} times over 250 periods"
     );
+}
+
+/// The loop driven period by period from the test's thread on a bus with a
+/// simulated clock, the fake ECUs stepped in between: deterministic, and
+/// every period's setpoint can be read from the streamer itself.
+struct Sim<'q> {
+    bus: InProcessBus,
+    s: Streamer<'q, BusNode>,
+    fake: Fake,
+    cycle: CycleEnd<'q>,
+    log: Vec<Event>,
+    k: u64,
+    estop_counter: u8,
+    time_s: f64,
+}
+
+impl Sim<'_> {
+    /// One 10 ms period: the ECUs answer the last setpoints, their frames
+    /// cross the bus, the loop runs its period, its frames cross the bus.
+    fn tick(&mut self) {
+        self.fake.step(self.k, &mut self.estop_counter);
+        self.k += 1;
+        self.bus.advance(5_000);
+        self.s.period(self.time_s, 0.01);
+        self.bus.advance(5_000);
+        self.time_s += 0.01;
+        while let Some(e) = self.cycle.events.dequeue() {
+            self.log.push(e);
+        }
+    }
+
+    fn state(&self) -> State {
+        self.s.sup.state()
+    }
+
+    /// Ticks until `pred` holds, at most `periods` times.
+    fn until(&mut self, periods: usize, what: &str, pred: impl Fn(&Self) -> bool) {
+        for _ in 0..periods {
+            if pred(self) {
+                return;
+            }
+            self.tick();
+        }
+        assert!(
+            pred(self),
+            "{what}: not within {periods} periods; state {}, events {:?}",
+            self.state().name(),
+            self.log
+        );
+    }
+
+    /// One period of a controlled stop: the swing's setpoint speed may only
+    /// fall, by at most `decel` rad/s^2. Returns the speed after it.
+    fn tick_stopping(&mut self, decel: f64) -> f64 {
+        let prev = self.s.sp_qd[0].abs();
+        self.tick();
+        let v = self.s.sp_qd[0].abs();
+        assert!(
+            v <= prev + 1e-12,
+            "swing speed grew while stopping: {prev} -> {v} rad/s"
+        );
+        assert!(
+            prev - v <= decel * 0.01 * (1.0 + 1e-9),
+            "swing speed fell {prev} -> {v} rad/s in one period (limit {decel} rad/s^2), now {}",
+            self.state().name()
+        );
+        v
+    }
+
+    /// [`Self::tick_stopping`] until the supervisor leaves `state`, at most
+    /// `periods` times. Returns the speed of the last period in `state`.
+    fn ramp_in(&mut self, state: State, decel: f64, periods: usize) -> f64 {
+        let mut prev = self.s.sp_qd[0].abs();
+        for _ in 0..periods {
+            let v = self.tick_stopping(decel);
+            if self.state() != state {
+                return prev;
+            }
+            prev = v;
+        }
+        panic!(
+            "still {} after {periods} periods; events {:?}",
+            state.name(),
+            self.log
+        );
+    }
+
+    fn transitions(&self) -> Vec<(State, State)> {
+        transitions(&self.log)
+    }
+}
+
+/// Runs `f` on a [`Sim`] of `env`'s loop.
+fn sim<R>(env: &Env, f: impl FnOnce(&mut Sim<'_>) -> R) -> R {
+    let bus = InProcessBus::new(BusConfig::simulated());
+    let rt_node = bus.connect("runtime");
+    let fake = Fake {
+        node: bus.connect("ecus"),
+        addrs: Addresses::DEFAULT,
+        pos: env.pos0,
+        tx: Default::default(),
+        script: Arc::new(Mutex::new(Script::default())),
+        seen: Arc::new(Mutex::new(Seen::default())),
+    };
+    let mut handover = Handover::new();
+    let (cycle, stream) = handover.split();
+    let s = Streamer::new(
+        env.setup.clone(),
+        rt_node,
+        stream,
+        Arc::new(Shared::default()),
+    )
+    .unwrap();
+    let mut sim = Sim {
+        bus,
+        s,
+        fake,
+        cycle,
+        log: Vec::new(),
+        k: 0,
+        estop_counter: 0,
+        time_s: 0.0,
+    };
+    sim.until(50, "self test", |s| s.state() == State::Ready);
+    f(&mut sim)
+}
+
+/// Starts a 1 rad swing move and runs until the swing is at speed.
+fn swing_at_speed(e: &Env, sim: &mut Sim<'_>) {
+    let mut b = e.q0;
+    b[0] += 1.0;
+    assert!(sim
+        .cycle
+        .motions
+        .enqueue(simple_motion(e, 1, e.q0, b, &FLAT))
+        .is_ok());
+    sim.until(300, "swing at speed", |s| s.s.sp_qd[0] > 0.3);
+    assert_eq!(sim.state(), State::Active);
+}
+
+#[test]
+fn a_stop_and_a_resume_in_one_period_stop_under_control_and_the_next_motion_runs() {
+    let e = env();
+    let decel = e.setup.supervisor.stop_deceleration[0];
+    sim(&e, |sim| {
+        swing_at_speed(&e, sim);
+        // Both in the queue for the same period.
+        assert!(sim.cycle.control.enqueue(Trigger::OperatorStop).is_ok());
+        assert!(sim.cycle.control.enqueue(Trigger::Resume).is_ok());
+        let last = sim.ramp_in(State::Active, decel, 1);
+        assert!(last > 0.3, "{last}");
+        assert_eq!(sim.state(), State::Hold);
+        // The resume waits until the stop has brought the swing to rest.
+        assert_eq!(sim.ramp_in(State::Hold, decel, 100), 0.0);
+        assert_eq!(sim.state(), State::Ready);
+        assert!(
+            sim.log
+                .iter()
+                .any(|e| matches!(e, Event::MotionAborted { motion: 1, .. })),
+            "{:?}",
+            sim.log
+        );
+        // Nothing is left running: a motion from here starts and ends.
+        let here = sim.s.sp_q;
+        assert!(sim
+            .cycle
+            .motions
+            .enqueue(simple_motion(&e, 2, here, e.q0, &FLAT))
+            .is_ok());
+        sim.until(3, "second motion started", |s| s.state() == State::Active);
+        sim.until(1000, "second motion done", |s| {
+            s.log
+                .iter()
+                .any(|e| matches!(e, Event::MotionDone { motion: 2, .. }))
+        });
+        assert_eq!(sim.state(), State::Ready);
+        assert_eq!(
+            sim.transitions(),
+            vec![
+                (State::Init, State::Ready),
+                (State::Ready, State::Active),
+                (State::Active, State::Hold),
+                (State::Hold, State::Ready),
+                (State::Ready, State::Active),
+                (State::Active, State::Ready),
+            ]
+        );
+    });
+}
+
+#[test]
+fn a_stop_after_a_waiting_resume_drops_the_resume() {
+    let e = env();
+    let decel = e.setup.supervisor.stop_deceleration[0];
+    sim(&e, |sim| {
+        swing_at_speed(&e, sim);
+        assert!(sim.cycle.control.enqueue(Trigger::OperatorStop).is_ok());
+        sim.tick();
+        assert_eq!(sim.state(), State::Hold);
+        sim.tick();
+        assert!(sim.cycle.control.enqueue(Trigger::Resume).is_ok());
+        sim.tick();
+        // The operator stops again while the resume waits for the ramp.
+        assert!(sim.cycle.control.enqueue(Trigger::OperatorStop).is_ok());
+        sim.tick();
+        assert!(sim.s.sp_qd[0] > 0.1, "the ramp ended early");
+        sim.until(100, "at rest", |s| s.s.sp_qd[0] == 0.0);
+        for _ in 0..20 {
+            sim.tick();
+        }
+        assert_eq!(sim.state(), State::Hold, "{:?}", sim.log);
+        // A resume now, at rest, is taken at once.
+        assert!(sim.cycle.control.enqueue(Trigger::Resume).is_ok());
+        let _ = sim.ramp_in(State::Hold, decel, 1);
+        assert_eq!(sim.state(), State::Ready);
+    });
 }
