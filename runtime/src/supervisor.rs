@@ -22,6 +22,11 @@
 //!
 //! Anything else is refused (no transition) and reported as such, e.g.
 //! `Start` in Hold, `Resume` in Fault, `Reset` while the e-stop is pressed.
+//!
+//! The streaming thread hands a `Resume` or `Reset` over only once the
+//! machine is at rest (the controlled stop ended; see `stream`), so that
+//! leaving Hold or Fault never cuts a stop ramp short; a later stop drops
+//! a waiting one.
 
 use core::fmt;
 

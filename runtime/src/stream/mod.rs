@@ -6,10 +6,10 @@
 //! state change, with the transition's reason) and
 //! publishes `excavator/state` (and `excavator/status` every N periods).
 //! Operator commands from `excavator/command` (stop, resume, reset) reach
-//! the supervisor at the start of the next period. A resume waits until the
-//! machine is at rest: the running motion taken off and the controlled
-//! stop ended, also when the stop came in the same period; a later stop
-//! drops a waiting resume.
+//! the supervisor at the start of the next period. A resume or a reset
+//! waits until the machine is at rest: the running motion taken off and the
+//! controlled stop ended, also when the stop came in the same period; a
+//! later stop drops a waiting resume or reset.
 //!
 //! Nothing on this path locks or allocates: motions arrive through the
 //! lock-free queues of [`handover`], statistics live in fixed storage, the
@@ -241,8 +241,8 @@ pub struct Streamer<'q, T: CanTransport> {
     ramp: Option<StopRamp>,
     /// Operator commands received since the last period, oldest first.
     operator: heapless::Vec<Trigger, OPERATOR_SLOTS>,
-    /// Resumes that came while the machine was still being stopped, for
-    /// when it is at rest ([`Streamer::settling`]).
+    /// Resumes and resets that came while the machine was still being
+    /// stopped, oldest first, for when it is at rest ([`Streamer::settling`]).
     deferred: heapless::Vec<Trigger, 2>,
     commands_received: u64,
     commands_ignored: u64,
@@ -420,15 +420,18 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         })
     }
 
-    /// A trigger from the cycle thread or the operator. A resume that comes
-    /// while the machine is still being stopped ([`Self::settling`]) waits
-    /// until it is at rest: leaving Hold mid-ramp would drop the velocity
-    /// setpoints to zero in one period (and, with the stop in the same
-    /// period, leave the running motion in place, so that no other motion
-    /// would ever start). A later stop drops it ([`Self::trigger`]).
+    /// A trigger from the cycle thread or the operator. A resume or a reset
+    /// that comes while the machine is still being stopped
+    /// ([`Self::settling`]) waits until it is at rest: leaving Hold or Fault
+    /// mid-ramp would drop the velocity setpoints to zero in one period
+    /// (Init and Ready hold; and, with the stop in the same period, the
+    /// running motion would stay in place, so that no other motion would
+    /// ever start). A later stop drops it ([`Self::trigger`]). The
+    /// supervisor decides on it when it is applied (a reset while the fault
+    /// is present again is refused then).
     fn take_trigger(&mut self, t: Trigger) {
         match t {
-            Trigger::Resume if self.settling() => {
+            Trigger::Resume | Trigger::Reset if self.settling() => {
                 if !self.deferred.contains(&t) {
                     // At most one of each kind: never full.
                     let _ = self.deferred.push(t);
@@ -485,7 +488,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     fn trigger(&mut self, t: Trigger) {
         let out = self.sup.handle(t, self.time_s);
-        // A stop after a waiting resume wins: the operator's or an e-stop
+        // A stop after a waiting resume or reset wins: the operator's or an e-stop
         // (also when already stopped), or any transition into a stop.
         if matches!(t, Trigger::OperatorStop | Trigger::EmergencyStop { .. })
             || matches!(out, Outcome::Changed(tr) if tr.to.stopping())

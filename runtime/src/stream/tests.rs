@@ -891,6 +891,7 @@ struct Sim<'q> {
     s: Streamer<'q, BusNode>,
     fake: Fake,
     cycle: CycleEnd<'q>,
+    script: Arc<Mutex<Script>>,
     log: Vec<Event>,
     k: u64,
     estop_counter: u8,
@@ -977,12 +978,13 @@ impl Sim<'_> {
 fn sim<R>(env: &Env, f: impl FnOnce(&mut Sim<'_>) -> R) -> R {
     let bus = InProcessBus::new(BusConfig::simulated());
     let rt_node = bus.connect("runtime");
+    let script = Arc::new(Mutex::new(Script::default()));
     let fake = Fake {
         node: bus.connect("ecus"),
         addrs: Addresses::DEFAULT,
         pos: env.pos0,
         tx: Default::default(),
-        script: Arc::new(Mutex::new(Script::default())),
+        script: Arc::clone(&script),
         seen: Arc::new(Mutex::new(Seen::default())),
     };
     let mut handover = Handover::new();
@@ -999,6 +1001,7 @@ fn sim<R>(env: &Env, f: impl FnOnce(&mut Sim<'_>) -> R) -> R {
         s,
         fake,
         cycle,
+        script,
         log: Vec::new(),
         k: 0,
         estop_counter: 0,
@@ -1096,5 +1099,50 @@ fn a_stop_after_a_waiting_resume_drops_the_resume() {
         assert!(sim.cycle.control.enqueue(Trigger::Resume).is_ok());
         let _ = sim.ramp_in(State::Hold, decel, 1);
         assert_eq!(sim.state(), State::Ready);
+    });
+}
+
+#[test]
+fn a_reset_during_a_faults_stop_ramp_waits_until_the_machine_stands() {
+    let mut e = env();
+    // A slow ramp: the fault's cause clears long before the machine stands.
+    let decel = 0.2;
+    e.setup.supervisor.stop_deceleration = [decel; NJ];
+    sim(&e, |sim| {
+        swing_at_speed(&e, sim);
+        sim.script.lock().unwrap().valve_faults = ValveFaults::SPOOL.bits();
+        sim.until(5, "valve fault", |s| s.state() == State::Fault);
+        for _ in 0..3 {
+            sim.tick_stopping(decel);
+        }
+        sim.script.lock().unwrap().valve_faults = 0;
+        // The watchdog sees the bits cleared (valve feedback every 20 ms).
+        for _ in 0..5 {
+            sim.tick_stopping(decel);
+        }
+        assert_eq!(sim.state(), State::Fault);
+        assert_eq!(sim.s.fb.axes[2].valve_faults, 0, "fault still present");
+        assert!(sim.s.sp_qd[0] > 0.2, "the ramp ended early");
+        assert!(sim.cycle.control.enqueue(Trigger::Reset).is_ok());
+        assert_eq!(sim.ramp_in(State::Fault, decel, 300), 0.0);
+        // The self test may pass in the reset's own period.
+        assert!(
+            matches!(sim.state(), State::Init | State::Ready),
+            "{}",
+            sim.state().name()
+        );
+        sim.until(50, "self test after the reset", |s| {
+            s.state() == State::Ready
+        });
+        assert_eq!(
+            sim.transitions(),
+            vec![
+                (State::Init, State::Ready),
+                (State::Ready, State::Active),
+                (State::Active, State::Fault),
+                (State::Fault, State::Init),
+                (State::Init, State::Ready),
+            ]
+        );
     });
 }
