@@ -2,6 +2,13 @@
 //! streaming period: feedback age, E2E errors in a sliding window,
 //! tracking error that persists, valve fault bits, and the start-up check.
 //! Fixed storage; no allocation.
+//!
+//! Times are the transport's clock, which is monotonic (SocketCAN's and the
+//! in-process bus's). Should a time still come earlier than one recorded
+//! (a clock that steps back), no difference underflows: the start-up and
+//! persistence timers restart from the earlier time, and the E2E window
+//! moves back with it (errors already counted age out one window later), so
+//! nothing fires without its full time.
 
 use can_io::{Axis, AxisStatus};
 use excavator_config::SupervisorSettings;
@@ -57,12 +64,17 @@ impl Watchdog {
 
     fn roll(&mut self, now_us: u64) {
         let idx = now_us / self.bucket_us;
+        if idx < self.bucket_index {
+            // The clock went back: the counts stay, and the window ages
+            // them out from here.
+            self.bucket_index = idx;
+        }
         let steps = idx.saturating_sub(self.bucket_index);
         for k in 0..steps.min(WINDOW_BUCKETS as u64) {
             let b = ((self.bucket_index + 1 + k) % WINDOW_BUCKETS as u64) as usize;
             self.buckets[b] = 0;
         }
-        self.bucket_index = self.bucket_index.max(idx);
+        self.bucket_index = idx;
     }
 
     /// Adds `n` E2E errors at `now_us`.
@@ -87,6 +99,7 @@ impl Watchdog {
         let timeout_us = (self.cfg.feedback_timeout * 1e6) as u64;
         let (axis, age) = fb.oldest(can_io::Timestamp(now_us));
         if state == State::Init {
+            self.started_us = self.started_us.min(now_us);
             let elapsed = now_us.saturating_sub(self.started_us);
             if fb.all_reported() && age <= timeout_us {
                 // Self test below, after the fault bits.
@@ -133,8 +146,11 @@ impl Watchdog {
         }
         match tracking_error {
             Some(e) if e > self.cfg.tracking_error_limit => {
-                let since = *self.tracking_since_us.get_or_insert(now_us);
-                if now_us - since >= (self.cfg.tracking_error_persist * 1e6) as u64 {
+                // Above the limit since then (or since now, if the clock
+                // went back past it).
+                let since = self.tracking_since_us.map_or(now_us, |s| s.min(now_us));
+                self.tracking_since_us = Some(since);
+                if now_us.saturating_sub(since) >= (self.cfg.tracking_error_persist * 1e6) as u64 {
                     let _ = out.push(Trigger::TrackingError {
                         error_m: e,
                         limit_m: self.cfg.tracking_error_limit,
@@ -305,6 +321,50 @@ mod tests {
                     ..
                 }
             )),
+            "{t:?}"
+        );
+    }
+
+    #[test]
+    fn a_clock_that_steps_back_restarts_the_timers_without_a_trigger() {
+        let s = settings();
+        let persist_us = (s.tracking_error_persist * 1e6) as u64;
+        let startup_us = (s.startup_timeout * 1e6) as u64;
+        let window_us = (s.e2e_window * 1e6) as u64;
+        assert!(persist_us >= 30_000, "{persist_us}");
+        let mut w = Watchdog::new(s.clone(), 10_000_000);
+        let mut v = view();
+        w.add_e2e_errors(10_000_000, 4);
+        report(&mut v, 10_000_000, AxisStatus::EMPTY);
+        let (t, _) = w.check(State::Active, &v, 10_000_000, Some(0.3));
+        assert!(t.is_empty(), "{t:?}");
+        // The clock steps back 5 s with the error still above the limit:
+        // no trigger before it has persisted from there.
+        let back = 5_000_000;
+        let mut now = back;
+        while now < back + persist_us {
+            report(&mut v, now, AxisStatus::EMPTY);
+            let (t, _) = w.check(State::Active, &v, now, Some(0.3));
+            assert!(t.is_empty(), "at {now} us: {t:?}");
+            now += 10_000;
+        }
+        report(&mut v, now, AxisStatus::EMPTY);
+        let (t, _) = w.check(State::Active, &v, now, Some(0.3));
+        assert!(
+            has(&t, |t| matches!(t, Trigger::TrackingError { .. })),
+            "at {now} us: {t:?}"
+        );
+        // E2E errors counted before the step age out one window after it.
+        assert_eq!(w.e2e_errors(now), 4);
+        assert_eq!(w.e2e_errors(back + window_us + window_us / 10), 0);
+        // The start-up timeout runs from the earlier time.
+        let mut w = Watchdog::new(s, 10_000_000);
+        let v = view();
+        let (t, _) = w.check(State::Init, &v, back, None);
+        assert!(t.is_empty(), "{t:?}");
+        let (t, f) = w.check(State::Init, &v, back + startup_us + 10_000, None);
+        assert!(
+            f && has(&t, |t| matches!(t, Trigger::StartupTimeout { .. })),
             "{t:?}"
         );
     }
