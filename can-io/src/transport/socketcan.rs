@@ -1,8 +1,10 @@
 //! SocketCAN transport (Linux): a raw `CAN_RAW` socket on `can0`, `vcan0`, ...
 //!
 //! - blocking receive with timeout (`SO_RCVTIMEO`) and non-blocking receive;
-//! - kernel receive timestamps (`SO_TIMESTAMPNS`) where the kernel delivers
-//!   them, else the time the frame was read;
+//! - receive timestamps and [`CanTransport::now`] on one monotonic clock
+//!   ([`monotonic_now`]: `CLOCK_MONOTONIC`), a frame stamped when it is
+//!   read (not with the kernel's `SO_TIMESTAMPNS` stamp, which is wall-clock
+//!   time and steps with it);
 //! - error frames enabled and mapped to [`BusEvent`]s: bus-off,
 //!   error-passive, warning, restarted, ... (see [`BusEvent::from_error_frame`]).
 
@@ -10,7 +12,8 @@ use crate::frame::{Frame, Timestamp};
 use crate::transport::{BusEvent, CanTransport, Received, Rx};
 use socketcan::{CanFrame, CanSocket, EmbeddedFrame, ShouldRetry, Socket, SocketOptions};
 use std::io;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Errors of the SocketCAN transport.
 #[derive(Debug)]
@@ -45,14 +48,38 @@ pub struct SocketCanTransport {
     sock: CanSocket,
     iface: String,
     nonblocking: bool,
-    kernel_timestamps: bool,
 }
 
-fn micros_since_epoch(t: SystemTime) -> Timestamp {
+fn micros_since_epoch(t: SystemTime) -> u64 {
+    t.duration_since(UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+/// The transport's clock: `CLOCK_MONOTONIC` (`std::time::Instant`), in µs
+/// counted from the wall-clock time (µs since the UNIX epoch) of its first
+/// use in this process, as the in-process bus's wall clock does. It never
+/// steps: the wall clock (`SystemTime`) this transport used before moved
+/// with every step of the system time (NTP, `date`), and after a step back
+/// the watchdog's differences against times recorded earlier underflowed,
+/// and feedback stamped before the step looked fresh until the clock caught
+/// up (the feedback timeout blind for the step's length). Stamps of two
+/// processes stay comparable to within the wall clock's corrections since
+/// each one started.
+pub fn monotonic_now() -> Timestamp {
+    static ORIGIN: OnceLock<(Instant, u64)> = OnceLock::new();
+    let origin = *ORIGIN.get_or_init(|| (Instant::now(), micros_since_epoch(SystemTime::now())));
+    micros_at(origin, Instant::now())
+}
+
+/// `at` on the clock that reads `origin.1` µs at the instant `origin.0`
+/// (an instant before it reads `origin.1`).
+fn micros_at(origin: (Instant, u64), at: Instant) -> Timestamp {
+    let us = at.saturating_duration_since(origin.0).as_micros();
     Timestamp(
-        t.duration_since(UNIX_EPOCH)
-            .map(|d| d.as_micros() as u64)
-            .unwrap_or(0),
+        origin
+            .1
+            .saturating_add(u64::try_from(us).unwrap_or(u64::MAX)),
     )
 }
 
@@ -86,7 +113,7 @@ pub fn to_socketcan(frame: &Frame) -> Option<CanFrame> {
 }
 
 impl SocketCanTransport {
-    /// Opens `iface`, enables all error frames and kernel timestamps.
+    /// Opens `iface` and enables all error frames.
     pub fn open(iface: &str) -> Result<Self, SocketCanError> {
         let open_err = |source| SocketCanError::Open {
             iface: iface.to_string(),
@@ -94,20 +121,12 @@ impl SocketCanTransport {
         };
         let sock = CanSocket::open(iface).map_err(open_err)?;
         sock.set_error_filter_accept_all().map_err(open_err)?;
-        let kernel_timestamps = match sock.set_recv_timestamp(true) {
-            Ok(()) => true,
-            Err(e) => {
-                log::warn!("{iface}: no kernel receive timestamps ({e}); using read time");
-                false
-            }
-        };
         sock.set_write_timeout(Duration::from_millis(100))
             .map_err(open_err)?;
         Ok(Self {
             sock,
             iface: iface.to_string(),
             nonblocking: false,
-            kernel_timestamps,
         })
     }
 
@@ -116,9 +135,11 @@ impl SocketCanTransport {
         &self.iface
     }
 
-    /// Whether receive timestamps come from the kernel.
+    /// Whether receive timestamps come from the kernel: no, never since
+    /// they are wall-clock time; frames are stamped with [`monotonic_now`]
+    /// as they are read.
     pub fn has_kernel_timestamps(&self) -> bool {
-        self.kernel_timestamps
+        false
     }
 
     fn set_nonblocking(&mut self, on: bool) -> Result<(), SocketCanError> {
@@ -130,16 +151,14 @@ impl SocketCanTransport {
     }
 
     fn read(&mut self) -> Result<Option<Received>, SocketCanError> {
-        let result = if self.kernel_timestamps {
-            self.sock
-                .read_frame_with_timestamps()
-                .map(|(f, ts)| (f, ts.socket.map(micros_since_epoch)))
-        } else {
-            self.sock.read_frame().map(|f| (f, None))
-        };
-        match result {
-            Ok((frame, ts)) => Ok(Some(Received {
-                at: ts.unwrap_or_else(|| micros_since_epoch(SystemTime::now())),
+        match self.sock.read_frame() {
+            // Stamped on the monotonic clock as it is read. The kernel's
+            // receive timestamp (SO_TIMESTAMPNS) would be earlier and more
+            // exact, but it is CLOCK_REALTIME, which steps; the streaming
+            // thread drains the socket every period, so a frame's age reads
+            // at most one period young (10 ms against the 100 ms timeout).
+            Ok(frame) => Ok(Some(Received {
+                at: monotonic_now(),
                 rx: from_socketcan(&frame),
             })),
             Err(e) if e.should_retry() || e.kind() == io::ErrorKind::TimedOut => Ok(None),
@@ -176,7 +195,7 @@ impl CanTransport for SocketCanTransport {
     }
 
     fn now(&self) -> Timestamp {
-        micros_since_epoch(SystemTime::now())
+        monotonic_now()
     }
 }
 
@@ -260,5 +279,39 @@ mod tests {
             let s = to_socketcan(&f).unwrap();
             assert_eq!(from_socketcan(&s), Rx::Frame(f));
         }
+    }
+
+    #[test]
+    fn the_clock_counts_monotonic_microseconds_from_a_wall_clock_origin() {
+        let t0 = Instant::now();
+        let origin = (t0, 1_700_000_000_000_000);
+        assert_eq!(micros_at(origin, t0), Timestamp(origin.1));
+        assert_eq!(
+            micros_at(origin, t0 + Duration::from_micros(1_500_250)),
+            Timestamp(origin.1 + 1_500_250)
+        );
+        // An instant before the origin reads the origin, never a wrap.
+        if let Some(before) = t0.checked_sub(Duration::from_secs(1)) {
+            assert_eq!(micros_at(origin, before), Timestamp(origin.1));
+        }
+        // This process's clock: started at the wall clock, and it follows
+        // Instant, never going back.
+        let start = Instant::now();
+        let first = monotonic_now();
+        let wall = micros_since_epoch(SystemTime::now());
+        assert!(first.0.abs_diff(wall) < 600_000_000, "{first:?} vs {wall}");
+        let mut last = first;
+        for _ in 0..10_000 {
+            let t = monotonic_now();
+            assert!(t.0 >= last.0, "{t:?} after {last:?}");
+            last = t;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+        let moved = monotonic_now().0 - first.0;
+        let elapsed = start.elapsed().as_micros() as u64;
+        assert!(
+            (20_000..=elapsed + 1).contains(&moved),
+            "{moved} us in {elapsed} us"
+        );
     }
 }
