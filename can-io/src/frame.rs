@@ -132,10 +132,12 @@ pub fn standard_id(raw: u16) -> Option<Id> {
 
 /// A point in time in microseconds.
 ///
-/// Transports that read a wall clock (SocketCAN kernel timestamps, the
-/// in-process bus in wall-clock mode) count from the UNIX epoch, so that
-/// candump logs carry real dates; the in-process bus in simulated mode counts
-/// from its configured start. Only differences matter to the E2E receiver.
+/// Transports on a host clock (SocketCAN, the in-process bus in wall-clock
+/// mode) count on the monotonic clock from the wall-clock time of its first
+/// use, i.e. about the UNIX epoch, so that candump logs carry real dates and
+/// a step of the system time moves no stamp; the in-process bus in
+/// simulated mode counts from its configured start. Only differences
+/// matter to the E2E receiver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
 pub struct Timestamp(pub u64);
 

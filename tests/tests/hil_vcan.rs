@@ -153,7 +153,8 @@ fn now_us() -> u64 {
         .unwrap_or(0)
 }
 
-/// Every frame on the bus, with its kernel timestamp, also written as a
+/// Every frame on the bus, with its receive timestamp (stamped as the
+/// recorder reads it, on the transport's monotonic clock), also written as a
 /// candump log (`candump -L` format).
 struct Capture {
     stop: Arc<AtomicBool>,

@@ -126,8 +126,9 @@ pub enum Rx {
     Bus(BusEvent),
 }
 
-/// A reception with its timestamp (kernel receive time on SocketCAN where
-/// available, bus delivery time on the in-process bus).
+/// A reception with its timestamp (the time it was read on SocketCAN, on
+/// the monotonic clock of `socketcan::monotonic_now`; bus delivery time on
+/// the in-process bus).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Received {
     /// When it was received.

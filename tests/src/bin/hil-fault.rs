@@ -13,7 +13,9 @@
 //!
 //! `--delay S` waits before injecting (the process is up, its socket open).
 //! Prints one JSON line at the end: kind, frames sent, first and last
-//! injection time (µs since the epoch, the clock of kernel timestamps).
+//! injection time (µs since the epoch; the SocketCAN stamps of the other
+//! processes count on the monotonic clock from the wall-clock time of their
+//! start, so the two agree to within the system time's corrections since).
 //! Linux only.
 
 #[cfg(target_os = "linux")]
