@@ -71,6 +71,9 @@ pub fn parse_line(line: &str, line_no: usize) -> Result<Entry, ParseError> {
         .and_then(|t| t.strip_suffix(')'))
         .ok_or(e("timestamp not in parentheses"))?;
     let (secs, frac) = ts.split_once('.').ok_or(e("timestamp without fraction"))?;
+    if secs.is_empty() || !secs.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(e("bad timestamp seconds"));
+    }
     let secs: u64 = secs.parse().map_err(|_| e("bad timestamp seconds"))?;
     if frac.len() != 6 || !frac.bytes().all(|b| b.is_ascii_digit()) {
         return Err(e("timestamp fraction must have 6 digits"));
@@ -78,6 +81,11 @@ pub fn parse_line(line: &str, line_no: usize) -> Result<Entry, ParseError> {
     let micros: u64 = frac.parse().map_err(|_| e("bad timestamp fraction"))?;
     let at = Timestamp(secs.saturating_mul(1_000_000).saturating_add(micros));
     let (id_s, data_s) = body.split_once('#').ok_or(e("frame without '#'"))?;
+    // Digits only: `from_str_radix` would take `+12` as 0x12 (and `+1` as a
+    // data byte), turning a damaged line into a different frame.
+    if id_s.is_empty() || !id_s.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(e("bad identifier"));
+    }
     let raw = u32::from_str_radix(id_s, 16).map_err(|_| e("bad identifier"))?;
     let rx = if id_s.len() == 8 && raw & err::FLAG != 0 {
         let data = parse_hex(data_s).ok_or(e("bad error-frame data"))?;
@@ -98,8 +106,10 @@ pub fn parse_line(line: &str, line_no: usize) -> Result<Entry, ParseError> {
         let frame = if let Some(dlc) = data_s.strip_prefix('R') {
             let dlc = if dlc.is_empty() {
                 0
-            } else {
+            } else if dlc.bytes().all(|b| b.is_ascii_digit()) {
                 dlc.parse().map_err(|_| e("bad remote dlc"))?
+            } else {
+                return Err(e("bad remote dlc"));
             };
             Frame::new_remote(id, dlc).ok_or(e("remote dlc above 8"))?
         } else {
@@ -114,8 +124,10 @@ pub fn parse_line(line: &str, line_no: usize) -> Result<Entry, ParseError> {
     })
 }
 
+/// Hex bytes, two ASCII hex digits each: `from_str_radix` alone would also
+/// take a sign (`+1` parses as 0x01), which candump never writes.
 fn parse_hex(s: &str) -> Option<Vec<u8>> {
-    if s.len() % 2 != 0 || s.len() > 16 {
+    if s.len() % 2 != 0 || s.len() > 16 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
         return None;
     }
     (0..s.len())

@@ -91,6 +91,25 @@ fn malformed_lines_are_rejected_with_their_line_number() {
     }
 }
 
+#[test]
+fn signs_and_other_non_digits_are_rejected() {
+    // `from_str_radix` and `str::parse` accept a leading `+`; candump never
+    // writes one, so a line with one is damaged, not another frame.
+    let cases = [
+        ("(1.000000) can0 +12#+1+2", "(1.000000) can0 012#0102"),
+        ("(1.000000) can0 012#+1+2", "(1.000000) can0 012#0102"),
+        ("(1.000000) can0 +12#0102", "(1.000000) can0 012#0102"),
+        ("(1.000000) can0 +8EF2210#00", "(1.000000) can0 08EF2210#00"),
+        ("(+1.000000) can0 012#01", "(1.000000) can0 012#01"),
+        ("(1.000000) can0 012#R+2", "(1.000000) can0 012#R2"),
+    ];
+    for (i, (bad, good)) in cases.iter().enumerate() {
+        parse_line(good, i + 1).unwrap_or_else(|e| panic!("{good}: {e}"));
+        let err = parse_line(bad, i + 1).expect_err(bad);
+        assert_eq!(err.line, i + 1);
+    }
+}
+
 fn record_demo_traffic(path: &Path) -> Vec<Frame> {
     let bus = InProcessBus::new(BusConfig::simulated());
     let file = std::fs::File::create(path).unwrap();
