@@ -1,6 +1,8 @@
-//! The receive path of one node in one place: classify, E2E-check and
-//! decode every frame, count what is rejected, and once per control cycle
-//! report each watched stream's status. `no_std`, fixed capacity.
+//! The receive path of one node in one place: classify, decode and E2E-check
+//! every frame, count what is rejected, and once per control cycle report
+//! each watched stream's status. `no_std`, fixed capacity. Only a frame that
+//! decodes can be accepted by its stream's E2E receiver (see
+//! [`Inbox::receive`]).
 //!
 //! ```
 //! # use can_io::*;
@@ -34,9 +36,11 @@ pub struct RejectCounters {
     pub unknown_id: u32,
     /// DLC other than 8.
     pub wrong_dlc: u32,
-    /// CRC mismatch on a protected frame of an unwatched stream.
+    /// CRC mismatch on a protected frame of an unwatched stream (on a
+    /// watched one it is the E2E receiver's `CrcError`).
     pub crc_mismatch: u32,
-    /// Raw value out of range / undefined enum value.
+    /// Raw value out of range / undefined enum value, on any stream: for a
+    /// watched one the frame never reaches the E2E receiver.
     pub out_of_range: u32,
 }
 
@@ -161,22 +165,42 @@ impl Inbox {
 
     /// Handles one received frame. Malformed frames are counted and returned
     /// as the error; frames of watched streams go through their E2E receiver.
+    ///
+    /// A frame of a watched stream is decoded *before* its E2E check: one
+    /// whose CRC is intact but whose values do not decode (an undefined enum
+    /// value, a raw value out of range) is counted as `out_of_range` and
+    /// returned as that error without reaching the E2E receiver, so it
+    /// neither refreshes the stream's timeout nor advances its counter. A
+    /// stream of nothing but such frames goes `NoNewData` -> `Timeout` at
+    /// [`end_cycle`](Self::end_cycle) like a silent one. A CRC mismatch on a
+    /// watched stream stays the E2E receiver's business (`CrcError`,
+    /// [`Inbound::Discarded`]).
     pub fn receive(&mut self, frame: &Frame, at: Timestamp) -> Result<Inbound, DecodeError> {
         let inst = classify(frame, &self.addrs).inspect_err(|e| self.rejected.count(e))?;
-        let mut e2e = None;
-        if let Some(stream) = slot(&inst).and_then(|s| self.streams[s].as_mut()) {
-            let st = stream.rx.check(Some(frame.data8()), at);
-            stream.last = Some(st);
-            if !st.is_usable() {
-                return Ok(Inbound::Discarded {
-                    instance: inst,
-                    e2e: st,
-                });
-            }
-            e2e = Some(st);
+        let decoded = decode(frame, &self.addrs);
+        let Some(stream) = slot(&inst).and_then(|s| self.streams[s].as_mut()) else {
+            let message = decoded.inspect_err(|e| self.rejected.count(e))?;
+            return Ok(Inbound::Message { message, e2e: None });
+        };
+        if let Err(e @ DecodeError::OutOfRange { .. }) = decoded {
+            self.rejected.count(&e);
+            return Err(e);
         }
-        let message = decode(frame, &self.addrs).inspect_err(|e| self.rejected.count(e))?;
-        Ok(Inbound::Message { message, e2e })
+        let st = stream.rx.check(Some(frame.data8()), at);
+        stream.last = Some(st);
+        if !st.is_usable() {
+            return Ok(Inbound::Discarded {
+                instance: inst,
+                e2e: st,
+            });
+        }
+        // Usable means the CRC matched, and decode() found nothing else
+        // wrong above: `decoded` is Ok here.
+        let message = decoded.inspect_err(|e| self.rejected.count(e))?;
+        Ok(Inbound::Message {
+            message,
+            e2e: Some(st),
+        })
     }
 
     /// Ends a control cycle: every watched stream that got no frame since the

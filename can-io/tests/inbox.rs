@@ -163,6 +163,134 @@ fn ecu_inbox_watches_only_its_setpoint() {
     assert_eq!(inbox.rejected().crc_mismatch, 1);
 }
 
+fn setpoint(axis: Axis, counter: u8) -> Frame {
+    let sp = Setpoint {
+        axis,
+        counter,
+        mode: SetpointMode::Track,
+        position: 0.4,
+        velocity: 0.05,
+        feed_forward: 0.0,
+    };
+    encode(&Message::Setpoint(sp), &Addresses::DEFAULT).unwrap()
+}
+
+/// `f` with signal `signal` set to `raw` and the E2E CRC recomputed: a frame
+/// a faulty sender sealed correctly.
+fn resealed(f: &Frame, signal: &str, raw: i64) -> Frame {
+    let inst = can_io::classify(f, &Addresses::DEFAULT).unwrap();
+    let spec = inst.signals().iter().find(|s| s.name == signal).unwrap();
+    let mut word = u64::from_le_bytes(*f.data8());
+    spec.pack(&mut word, raw);
+    let mut d = word.to_le_bytes();
+    d[0] = can_io::crc::e2e_crc(inst.data_id().unwrap(), &d[1..]);
+    Frame::with_data8(ExtendedId::new(f.raw_id()).unwrap(), d)
+}
+
+#[test]
+fn undecodable_frames_with_a_good_crc_do_not_feed_the_e2e_receiver() {
+    const PERIOD: u64 = 10_000;
+    let a = Addresses::DEFAULT;
+    let inst = Instance {
+        kind: MessageKind::Setpoint,
+        node: Node::Ecu(Axis::Stick),
+    };
+    let mut inbox = Inbox::for_node(Node::Ecu(Axis::Stick), a, TIMEOUT, Timestamp(0));
+    assert!(matches!(
+        inbox.receive(&setpoint(Axis::Stick, 0), Timestamp(PERIOD)),
+        Ok(Inbound::Message {
+            e2e: Some(E2eStatus::Ok),
+            ..
+        })
+    ));
+    inbox.end_cycle(Timestamp(PERIOD));
+    // From now on the sender seals frames with Mode = 2 (undefined), counter
+    // running on: the CRC is good, the values are not.
+    let mut statuses = Vec::new();
+    for k in 1..=8u64 {
+        let at = Timestamp((k + 1) * PERIOD);
+        let f = resealed(&setpoint(Axis::Stick, k as u8), "Mode", 2);
+        assert_eq!(
+            can_io::crc::e2e_crc(inst.data_id().unwrap(), &f.data8()[1..]),
+            f.data8()[0]
+        );
+        assert_eq!(
+            inbox.receive(&f, at),
+            Err(DecodeError::OutOfRange {
+                instance: inst,
+                signal: "Mode",
+                raw: 2
+            })
+        );
+        let st = inbox.end_cycle(at);
+        let st = st.iter().flatten().next().unwrap();
+        assert_eq!(st.instance, inst);
+        statuses.push(st.status);
+    }
+    // Like silence: the last accepted frame was at 10 ms, so the stream is
+    // NoNewData up to 40 ms and Timeout from 50 ms on.
+    let want: Vec<E2eStatus> = (1..=8u64)
+        .map(|k| {
+            if k * PERIOD > TIMEOUT {
+                E2eStatus::Timeout
+            } else {
+                E2eStatus::NoNewData
+            }
+        })
+        .collect();
+    assert_eq!(statuses, want);
+    assert_eq!(inbox.rejected().out_of_range, 8);
+    let c = *inbox.receiver(&inst).unwrap().counters();
+    assert_eq!((c.ok, c.timeout, c.no_new_data), (1, 5, 3));
+    let (_, _, timeouts, rejected) = inbox.heartbeat_counts();
+    assert_eq!((timeouts, rejected), (5, 8));
+    // A good frame restarts the sequence.
+    assert!(matches!(
+        inbox.receive(&setpoint(Axis::Stick, 9), Timestamp(10 * PERIOD)),
+        Ok(Inbound::Message {
+            e2e: Some(E2eStatus::Ok),
+            ..
+        })
+    ));
+    // Bad CRC and bad values: the CRC is what the stream reports.
+    let mut d = *resealed(&setpoint(Axis::Stick, 10), "Mode", 2).data8();
+    d[0] ^= 0x01;
+    let both = Frame::with_data8(ExtendedId::new(inst.id(&a).as_raw()).unwrap(), d);
+    assert_eq!(
+        inbox.receive(&both, Timestamp(11 * PERIOD)),
+        Ok(Inbound::Discarded {
+            instance: inst,
+            e2e: E2eStatus::CrcError
+        })
+    );
+    assert_eq!(inbox.rejected().out_of_range, 8);
+}
+
+#[test]
+fn undecodable_feedback_times_out_on_the_runtime_side() {
+    // The runtime's feedback path: an ECU sending valid-CRC axis feedback
+    // with an undefined Mode must look like a silent ECU, not a live one.
+    let a = Addresses::DEFAULT;
+    let mut inbox = Inbox::for_node(Node::Runtime, a, TIMEOUT, Timestamp(0));
+    let boom = fb_inst(Axis::Boom);
+    let mut last = None;
+    for k in 0..10u64 {
+        let at = Timestamp((k + 1) * 10_000);
+        let f = feedback(Axis::Boom, k as u8);
+        let f = if k == 0 { f } else { resealed(&f, "Mode", 3) };
+        let r = inbox.receive(&f, at);
+        assert_eq!(r.is_ok(), k == 0, "frame {k}: {r:?}");
+        last = inbox
+            .end_cycle(at)
+            .iter()
+            .flatten()
+            .find(|s| s.instance == boom)
+            .map(|s| s.status);
+    }
+    assert_eq!(last, Some(E2eStatus::Timeout));
+    assert_eq!(inbox.receiver(&boom).unwrap().counters().ok, 1);
+}
+
 #[test]
 fn runtime_sees_a_lossy_ecu_on_the_bus() {
     let bus = InProcessBus::new(BusConfig::simulated());

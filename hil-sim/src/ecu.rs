@@ -10,7 +10,10 @@
 //!    is counted and flagged (`Saturated`, the protocol has no flag of its
 //!    own for it). An `EmergencyStop` with `active` from any node latches
 //!    the e-stop until [`ValveEcu::reset`]. Malformed frames are counted by
-//!    the inbox (`RejectedFrames` in the heartbeat), never a panic.
+//!    the inbox (`RejectedFrames` in the heartbeat), never a panic; that
+//!    includes a setpoint whose CRC is intact but whose values do not decode
+//!    (e.g. an undefined `Mode`): it is not a usable setpoint and does not
+//!    refresh the setpoint timeout.
 //! 2. **Safe state**: spool centred, integrator cleared, when the e-stop is
 //!    latched, the setpoint stream timed out (no usable setpoint for
 //!    `setpoint_timeout_us`), the last setpoint frame failed E2E (CRC,

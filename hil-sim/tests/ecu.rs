@@ -114,6 +114,69 @@ fn corrupted_setpoints_hold_until_a_good_one() {
     );
 }
 
+/// `f` with signal `signal` set to `raw` and its E2E CRC recomputed: what
+/// a faulty sender that seals whatever it sends puts on the bus.
+fn resealed(f: &can_io::Frame, signal: &str, raw: i64) -> can_io::Frame {
+    let inst = can_io::classify(f, &Addresses::DEFAULT).unwrap();
+    let spec = inst.signals().iter().find(|s| s.name == signal).unwrap();
+    let mut word = u64::from_le_bytes(*f.data8());
+    spec.pack(&mut word, raw);
+    let mut d = word.to_le_bytes();
+    d[0] = can_io::crc::e2e_crc(inst.data_id().unwrap(), &d[1..]);
+    can_io::Frame::with_data8(embedded_can::ExtendedId::new(f.raw_id()).unwrap(), d)
+}
+
+#[test]
+fn undecodable_setpoints_with_a_good_crc_time_out_like_silence() {
+    let (mut ls, mut rt, mut inbox) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 300, s0 + 0.3);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+    assert!(
+        ls.rig.plant.state().axes[1].spool.abs() > 0.1,
+        "boom moving"
+    );
+    let rejected0 = ls.rig.ecus[1].rejected_frames();
+    // 1 s of boom setpoints with Mode = 2 (undefined), counter running on
+    // and the CRC intact, still asking for s0 + 0.3.
+    let mut q = None;
+    for k in 0..1000 {
+        if k % 10 == 0 {
+            let mut sps = rt.setpoints(&MID, &[0.0; 4], &[0.0; 4]);
+            sps[1].position = s0 + 0.3;
+            for (j, sp) in sps.into_iter().enumerate() {
+                let f = can_io::encode(&Message::Setpoint(sp), &Addresses::DEFAULT).unwrap();
+                let f = if j == 1 { resealed(&f, "Mode", 2) } else { f };
+                rt.transport_mut().send(&f).unwrap();
+            }
+        }
+        ls.step().unwrap();
+        if k == 60 {
+            // 60 ms > the 50 ms setpoint timeout
+            assert!(ls.rig.ecus[1].in_safe_state(), "timed out");
+            let st = boom_status(&mut rt, &mut inbox).expect("feedback");
+            assert!(st.contains(AxisStatus::SETPOINT_TIMEOUT));
+        }
+        if k >= 300 {
+            // The spool has closed (it lags its command by its own dynamics).
+            let q1 = ls.rig.plant.state().q[1];
+            let (lo, hi) = q.unwrap_or((q1, q1));
+            q = Some((lo.min(q1), hi.max(q1)));
+        }
+    }
+    assert!(ls.rig.ecus[1].in_safe_state());
+    assert!(!ls.rig.ecus[0].in_safe_state(), "the other axes track on");
+    assert_eq!(ls.rig.plant.spool_commands()[1], 0.0);
+    // Held: only the sway of the other axes, which keep tracking, moves it
+    // (the reviewer saw it driven from 0.46 to 0.73 rad before the fix).
+    let (lo, hi) = q.unwrap();
+    assert!(hi - lo < 5e-3, "load held: boom within [{lo}, {hi}] rad");
+    assert_eq!(ls.rig.ecus[1].rejected_frames() - rejected0, 100);
+    // Good setpoints resume tracking.
+    stream(&mut ls, &mut rt, 50, s0);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+}
+
 #[test]
 fn out_of_range_setpoints_are_clamped_and_flagged() {
     let (mut ls, mut rt, mut inbox) = rig();
