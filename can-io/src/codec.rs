@@ -5,6 +5,11 @@
 //! kinds), every signal's raw range. The first failure is returned as a typed
 //! [`DecodeError`]; nothing panics on any input. Stateful E2E checks
 //! (counter sequence, timeouts) belong to [`crate::e2e::E2eReceiver`].
+//!
+//! One exception to the range check: the `Reason` of an `EmergencyStop`.
+//! A stop must latch on `Active` alone, so a reason this receiver does not
+//! know (a newer sender, a value outside the table) decodes as
+//! [`StopReason::Unspecified`] instead of rejecting the frame.
 
 use crate::addr::{Addresses, Axis};
 use crate::crc::e2e_crc;
@@ -242,6 +247,10 @@ pub fn decode(frame: &Frame, addrs: &Addresses) -> Result<Message, DecodeError> 
     for (slot, s) in raws.iter_mut().zip(t) {
         let r = s.unpack(word);
         if r < s.raw_min || r > s.raw_max {
+            if let Some(substitute) = lenient_on_decode(inst, s) {
+                *slot = substitute;
+                continue;
+            }
             return Err(DecodeError::OutOfRange {
                 instance: inst,
                 signal: s.name,
@@ -321,6 +330,15 @@ pub fn decode(frame: &Frame, addrs: &Addresses) -> Result<Message, DecodeError> 
             counter: r.u8(5),
         }),
     })
+}
+
+/// The raw value that stands in for an out-of-range one of signal `s`, for
+/// the only signal that has one: an emergency stop's `Reason` (an unknown
+/// reason is [`StopReason::Unspecified`]; the stop itself is `Active`).
+/// Every other signal is rejected when out of range.
+fn lenient_on_decode(inst: Instance, s: &SignalSpec) -> Option<i64> {
+    (inst.kind == crate::spec::MessageKind::EmergencyStop && s.name == "Reason")
+        .then_some(i64::from(StopReason::Unspecified.to_raw()))
 }
 
 /// Range-checked raw values of one frame, with typed accessors.

@@ -64,7 +64,8 @@ wire_enum!(
 wire_enum!(
     /// Why an emergency stop was requested (signal `Reason`).
     StopReason {
-        /// Not specified.
+        /// Not specified. Also what [`crate::decode`] makes of a raw reason
+        /// outside this table: an e-stop latches on `Active` alone.
         Unspecified = 0,
         /// Operator stop button.
         Operator = 1,
@@ -287,7 +288,7 @@ pub struct EmergencyStop {
     pub sender: Node,
     /// `Active`: the sender requests the stop (repeat while true).
     pub active: bool,
-    /// `Reason`.
+    /// `Reason` (`Unspecified` when the received raw value is unknown).
     pub reason: StopReason,
     /// `EStopCounter`, wraps at 256.
     pub counter: u8,

@@ -79,8 +79,11 @@ pub struct SignalSpec {
     pub raw_max: i64,
     /// SI unit ("" for counts, enums and flags).
     pub unit: &'static str,
-    /// Out-of-range handling on encode. Decode always rejects raw values
-    /// outside `raw_min..=raw_max`: a correct sender never produces them.
+    /// Out-of-range handling on encode. Decode rejects raw values outside
+    /// `raw_min..=raw_max` (a correct sender never produces them), with one
+    /// exception: an emergency stop's `Reason`, where an unknown value
+    /// decodes as `Unspecified` so that the stop still latches (see
+    /// [`crate::codec`]).
     pub policy: Policy,
     /// One-line description (DBC `CM_`).
     pub comment: &'static str,

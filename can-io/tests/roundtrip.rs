@@ -4,9 +4,9 @@
 mod common;
 
 use can_io::{
-    classify, decode, encode, AddressError, Addresses, Axis, DecodeError, EncodeError, Frame,
-    Heartbeat, Instance, Message, MessageKind, Node, NodeState, Policy, Setpoint, SetpointMode,
-    INSTANCES,
+    classify, decode, encode, AddressError, Addresses, Axis, DecodeError, EmergencyStop,
+    EncodeError, Frame, Heartbeat, Instance, Message, MessageKind, Node, NodeState, Policy,
+    Setpoint, SetpointMode, StopReason, INSTANCES,
 };
 use common::{build, Rng};
 use embedded_can::{ExtendedId, Frame as _, StandardId};
@@ -270,6 +270,62 @@ fn out_of_range_raw_values_are_rejected_on_decode() {
         Err(DecodeError::OutOfRange {
             instance: hb,
             signal: "State",
+            raw: 9
+        })
+    );
+}
+
+#[test]
+fn an_estop_with_an_unknown_reason_still_decodes_as_a_stop() {
+    let a = Addresses::DEFAULT;
+    let stops: Vec<Instance> = INSTANCES
+        .iter()
+        .copied()
+        .filter(|i| i.kind == MessageKind::EmergencyStop)
+        .collect();
+    assert_eq!(stops.len(), 5, "runtime and four ECUs");
+    for inst in stops {
+        let id = inst.id(&a).as_raw();
+        for reason in 0..=255u8 {
+            for active in [1u8, 0] {
+                // Active = bit 0, Reason = byte 1, EStopCounter = byte 2.
+                let f = ext(id, &[active, reason, 42, 0, 0, 0, 0, 0]);
+                let want = StopReason::from_raw(reason.into()).unwrap_or(StopReason::Unspecified);
+                assert_eq!(
+                    decode(&f, &a),
+                    Ok(Message::EmergencyStop(EmergencyStop {
+                        sender: inst.node,
+                        active: active == 1,
+                        reason: want,
+                        counter: 42,
+                    })),
+                    "{inst} active {active} reason {reason}"
+                );
+            }
+        }
+        // Only the reason is lenient: the frame's shape is still checked.
+        let short = ext(id, &[1, 9, 42]);
+        assert_eq!(
+            decode(&short, &a),
+            Err(DecodeError::WrongDlc {
+                instance: inst,
+                dlc: 3
+            })
+        );
+        let rtr = Frame::new_remote(ExtendedId::new(id).unwrap(), 8).unwrap();
+        assert_eq!(decode(&rtr, &a), Err(DecodeError::RemoteFrame { id }));
+    }
+    // And every other enum stays strict, e.g. the supervisor's hold reason.
+    let sup = Instance {
+        kind: MessageKind::SupervisorStatus,
+        node: Node::Runtime,
+    };
+    let f = ext(sup.id(&a).as_raw(), &[0, 9, 0, 0, 0, 0, 0, 0]);
+    assert_eq!(
+        decode(&f, &a),
+        Err(DecodeError::OutOfRange {
+            instance: sup,
+            signal: "HoldReason",
             raw: 9
         })
     );

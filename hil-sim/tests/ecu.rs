@@ -94,6 +94,33 @@ fn emergency_stop_latches_every_ecu() {
 }
 
 #[test]
+fn emergency_stop_with_an_unknown_reason_latches_every_ecu() {
+    let (mut ls, mut rt, _) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 200, s0 + 0.3);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+    // A runtime e-stop whose Reason (byte 1) is 9: not in the table (0..=5),
+    // e.g. from a newer sender. Active alone must latch it.
+    let stop = can_io::EmergencyStop {
+        sender: Node::Runtime,
+        active: true,
+        reason: can_io::StopReason::Operator,
+        counter: 1,
+    };
+    let f = can_io::encode(&Message::EmergencyStop(stop), &Addresses::DEFAULT).unwrap();
+    let mut d = *f.data8();
+    d[1] = 9;
+    let f = can_io::Frame::with_data8(embedded_can::ExtendedId::new(f.raw_id()).unwrap(), d);
+    rt.transport_mut().send(&f).unwrap();
+    stream(&mut ls, &mut rt, 100, s0 + 0.3); // setpoints keep coming
+    for e in &ls.rig.ecus {
+        assert!(e.estop_latched() && e.in_safe_state(), "{:?}", e.axis());
+        assert_eq!(e.rejected_frames(), 0, "{:?}", e.axis());
+    }
+    assert_eq!(ls.rig.plant.spool_commands(), [0.0; 4]);
+}
+
+#[test]
 fn corrupted_setpoints_hold_until_a_good_one() {
     let (mut ls, mut rt, _) = rig();
     let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
