@@ -6,9 +6,27 @@
 //!
 //! Layout in every protected frame: byte 0 = CRC, byte 1 bits 0..3 = counter.
 //!
-//! A 4-bit counter cannot tell "16 frames lost" from "in sequence": the
-//! timeout closes that gap, so configure it below 16 periods (e.g. 3-5
-//! periods; at 100 Hz, 30-50 ms).
+//! **Counter rule.** With `delta = (counter - last accepted counter) mod 16`:
+//! 0 is `Repeated`, 1 is `Ok`, 2..=[`MAX_DELTA_COUNTER`] (7) is
+//! `WrongSequence` (1..=6 frames lost; usable, the sequence resynchronises),
+//! and 8..=15 is `OutOfOrder`: a frame from the past (15 = one step behind,
+//! a duplicate delivered late by a reordering gateway, or a replay) or a
+//! loss too large to tell from one. It is not usable, does not
+//! resynchronise and does not refresh the timeout (AUTOSAR's
+//! MaxDeltaCounter).
+//!
+//! **Timeout.** A 4-bit counter cannot tell "16 frames lost" from "in
+//! sequence", nor "8 lost" from "8 behind": the timeout closes that gap.
+//! Configure it below 8 periods (e.g. 3-5 periods; at 100 Hz, 30-50 ms):
+//! then a healthy sender cannot produce a jump of 8 or more within the
+//! timeout (a longer gap restarts the sequence), and `OutOfOrder` only ever
+//! means an old frame. With a timeout of 8 or more periods (the runtime's
+//! 100 ms feedback timeout is 10 periods of the 100 Hz `AxisFeedback`), a
+//! real loss of 7 or more frames within the timeout shows as unusable
+//! `OutOfOrder` frames until the timeout expires and the next frame
+//! restarts the sequence: data is withheld, never old data accepted (a safe
+//! failure; the runtime's feedback timeout then faults, as it would for the
+//! same gap in silence). Keep it below 16 periods in any case.
 
 use crate::crc::e2e_crc;
 use crate::frame::Timestamp;
@@ -16,6 +34,11 @@ use crate::spec::Instance;
 
 /// Alive counter modulus.
 pub const COUNTER_MODULUS: u8 = 16;
+
+/// Largest counter jump still taken as new data (`WrongSequence`, 6 frames
+/// lost); a jump above it is [`E2eStatus::OutOfOrder`]. Half the counter
+/// range: a frame one step behind (jump 15) must never pass for 14 lost.
+pub const MAX_DELTA_COUNTER: u8 = 7;
 
 /// Sender side of one stream: hands out the alive counter.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -52,12 +75,18 @@ pub enum E2eStatus {
     /// CRC correct, same counter as the previous accepted frame: a stuck or
     /// duplicating sender. The data is not new.
     Repeated,
-    /// CRC correct, counter jumped: `lost` frames are missing (1..=14). The
-    /// data itself is intact and current; the sequence resynchronises on it.
+    /// CRC correct, counter jumped by 2..=[`MAX_DELTA_COUNTER`]: `lost`
+    /// frames are missing (1..=6). The data itself is intact and current;
+    /// the sequence resynchronises on it.
     WrongSequence {
         /// Frames missed between the previous accepted frame and this one.
         lost: u8,
     },
+    /// CRC correct, counter jumped by more than [`MAX_DELTA_COUNTER`]
+    /// (8..=15): a frame from the past (a late duplicate, a replay) or a
+    /// loss too large to tell from one. Not usable; neither resynchronises
+    /// nor refreshes the timeout (see the module doc).
+    OutOfOrder,
     /// CRC mismatch: corrupted, or a frame of another message (data ID).
     CrcError,
     /// No accepted frame for longer than the timeout.
@@ -84,6 +113,8 @@ pub struct E2eCounters {
     pub wrong_sequence: u32,
     /// Sum of `lost` over all wrong-sequence events.
     pub lost_frames: u32,
+    /// [`E2eStatus::OutOfOrder`].
+    pub out_of_order: u32,
     /// [`E2eStatus::CrcError`].
     pub crc_error: u32,
     /// [`E2eStatus::Timeout`].
@@ -99,6 +130,7 @@ impl E2eCounters {
             self.ok,
             self.repeated,
             self.wrong_sequence,
+            self.out_of_order,
             self.crc_error,
             self.timeout,
             self.no_new_data,
@@ -112,16 +144,17 @@ impl E2eCounters {
 /// Receiver side of one stream.
 ///
 /// Call [`check`](Self::check) with `Some(payload)` for every frame of the
-/// stream (after [`crate::classify`] routed it here) and with `None` once per
+/// stream (after [`crate::classify`] routed it here, and only for frames
+/// that decode: see [`crate::Inbox::receive`]) and with `None` once per
 /// control cycle in which none arrived. `now` must come from one clock (use
 /// the transport's receive timestamps and [`CanTransport::now`](crate::CanTransport::now)).
 ///
 /// Timeout is judged against the last *accepted* (Ok / WrongSequence)
 /// frame, so a sender that keeps repeating the same frame times out too.
 /// A new (counter changed) valid frame after a silent gap longer than the
-/// timeout restarts the sequence: it is reported as `Timeout` if no `None`
-/// check reported the gap already, else as `Ok`; the frame after it is
-/// judged normally. The first frame ever is `Ok`.
+/// timeout restarts the sequence, whatever its counter: it is reported as
+/// `Timeout` if no `None` check reported the gap already, else as `Ok`; the
+/// frame after it is judged normally. The first frame ever is `Ok`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct E2eReceiver {
     data_id: u16,
@@ -147,6 +180,7 @@ impl E2eReceiver {
                 repeated: 0,
                 wrong_sequence: 0,
                 lost_frames: 0,
+                out_of_order: 0,
                 crc_error: 0,
                 timeout: 0,
                 no_new_data: 0,
@@ -172,6 +206,11 @@ impl E2eReceiver {
     /// Checks one reception (`Some`) or one cycle without reception (`None`).
     pub fn check(&mut self, payload: Option<&[u8; 8]>, now: Timestamp) -> E2eStatus {
         let status = self.classify(payload, now);
+        self.count(status);
+        status
+    }
+
+    fn count(&mut self, status: E2eStatus) {
         let c = &mut self.counters;
         let slot = match status {
             E2eStatus::Ok => &mut c.ok,
@@ -180,12 +219,12 @@ impl E2eReceiver {
                 c.lost_frames = c.lost_frames.saturating_add(lost.into());
                 &mut c.wrong_sequence
             }
+            E2eStatus::OutOfOrder => &mut c.out_of_order,
             E2eStatus::CrcError => &mut c.crc_error,
             E2eStatus::Timeout => &mut c.timeout,
             E2eStatus::NoNewData => &mut c.no_new_data,
         };
         *slot = slot.saturating_add(1);
-        status
     }
 
     fn classify(&mut self, payload: Option<&[u8; 8]>, now: Timestamp) -> E2eStatus {
@@ -225,6 +264,11 @@ impl E2eReceiver {
             } else {
                 E2eStatus::Ok
             };
+        }
+        if delta > MAX_DELTA_COUNTER {
+            // From the past (or a loss beyond the rule): keep the sequence
+            // and the timeout where the last accepted frame left them.
+            return E2eStatus::OutOfOrder;
         }
         self.accept(counter, now);
         if delta == 1 {

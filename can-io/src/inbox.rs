@@ -84,7 +84,7 @@ pub enum Inbound {
         e2e: Option<E2eStatus>,
     },
     /// A frame of a watched stream that E2E says not to use (`Repeated`,
-    /// `CrcError`, `Timeout` after a silent gap).
+    /// `OutOfOrder`, `CrcError`, `Timeout` after a silent gap).
     Discarded {
         /// The stream.
         instance: Instance,
@@ -236,8 +236,8 @@ impl Inbox {
     }
 
     /// The totals a [`Heartbeat`](crate::Heartbeat) reports:
-    /// (CRC errors, sequence errors = repeated + wrong sequence, timeouts,
-    /// rejected frames), summed over the watched streams.
+    /// (CRC errors, sequence errors = repeated + wrong sequence + out of
+    /// order, timeouts, rejected frames), summed over the watched streams.
     pub fn heartbeat_counts(&self) -> (u32, u32, u32, u32) {
         let mut crc = 0u32;
         let mut seq = 0u32;
@@ -247,7 +247,8 @@ impl Inbox {
             crc = crc.saturating_add(c.crc_error);
             seq = seq
                 .saturating_add(c.repeated)
-                .saturating_add(c.wrong_sequence);
+                .saturating_add(c.wrong_sequence)
+                .saturating_add(c.out_of_order);
             timeouts = timeouts.saturating_add(c.timeout);
         }
         (crc, seq, timeouts, self.rejected.total())

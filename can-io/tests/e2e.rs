@@ -2,7 +2,7 @@
 //! data-ID masquerade property.
 
 use can_io::crc::e2e_crc;
-use can_io::e2e::COUNTER_MODULUS;
+use can_io::e2e::{COUNTER_MODULUS, MAX_DELTA_COUNTER};
 use can_io::{
     encode, Addresses, Axis, AxisFeedback, AxisStatus, E2eReceiver, E2eSender, E2eStatus, Instance,
     Message, MessageKind, Node, SetpointMode, Timestamp, INSTANCES,
@@ -64,7 +64,8 @@ fn repeated_frame_is_reported_and_counted() {
 
 #[test]
 fn wrong_sequence_reports_the_number_of_lost_frames() {
-    for lost in 1..COUNTER_MODULUS - 1 {
+    assert_eq!(MAX_DELTA_COUNTER, 7);
+    for lost in 1..MAX_DELTA_COUNTER {
         let mut rx = receiver();
         assert_eq!(rx.check(Some(&frame(14)), t(1)), E2eStatus::Ok);
         let next = (14 + lost + 1) % COUNTER_MODULUS;
@@ -77,6 +78,62 @@ fn wrong_sequence_reports_the_number_of_lost_frames() {
         assert_eq!(rx.counters().wrong_sequence, 1);
         assert_eq!(rx.counters().lost_frames, u32::from(lost));
     }
+}
+
+#[test]
+fn a_frame_one_step_behind_is_out_of_order_not_fourteen_lost() {
+    // A reordering gateway (or a replay) delivers counter 4 again, 1 ms
+    // after counter 5: jump 15, which must not pass for 14 lost frames.
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(4)), t(1)), E2eStatus::Ok);
+    assert_eq!(rx.check(Some(&frame(5)), t(2)), E2eStatus::Ok);
+    let late = Timestamp(t(2).0 + 1_000);
+    assert_eq!(rx.check(Some(&frame(4)), late), E2eStatus::OutOfOrder);
+    assert!(!E2eStatus::OutOfOrder.is_usable());
+    // The sequence stayed on 5.
+    assert_eq!(rx.check(Some(&frame(6)), t(3)), E2eStatus::Ok);
+    let c = rx.counters();
+    assert_eq!(
+        (c.ok, c.out_of_order, c.wrong_sequence, c.lost_frames),
+        (3, 1, 0, 0)
+    );
+    assert_eq!(c.total(), 4);
+}
+
+#[test]
+fn jumps_beyond_the_maximum_are_out_of_order_and_do_not_resynchronise() {
+    for delta in MAX_DELTA_COUNTER + 1..COUNTER_MODULUS {
+        let mut rx = receiver();
+        assert_eq!(rx.check(Some(&frame(14)), t(1)), E2eStatus::Ok);
+        let odd = (14 + delta) % COUNTER_MODULUS;
+        assert_eq!(
+            rx.check(Some(&frame(odd)), t(2)),
+            E2eStatus::OutOfOrder,
+            "delta {delta}"
+        );
+        // Judged against 14, not against the odd frame.
+        assert_eq!(
+            rx.check(Some(&frame(15)), t(2)),
+            E2eStatus::Ok,
+            "delta {delta}"
+        );
+        assert_eq!(rx.counters().out_of_order, 1);
+    }
+}
+
+#[test]
+fn out_of_order_frames_do_not_refresh_the_timeout() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    // Old frames keep arriving (counter 8..=10: jumps 8..=10 from 0).
+    for (i, c) in [(2, 8), (3, 9), (4, 10)] {
+        assert_eq!(rx.check(Some(&frame(c)), t(i)), E2eStatus::OutOfOrder);
+    }
+    // 40 ms after the last accepted frame: timed out as if silent.
+    assert_eq!(rx.check(None, t(5)), E2eStatus::Timeout);
+    // After the timeout any new frame restarts the sequence.
+    assert_eq!(rx.check(Some(&frame(12)), t(6)), E2eStatus::Ok);
+    assert_eq!(rx.check(Some(&frame(13)), t(7)), E2eStatus::Ok);
 }
 
 #[test]

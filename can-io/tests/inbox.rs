@@ -163,6 +163,36 @@ fn ecu_inbox_watches_only_its_setpoint() {
     assert_eq!(inbox.rejected().crc_mismatch, 1);
 }
 
+#[test]
+fn a_late_duplicate_is_discarded_as_out_of_order_and_counted() {
+    let mut inbox = Inbox::for_node(Node::Runtime, Addresses::DEFAULT, TIMEOUT, Timestamp(0));
+    for (c, at) in [(0, 10_000), (1, 20_000)] {
+        assert!(matches!(
+            inbox.receive(&feedback(Axis::Bucket, c), Timestamp(at)),
+            Ok(Inbound::Message {
+                e2e: Some(E2eStatus::Ok),
+                ..
+            })
+        ));
+    }
+    assert_eq!(
+        inbox.receive(&feedback(Axis::Bucket, 0), Timestamp(21_000)),
+        Ok(Inbound::Discarded {
+            instance: fb_inst(Axis::Bucket),
+            e2e: E2eStatus::OutOfOrder
+        })
+    );
+    assert!(matches!(
+        inbox.receive(&feedback(Axis::Bucket, 2), Timestamp(30_000)),
+        Ok(Inbound::Message {
+            e2e: Some(E2eStatus::Ok),
+            ..
+        })
+    ));
+    // Heartbeat: a sequence error, nothing rejected.
+    assert_eq!(inbox.heartbeat_counts(), (0, 1, 0, 0));
+}
+
 fn setpoint(axis: Axis, counter: u8) -> Frame {
     let sp = Setpoint {
         axis,

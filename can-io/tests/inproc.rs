@@ -142,8 +142,9 @@ fn drop_rate_loses_frames_and_e2e_counts_them() {
         dropped > 200 && dropped < 400,
         "dropped {dropped} of 1000 at rate 0.3"
     );
-    // Runs of 15+ lost frames alias with the 4-bit counter (the timeout's job);
-    // at rate 0.3 they do not occur in this seeded run, so the sums agree.
+    // Runs of 7+ lost frames would be OutOfOrder (jump beyond
+    // MAX_DELTA_COUNTER; with a sane timeout, the timeout's job); at rate 0.3
+    // they do not occur in this seeded run, so the sums agree.
     assert_eq!(u64::from(rx.counters().lost_frames), dropped);
     assert_eq!(
         u64::from(rx.counters().ok + rx.counters().wrong_sequence),

@@ -17,7 +17,7 @@
 //! 2. **Safe state**: spool centred, integrator cleared, when the e-stop is
 //!    latched, the setpoint stream timed out (no usable setpoint for
 //!    `setpoint_timeout_us`), the last setpoint frame failed E2E (CRC,
-//!    repeated counter) until the next good one, the setpoint says `Hold`,
+//!    repeated or out-of-order counter) until the next good one, the setpoint says `Hold`,
 //!    or no setpoint came yet. The closed-centre spool traps the oil: the
 //!    load is held.
 //! 3. **Position loop** otherwise: the target is extrapolated from the last
@@ -131,7 +131,7 @@ pub struct EcuStats {
     pub setpoints: u64,
     /// Setpoints whose position was clamped to the axis range.
     pub clamped: u64,
-    /// Setpoint frames discarded by E2E (CRC, repeated, late).
+    /// Setpoint frames discarded by E2E (CRC, repeated, out of order, late).
     pub e2e_discarded: u64,
     /// Ticks spent in the safe state.
     pub safe_ticks: u64,

@@ -126,7 +126,7 @@ impl FeedbackView {
         let c = &mut self.e2e[row];
         match s.status {
             E2eStatus::Ok => c[e2e::OK] += 1,
-            E2eStatus::Repeated => c[e2e::REPEATED] += 1,
+            E2eStatus::Repeated | E2eStatus::OutOfOrder => c[e2e::REPEATED] += 1,
             E2eStatus::WrongSequence { lost } => {
                 c[e2e::WRONG_SEQUENCE] += 1;
                 c[e2e::LOST] += u64::from(lost);
@@ -136,7 +136,7 @@ impl FeedbackView {
             E2eStatus::NoNewData => c[e2e::NO_NEW_DATA] += 1,
         }
         match s.status {
-            E2eStatus::CrcError | E2eStatus::Repeated => 1,
+            E2eStatus::CrcError | E2eStatus::Repeated | E2eStatus::OutOfOrder => 1,
             E2eStatus::WrongSequence { lost } => u32::from(lost),
             _ => 0,
         }
