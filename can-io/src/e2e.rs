@@ -1,8 +1,8 @@
 //! End-to-end protection in the AUTOSAR E2E sense: the sender numbers each
 //! frame of a stream with a 4-bit alive counter and seals it with a CRC-8
 //! over the stream's data ID and payload (see [`crate::crc`]); the receiver
-//! runs one [`E2eReceiver`] per stream and classifies every reception (and
-//! every control cycle without one).
+//! runs one [`E2eReceiver`] per stream and classifies every reception and
+//! every control cycle.
 //!
 //! Layout in every protected frame: byte 0 = CRC, byte 1 bits 0..3 = counter.
 //!
@@ -89,7 +89,10 @@ pub enum E2eStatus {
     OutOfOrder,
     /// CRC mismatch: corrupted, or a frame of another message (data ID).
     CrcError,
-    /// No accepted frame for longer than the timeout.
+    /// No accepted frame for longer than the timeout: reported by a cycle
+    /// check ([`E2eReceiver::end_cycle`], `check(None)`) whether or not
+    /// unusable frames arrived in the cycle, and by a frame check for a
+    /// repeated frame or a late new frame once the timeout has expired.
     Timeout,
     /// No frame this cycle, but still within the timeout.
     NoNewData,
@@ -124,7 +127,8 @@ pub struct E2eCounters {
 }
 
 impl E2eCounters {
-    /// Total checks performed.
+    /// Total checks performed (frame checks, and cycle checks that reported
+    /// `NoNewData` or `Timeout`).
     pub fn total(&self) -> u64 {
         [
             self.ok,
@@ -145,16 +149,20 @@ impl E2eCounters {
 ///
 /// Call [`check`](Self::check) with `Some(payload)` for every frame of the
 /// stream (after [`crate::classify`] routed it here, and only for frames
-/// that decode: see [`crate::Inbox::receive`]) and with `None` once per
-/// control cycle in which none arrived. `now` must come from one clock (use
-/// the transport's receive timestamps and [`CanTransport::now`](crate::CanTransport::now)).
+/// that decode: see [`crate::Inbox::receive`]), and [`end_cycle`](Self::end_cycle)
+/// once per control cycle (it calls `check(None)` for a cycle without
+/// frames). `now` must come from one clock (use the transport's receive
+/// timestamps and [`CanTransport::now`](crate::CanTransport::now)).
 ///
 /// Timeout is judged against the last *accepted* (Ok / WrongSequence)
-/// frame, so a sender that keeps repeating the same frame times out too.
-/// A new (counter changed) valid frame after a silent gap longer than the
-/// timeout restarts the sequence, whatever its counter: it is reported as
-/// `Timeout` if no `None` check reported the gap already, else as `Ok`; the
-/// frame after it is judged normally. The first frame ever is `Ok`.
+/// frame, so a sender that keeps repeating the same frame, or a stream of
+/// nothing but corrupted or out-of-order frames, times out too: the cycle
+/// check reports `Timeout` once the last accepted frame is older than the
+/// timeout, whatever arrived since. A new (counter changed) valid frame
+/// after a gap longer than the timeout restarts the sequence, whatever its
+/// counter: it is reported as `Timeout` if no cycle check reported the gap
+/// already, else as `Ok`; the frame after it is judged normally. The first
+/// frame ever is `Ok`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct E2eReceiver {
     data_id: u16,
@@ -162,6 +170,8 @@ pub struct E2eReceiver {
     last_counter: Option<u8>,
     last_accepted: Timestamp,
     timed_out: bool,
+    /// Status of the last frame checked since the last cycle check.
+    cycle_last: Option<E2eStatus>,
     counters: E2eCounters,
 }
 
@@ -175,6 +185,7 @@ impl E2eReceiver {
             last_counter: None,
             last_accepted: now,
             timed_out: false,
+            cycle_last: None,
             counters: E2eCounters {
                 ok: 0,
                 repeated: 0,
@@ -206,8 +217,33 @@ impl E2eReceiver {
     /// Checks one reception (`Some`) or one cycle without reception (`None`).
     pub fn check(&mut self, payload: Option<&[u8; 8]>, now: Timestamp) -> E2eStatus {
         let status = self.classify(payload, now);
+        self.cycle_last = payload.map(|_| status);
         self.count(status);
         status
+    }
+
+    /// Ends a control cycle and returns the stream's status for it: the
+    /// last frame's status if a frame was checked since the last cycle end
+    /// and either one was usable or the stream is within its timeout;
+    /// `Timeout` (counted) once the last accepted frame is older than the
+    /// timeout, even if unusable frames (`CrcError`, `Repeated`,
+    /// `OutOfOrder`) kept arriving, whose own statuses stay counted; and
+    /// `check(None, now)` (`NoNewData` / `Timeout`) if no frame came.
+    pub fn end_cycle(&mut self, now: Timestamp) -> E2eStatus {
+        match self.cycle_last.take() {
+            None => self.check(None, now),
+            // Usable, or a frame check that already reported the timeout.
+            Some(st) if st.is_usable() || st == E2eStatus::Timeout => st,
+            Some(st) => {
+                if now.micros_since(self.last_accepted) > self.timeout_us {
+                    self.timed_out = true;
+                    self.count(E2eStatus::Timeout);
+                    E2eStatus::Timeout
+                } else {
+                    st
+                }
+            }
+        }
     }
 
     fn count(&mut self, status: E2eStatus) {

@@ -99,7 +99,8 @@ pub struct StreamStatus {
     /// The stream.
     pub instance: Instance,
     /// Its last frame's status this cycle, or `NoNewData` / `Timeout` when
-    /// none arrived.
+    /// none arrived; `Timeout` also when frames arrived but none was
+    /// accepted for longer than the timeout (see [`E2eReceiver::end_cycle`]).
     pub status: E2eStatus,
 }
 
@@ -107,7 +108,6 @@ pub struct StreamStatus {
 struct Stream {
     instance: Instance,
     rx: E2eReceiver,
-    last: Option<E2eStatus>,
 }
 
 /// The receive path of one node (see the module doc).
@@ -152,7 +152,6 @@ impl Inbox {
                 streams[s] = Some(Stream {
                     instance: *inst,
                     rx,
-                    last: None,
                 });
             }
         }
@@ -187,7 +186,6 @@ impl Inbox {
             return Err(e);
         }
         let st = stream.rx.check(Some(frame.data8()), at);
-        stream.last = Some(st);
         if !st.is_usable() {
             return Ok(Inbound::Discarded {
                 instance: inst,
@@ -203,17 +201,17 @@ impl Inbox {
         })
     }
 
-    /// Ends a control cycle: every watched stream that got no frame since the
-    /// last call is checked for `NoNewData` / `Timeout`; returns each watched
-    /// stream's status for the cycle (index = stream slot, `None` = unwatched).
+    /// Ends a control cycle ([`E2eReceiver::end_cycle`] of every watched
+    /// stream): a stream that got no frame since the last call is checked
+    /// for `NoNewData` / `Timeout`, one that got only unusable frames
+    /// reports `Timeout` once its last accepted frame is older than the
+    /// timeout. Returns each watched stream's status for the cycle (index =
+    /// stream slot, `None` = unwatched).
     pub fn end_cycle(&mut self, now: Timestamp) -> [Option<StreamStatus>; STREAMS] {
         let mut out = [None; STREAMS];
         for (o, s) in out.iter_mut().zip(self.streams.iter_mut()) {
             if let Some(s) = s {
-                let status = match s.last.take() {
-                    Some(st) => st,
-                    None => s.rx.check(None, now),
-                };
+                let status = s.rx.end_cycle(now);
                 *o = Some(StreamStatus {
                     instance: s.instance,
                     status,

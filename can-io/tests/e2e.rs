@@ -194,6 +194,74 @@ fn stuck_sender_repeating_one_frame_times_out() {
 }
 
 #[test]
+fn unusable_frames_do_not_hold_off_the_timeout_at_the_cycle_check() {
+    // Frames keep arriving every cycle, but none is accepted after the one
+    // at 10 ms: corrupted or repeated. The cycle status turns Timeout 30 ms
+    // later, like silence, and each frame stays counted.
+    let mut corrupt = frame(1);
+    corrupt[5] ^= 0x10;
+    for (what, bad, frame_status) in [
+        ("corrupted", corrupt, E2eStatus::CrcError),
+        ("repeated", frame(0), E2eStatus::Repeated),
+    ] {
+        let mut rx = receiver();
+        assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+        assert_eq!(rx.end_cycle(t(1)), E2eStatus::Ok);
+        let mut cycle = Vec::new();
+        for i in 2..=8 {
+            let st = rx.check(Some(&bad), t(i));
+            // A repeated frame's own check reports the timeout too.
+            let expect = if frame_status == E2eStatus::Repeated && i > 4 {
+                E2eStatus::Timeout
+            } else {
+                frame_status
+            };
+            assert_eq!(st, expect, "{what}, cycle {i}");
+            cycle.push(rx.end_cycle(t(i)));
+        }
+        let (fs, to) = (frame_status, E2eStatus::Timeout);
+        assert_eq!(cycle, [fs, fs, fs, to, to, to, to], "{what}");
+        let c = rx.counters();
+        assert_eq!(c.timeout, 4, "{what}: one timeout per cycle");
+        if frame_status == E2eStatus::CrcError {
+            assert_eq!(c.crc_error, 7, "every corrupted frame counted");
+        } else {
+            assert_eq!(c.repeated, 3);
+        }
+        // The timeout was reported: the next good frame restarts the sequence.
+        assert_eq!(rx.check(Some(&frame(5)), t(9)), E2eStatus::Ok, "{what}");
+        assert_eq!(rx.end_cycle(t(9)), E2eStatus::Ok, "{what}");
+    }
+}
+
+#[test]
+fn an_out_of_order_frame_does_not_hold_off_the_timeout_at_the_cycle_check() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    // 29 ms after the last accepted frame: within the timeout.
+    let at = Timestamp(t(1).0 + TIMEOUT_US - 1_000);
+    assert_eq!(rx.check(Some(&frame(15)), at), E2eStatus::OutOfOrder);
+    // The cycle ends 31 ms after it.
+    let end = Timestamp(t(1).0 + TIMEOUT_US + 1_000);
+    assert_eq!(rx.end_cycle(end), E2eStatus::Timeout);
+    let c = rx.counters();
+    assert_eq!((c.out_of_order, c.timeout), (1, 1));
+    // Reported, so the next frame restarts the sequence.
+    assert_eq!(rx.check(Some(&frame(4)), t(5)), E2eStatus::Ok);
+}
+
+#[test]
+fn end_cycle_without_frames_is_check_none() {
+    let mut rx = receiver();
+    assert_eq!(rx.check(Some(&frame(0)), t(1)), E2eStatus::Ok);
+    assert_eq!(rx.end_cycle(t(1)), E2eStatus::Ok);
+    assert_eq!(rx.end_cycle(t(4)), E2eStatus::NoNewData);
+    assert_eq!(rx.end_cycle(t(5)), E2eStatus::Timeout);
+    let c = rx.counters();
+    assert_eq!((c.ok, c.no_new_data, c.timeout, c.total()), (1, 1, 1, 3));
+}
+
+#[test]
 fn frames_of_every_other_stream_fail_the_crc() {
     // For every pair of protected streams, a payload sealed for one fails the
     // other's check. The CRC is affine, so the CRC difference of two data

@@ -193,6 +193,50 @@ fn a_late_duplicate_is_discarded_as_out_of_order_and_counted() {
     assert_eq!(inbox.heartbeat_counts(), (0, 1, 0, 0));
 }
 
+#[test]
+fn a_stream_of_corrupted_frames_is_reported_and_counted_as_timed_out() {
+    // The README: Timeout = no accepted frame for longer than the timeout,
+    // also while corrupted frames keep arriving.
+    const PERIOD: u64 = 10_000;
+    let mut inbox = Inbox::for_node(Node::Runtime, Addresses::DEFAULT, TIMEOUT, Timestamp(0));
+    let boom = fb_inst(Axis::Boom);
+    inbox
+        .receive(&feedback(Axis::Boom, 0), Timestamp(PERIOD))
+        .unwrap();
+    inbox.end_cycle(Timestamp(PERIOD));
+    let mut statuses = Vec::new();
+    for k in 1..=6u64 {
+        let at = Timestamp((k + 1) * PERIOD);
+        let f = feedback(Axis::Boom, k as u8);
+        let mut d = *f.data8();
+        d[6] ^= 0x04;
+        let bad = Frame::new(ExtendedId::new(f.raw_id()).unwrap(), &d).unwrap();
+        assert_eq!(
+            inbox.receive(&bad, at),
+            Ok(Inbound::Discarded {
+                instance: boom,
+                e2e: E2eStatus::CrcError
+            })
+        );
+        let report = inbox.end_cycle(at);
+        statuses.push(
+            report
+                .iter()
+                .flatten()
+                .find(|s| s.instance == boom)
+                .unwrap()
+                .status,
+        );
+    }
+    use E2eStatus::{CrcError as C, Timeout as T};
+    assert_eq!(statuses, [C, C, C, T, T, T]);
+    let c = *inbox.receiver(&boom).unwrap().counters();
+    assert_eq!((c.crc_error, c.timeout), (6, 3));
+    // Heartbeat: 6 CRC errors; timeouts of boom (3) plus the seven streams
+    // that stayed silent since the start (from 40 ms: 4 cycles each).
+    assert_eq!(inbox.heartbeat_counts(), (6, 0, 3 + 7 * 4, 0));
+}
+
 fn setpoint(axis: Axis, counter: u8) -> Frame {
     let sp = Setpoint {
         axis,

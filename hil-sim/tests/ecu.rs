@@ -205,6 +205,50 @@ fn undecodable_setpoints_with_a_good_crc_time_out_like_silence() {
 }
 
 #[test]
+fn a_stream_of_corrupted_setpoints_is_flagged_as_a_timeout() {
+    let (mut ls, mut rt, mut inbox) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    stream(&mut ls, &mut rt, 100, s0);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+    // 100 ms of boom setpoints that all fail the CRC, one per 1 ms ECU tick,
+    // so that every cycle has a frame; the other axes get good ones at 100 Hz.
+    let send = |rt: &mut SetpointStreamer<BusNode>, sp, corrupt: bool| {
+        let f = can_io::encode(&Message::Setpoint(sp), &Addresses::DEFAULT).unwrap();
+        let mut d = *f.data8();
+        if corrupt {
+            d[4] ^= 0x01;
+        }
+        let f = can_io::Frame::with_data8(embedded_can::ExtendedId::new(f.raw_id()).unwrap(), d);
+        rt.transport_mut().send(&f).unwrap();
+    };
+    let mut boom = None;
+    for k in 0..100 {
+        if k % 10 == 0 {
+            let sps = rt.setpoints(&MID, &[0.0; 4], &[0.0; 4]);
+            boom = Some(sps[1]);
+            for sp in [sps[0], sps[2], sps[3]] {
+                send(&mut rt, sp, false);
+            }
+        }
+        send(&mut rt, boom.unwrap(), true);
+        ls.step().unwrap();
+    }
+    assert!(ls.rig.ecus[1].in_safe_state());
+    // (the last one may still be on the wire)
+    assert!(ls.rig.ecus[1].stats().e2e_discarded >= 99);
+    let st = boom_status(&mut rt, &mut inbox).expect("feedback");
+    assert!(st.contains(AxisStatus::SETPOINT_E2E_ERROR));
+    assert!(
+        st.contains(AxisStatus::SETPOINT_TIMEOUT),
+        "no accepted setpoint for 100 ms > 50 ms: {st:?}"
+    );
+    assert!(
+        !ls.rig.ecus[0].in_safe_state(),
+        "swing's setpoints are fine"
+    );
+}
+
+#[test]
 fn out_of_range_setpoints_are_clamped_and_flagged() {
     let (mut ls, mut rt, mut inbox) = rig();
     // 3.2 m is a valid CAN value but beyond the boom's stroke over its range.
