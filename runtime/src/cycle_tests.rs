@@ -56,6 +56,15 @@ fn hooked_session(
     (session, plant)
 }
 
+/// What the test planners return for a cycle they fail.
+fn no_plan(cycle: u32) -> PlanFailure {
+    PlanFailure {
+        cycle,
+        reason: "test",
+        message: format!("cycle {cycle}: no plan (test planner)"),
+    }
+}
+
 /// The real planner, except that its first `failures` calls from cycle
 /// `from` on fail.
 struct FailCalls {
@@ -73,11 +82,7 @@ impl CyclePlanner for FailCalls {
     ) -> Result<CyclePlan, PlanFailure> {
         if cycle >= self.from && self.failures > 0 {
             self.failures -= 1;
-            return Err(PlanFailure {
-                cycle,
-                reason: "test",
-                message: format!("cycle {cycle}: no plan (test planner)"),
-            });
+            return Err(no_plan(cycle));
         }
         self.inner.plan(cycle, terrain, previous)
     }
@@ -485,11 +490,7 @@ impl CyclePlanner for StopResumeThenFail {
             }
             assert_eq!(wanted, supervisor::READY, "the machine never held");
         }
-        Err(PlanFailure {
-            cycle,
-            reason: "test",
-            message: format!("cycle {cycle}: no plan (test planner)"),
-        })
+        Err(no_plan(cycle))
     }
 }
 
