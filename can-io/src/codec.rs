@@ -194,10 +194,34 @@ pub fn encode(msg: &Message, addrs: &Addresses) -> Result<Frame, EncodeError> {
         s.pack(&mut word, *r);
     }
     let mut data = word.to_le_bytes();
+    seal(&inst, &mut data);
+    Ok(Frame::with_data8(inst.id(addrs), data))
+}
+
+/// Writes the E2E CRC of a protected instance into byte 0.
+fn seal(inst: &Instance, data: &mut [u8; 8]) {
     if let Some(data_id) = inst.data_id() {
         data[0] = e2e_crc(data_id, &data[1..]);
     }
-    Ok(Frame::with_data8(inst.id(addrs), data))
+}
+
+/// `frame` with signal `signal` set to the raw value `raw` (no range check)
+/// and its E2E CRC recomputed: what a faulty sender that seals whatever it
+/// sends puts on the bus. For fault injection and tests; `None` when the
+/// frame is of no message or the message has no such signal.
+pub fn resealed_with_raw(
+    frame: &Frame,
+    addrs: &Addresses,
+    signal: &str,
+    raw: i64,
+) -> Option<Frame> {
+    let inst = classify(frame, addrs).ok()?;
+    let spec = inst.signals().iter().find(|s| s.name == signal)?;
+    let mut word = u64::from_le_bytes(*frame.data8());
+    spec.pack(&mut word, raw);
+    let mut data = word.to_le_bytes();
+    seal(&inst, &mut data);
+    Some(Frame::with_data8(inst.id(addrs), data))
 }
 
 /// The 8 flag bits as raw 0/1 values, LSB first.

@@ -54,7 +54,7 @@ pub mod candump;
 pub mod dbc;
 
 pub use addr::{AddressError, Addresses, Axis, Node};
-pub use codec::{classify, decode, encode, DecodeError};
+pub use codec::{classify, decode, encode, resealed_with_raw, DecodeError};
 pub use e2e::{E2eCounters, E2eReceiver, E2eSender, E2eStatus};
 pub use frame::{Frame, Timestamp};
 pub use inbox::{Inbound, Inbox, RejectCounters, StreamStatus};

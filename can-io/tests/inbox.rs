@@ -252,13 +252,7 @@ fn setpoint(axis: Axis, counter: u8) -> Frame {
 /// `f` with signal `signal` set to `raw` and the E2E CRC recomputed: a frame
 /// a faulty sender sealed correctly.
 fn resealed(f: &Frame, signal: &str, raw: i64) -> Frame {
-    let inst = can_io::classify(f, &Addresses::DEFAULT).unwrap();
-    let spec = inst.signals().iter().find(|s| s.name == signal).unwrap();
-    let mut word = u64::from_le_bytes(*f.data8());
-    spec.pack(&mut word, raw);
-    let mut d = word.to_le_bytes();
-    d[0] = can_io::crc::e2e_crc(inst.data_id().unwrap(), &d[1..]);
-    Frame::with_data8(ExtendedId::new(f.raw_id()).unwrap(), d)
+    can_io::resealed_with_raw(f, &Addresses::DEFAULT, signal, raw).unwrap()
 }
 
 #[test]

@@ -144,13 +144,7 @@ fn corrupted_setpoints_hold_until_a_good_one() {
 /// `f` with signal `signal` set to `raw` and its E2E CRC recomputed: what
 /// a faulty sender that seals whatever it sends puts on the bus.
 fn resealed(f: &can_io::Frame, signal: &str, raw: i64) -> can_io::Frame {
-    let inst = can_io::classify(f, &Addresses::DEFAULT).unwrap();
-    let spec = inst.signals().iter().find(|s| s.name == signal).unwrap();
-    let mut word = u64::from_le_bytes(*f.data8());
-    spec.pack(&mut word, raw);
-    let mut d = word.to_le_bytes();
-    d[0] = can_io::crc::e2e_crc(inst.data_id().unwrap(), &d[1..]);
-    can_io::Frame::with_data8(embedded_can::ExtendedId::new(f.raw_id()).unwrap(), d)
+    can_io::resealed_with_raw(f, &Addresses::DEFAULT, signal, raw).unwrap()
 }
 
 #[test]
