@@ -91,7 +91,7 @@ pub fn render(addrs: &Addresses) -> String {
         for s in inst.signals() {
             let _ = writeln!(
                 out,
-                "CM_ SG_ {id} {} \"{} Out of range on encode: {}.\";",
+                "CM_ SG_ {id} {} \"{}. Out of range on encode: {}.\";",
                 s.name,
                 s.comment,
                 s.policy.as_str()

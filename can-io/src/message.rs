@@ -272,7 +272,8 @@ pub struct Heartbeat {
     pub can_tx_errors: u8,
     /// `E2eCrcErrors`; saturates at 255 on the wire.
     pub crc_errors: u32,
-    /// `E2eSequenceErrors` (repeated + wrong sequence); saturates at 255.
+    /// `E2eSequenceErrors` (repeated + wrong sequence + out of order);
+    /// saturates at 255.
     pub sequence_errors: u32,
     /// `E2eTimeouts`; saturates at 255.
     pub timeouts: u32,

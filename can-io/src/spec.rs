@@ -678,7 +678,7 @@ pub const HEARTBEAT: [SignalSpec; 8] = [
         8,
         255,
         Policy::Saturate,
-        "E2E repeated + wrong-sequence frames, saturating",
+        "E2E repeated, wrong-sequence and out-of-order frames since start, saturating at 255",
     ),
     int(
         "E2eTimeouts",
