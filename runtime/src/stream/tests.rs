@@ -18,6 +18,7 @@ use planner_core::params::NJ;
 use super::handover::{CycleEnd, Event, Handover};
 use super::motion::{dwell, joint_move, motion, Motion, Segment, SegmentKind};
 use super::{Shared, StreamReport, StreamSetup, Streamer};
+use crate::ipc::{e2e, E2E_STREAMS};
 use crate::supervisor::{State, Trigger};
 
 const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
@@ -33,6 +34,9 @@ struct Script {
     valve_faults: u8,
     /// Send an active e-stop from the boom ECU.
     estop: bool,
+    /// Every ECU repeats the alive counter of its last frame: each frame
+    /// arrives intact and is discarded as `Repeated`.
+    repeat_counters: bool,
 }
 
 /// One received setpoint: (bus time us, counter, mode, position, velocity).
@@ -50,6 +54,8 @@ struct Fake {
     addrs: Addresses,
     pos: [f32; NJ],
     tx: [E2eSender; 2 * NJ],
+    /// The alive counter each stream sent last.
+    last_counter: [u8; 2 * NJ],
     script: Arc<Mutex<Script>>,
     seen: Arc<Mutex<Seen>>,
 }
@@ -67,6 +73,14 @@ impl Fake {
                 std::thread::sleep(d);
             }
         }
+    }
+
+    /// Stream `i`'s next alive counter, or its last one again.
+    fn counter(&mut self, i: usize, repeat: bool) -> u8 {
+        if !repeat {
+            self.last_counter[i] = self.tx[i].next_counter();
+        }
+        self.last_counter[i]
     }
 
     /// One 10 ms step `k` of the ECUs: take the setpoints received, send
@@ -97,7 +111,7 @@ impl Fake {
             }
             let fb = Message::AxisFeedback(AxisFeedback {
                 axis: AXES[j],
-                counter: self.tx[j].next_counter(),
+                counter: self.counter(j, sc.repeat_counters),
                 mode: SetpointMode::Track,
                 position: self.pos[j],
                 velocity: 0.0,
@@ -107,7 +121,7 @@ impl Fake {
             if k.is_multiple_of(2) {
                 let vf = Message::ValveFeedback(ValveFeedback {
                     axis: AXES[j],
-                    counter: self.tx[NJ + j].next_counter(),
+                    counter: self.counter(NJ + j, sc.repeat_counters),
                     pressure_a: 5e6,
                     pressure_b: 5e6,
                     spool: 0.0,
@@ -220,6 +234,7 @@ fn run_loop<R>(env: &Env, drive: impl FnOnce(Ctx<'_, '_>) -> R) -> Outcome<R> {
         addrs: Addresses::DEFAULT,
         pos: env.pos0,
         tx: Default::default(),
+        last_counter: [0; 2 * NJ],
         script: Arc::clone(&script),
         seen: Arc::clone(&seen),
     };
@@ -598,6 +613,39 @@ fn e2e_errors_over_the_threshold_fault() {
 }
 
 #[test]
+fn a_stream_of_discarded_frames_is_counted_as_timed_out_in_the_status() {
+    // Every frame arrives and is discarded (a repeated alive counter). Once
+    // the feedback timeout has passed, the receivers judge each such frame
+    // `Timeout`, and the published counters must say so, although no cycle
+    // is silent.
+    let mut e = env();
+    let names = crate::ipc::ServiceNames::with_prefix(&format!(
+        "excavator-test-{}-stream-repeat-timeouts",
+        std::process::id()
+    ));
+    e.setup.ipc = Some(names.clone());
+    let timeouts = std::cell::Cell::new(0u64);
+    run_loop(&e, |c| {
+        let ipc = crate::ipc::Ipc::with_names(names.clone()).unwrap();
+        let status = ipc.status_subscriber().unwrap();
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        c.script.lock().unwrap().repeat_counters = true;
+        assert!(wait_state(c.shared, State::Fault, Duration::from_secs(2)));
+        // Well past the feedback timeout, and several status periods.
+        std::thread::sleep(Duration::from_millis(500));
+        let s = status.receive().unwrap().expect("a status sample");
+        let p = &*s;
+        timeouts.set((0..E2E_STREAMS).map(|r| p.e2e[r][e2e::TIMEOUT]).sum());
+        assert!(
+            (0..E2E_STREAMS).all(|r| p.e2e[r][e2e::REPEATED] > 0),
+            "{:?}",
+            p.e2e
+        );
+    });
+    assert!(timeouts.get() > 0, "no timeout counted");
+}
+
+#[test]
 fn bus_off_faults() {
     let out = fault_during_motion(State::Fault, |c| c.bus.set_bus_off(c.runtime, true));
     assert_eq!(reason_of(&out, State::Fault), Trigger::BusOff);
@@ -807,6 +855,7 @@ fn the_streaming_path_does_not_allocate() {
         addrs: Addresses::DEFAULT,
         pos: e.pos0,
         tx: Default::default(),
+        last_counter: [0; 2 * NJ],
         script: Arc::new(Mutex::new(Script::default())),
         seen: Arc::new(Mutex::new(Seen::default())),
     };
@@ -984,6 +1033,7 @@ fn sim<R>(env: &Env, f: impl FnOnce(&mut Sim<'_>) -> R) -> R {
         addrs: Addresses::DEFAULT,
         pos: env.pos0,
         tx: Default::default(),
+        last_counter: [0; 2 * NJ],
         script: Arc::clone(&script),
         seen: Arc::new(Mutex::new(Seen::default())),
     };
