@@ -53,8 +53,11 @@ pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
             config.soils.keys().collect::<Vec<_>>()
         )
     })?;
+    // `Duration::from_secs_f64` panics above u64::MAX s (1e300 is finite):
+    // the checked conversion makes that an error like any other bad value.
     let duration = match a.duration {
-        Some(d) if d.is_finite() && d > 0.0 => Duration::from_secs_f64(d),
+        Some(d) if d.is_finite() && d > 0.0 => Duration::try_from_secs_f64(d)
+            .map_err(|_| format!("--duration: {d} s is too long to represent"))?,
         Some(d) => {
             return Err(format!(
                 "--duration: {d} is not a positive number of seconds"
@@ -195,4 +198,35 @@ fn drive<T: CanTransport>(
         "log": a.log.as_ref().map(|p| p.display().to_string()),
     });
     super::print_json(&out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: SimArgs,
+    }
+
+    fn sim(args: &[&str]) -> Result<(), String> {
+        let config = Config::load_default().expect("config/");
+        let cli = Cli::try_parse_from(std::iter::once("sim").chain(args.iter().copied()))
+            .expect("the arguments parse");
+        run(&config, cli.sim)
+    }
+
+    #[test]
+    fn a_duration_too_long_for_a_duration_is_an_error_not_a_panic() {
+        for d in ["1e300", "1e20"] {
+            let e = sim(&["--can", "inproc", &format!("--duration={d}")]).unwrap_err();
+            assert!(e.starts_with("--duration: "), "{e}");
+        }
+        for d in ["nan", "inf", "-1", "0"] {
+            let e = sim(&["--can", "inproc", &format!("--duration={d}")]).unwrap_err();
+            assert!(e.contains("not a positive number"), "{d}: {e}");
+        }
+    }
 }
