@@ -169,7 +169,10 @@ impl<T: Topic> Subscriber<T> {
         };
         let seq = sample.payload().sequence();
         match self.last_seen.get() {
-            Some(last) if seq > last => self.lost.set(self.lost.get() + (seq - last - 1)),
+            // Saturating: a foreign publisher may send any sequence number.
+            Some(last) if seq > last => self
+                .lost
+                .set(self.lost.get().saturating_add(seq - last - 1)),
             Some(_) => self.rewinds.set(self.rewinds.get() + 1),
             None => {}
         }
@@ -193,7 +196,7 @@ impl<T: Topic> Subscriber<T> {
             Some(last) if seq > last => seq - last - 1,
             _ => 0,
         };
-        self.skipped.set(self.skipped.get() + skipped);
+        self.skipped.set(self.skipped.get().saturating_add(skipped));
         self.last_returned.set(Some(seq));
         Ok(Some(Received { sample, skipped }))
     }

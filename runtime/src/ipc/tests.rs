@@ -159,6 +159,26 @@ fn receive_returns_the_newest_sample_and_counts_skipped_sequence_numbers() {
 }
 
 #[test]
+fn sequence_jumps_of_a_garbage_publisher_saturate_the_counters() {
+    // A foreign publisher on the service may send any sequence number: two
+    // jumps to u64::MAX (with a restart between them) add more than u64
+    // holds. The counters stop at u64::MAX instead of wrapping to a small,
+    // plausible-looking count (or panicking in a debug build).
+    let ipc = Ipc::open(&prefix("garbage-seq")).unwrap();
+    let sub = ipc.state_subscriber().unwrap();
+    let publisher = ipc.state_publisher().unwrap();
+    for seq in [1, u64::MAX, 1, u64::MAX] {
+        publisher.publish(&full_state(seq)).unwrap();
+        let got = sub.receive().unwrap().expect("the sample");
+        assert_eq!(got.sequence, seq);
+    }
+    assert_eq!(sub.rewinds(), 1);
+    assert_eq!(sub.lost(), u64::MAX);
+    assert_eq!(sub.skipped(), u64::MAX);
+    assert_eq!(sub.received(), 4);
+}
+
+#[test]
 fn overflowing_the_buffer_is_counted_as_lost() {
     let ipc = Ipc::open(&prefix("overflow")).unwrap();
     let sub = ipc.status_subscriber().unwrap();
