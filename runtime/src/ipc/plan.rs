@@ -64,9 +64,13 @@ pub struct PlanPayload {
     pub keypoints: [[f64; 4]; MAX_KEYPOINTS],
     /// @352 [f64; 9]: time between consecutive keypoints, s.
     pub intervals: [f64; MAX_INTERVALS],
-    /// @424 [[f64; 2]; 640]: bucket tip path (r, z), m.
+    /// @424 [[f64; 2]; 640]: bucket tip path (r, z), m, at `n_tip_path`
+    /// samples evenly spaced in time (sample `i` at
+    /// `total_time * i / (n_tip_path - 1)`); NaN at a sample outside the
+    /// joint range.
     pub tip_path: [[f64; 2]; MAX_PATH_SAMPLES],
-    /// @10664 [[f64; 4]; 640]: joint torques at the tip-path samples, N m.
+    /// @10664 [[f64; 4]; 640]: joint torques at the tip-path samples, N m;
+    /// NaN where they cannot be evaluated (outside the joint range).
     pub torques: [[f64; 4]; MAX_PATH_SAMPLES],
     /// @31144 f64: integrated squared torque, N^2 m^2 s.
     pub torque_cost: f64,
