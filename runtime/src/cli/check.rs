@@ -118,7 +118,7 @@ fn read_plan(path: &PathBuf) -> Result<Plan, String> {
 }
 
 /// How a family's checked value is shown: unit and scale from the checker's SI value.
-fn display_unit(f: Family) -> (&'static str, f64) {
+pub(super) fn display_unit(f: Family) -> (&'static str, f64) {
     match f {
         Family::SweptVolume => ("m^3", 1.0),
         Family::EntryHeading | Family::LiftHeading => ("deg", 180.0 / std::f64::consts::PI),

@@ -611,9 +611,14 @@ pub fn summary(r: &PlanResult) -> String {
         },
     );
     if let Ok(rep) = &r.report {
+        // The checker's values: angles in rad (headings and turns), not the
+        // solver rows' units of `Family::unit`; shown as `excavator check` does.
         let v: Vec<String> = rep
             .violated()
-            .map(|(n, f)| format!("{n} (by {:.3e} {})", f.max_violation(), f.family.unit()))
+            .map(|(n, f)| {
+                let (unit, scale) = super::check::display_unit(f.family);
+                format!("{n} (by {:.3e} {unit})", f.max_violation() * scale)
+            })
             .collect();
         out += &line(
             "violated",
@@ -797,5 +802,46 @@ mod tests {
         let invalid = SqpStatus::InvalidInput("terrain");
         assert_eq!(status_detail(&invalid), (None, Some("terrain")));
         assert_eq!(status_detail(&SqpStatus::Converged), (None, None));
+    }
+
+    #[test]
+    fn the_summary_states_the_checkers_violations_in_the_checkers_units() {
+        // One SQP iteration in smooth mode on the trench leaves the tip's
+        // path turning the wrong way: the checker measures that turn as an
+        // angle (rad), while the solver's row for the family is a cross
+        // product (m^2).
+        let config = Config::load_default().expect("config/");
+        let o = PlanOptions {
+            mode: InterpolationMode::Smooth,
+            pump_flow: true,
+            init: Init::Scenario,
+            waypoints: None,
+            settings: SqpSettings {
+                max_iterations: 1,
+                ..SqpSettings::default()
+            },
+            threads: 1,
+        };
+        let r = std::thread::Builder::new()
+            .stack_size(PLAN_STACK)
+            .spawn(move || plan_scenario(&config, "trench_near_edge", &o))
+            .expect("thread")
+            .join()
+            .expect("no panic")
+            .expect("a plan");
+        let rep = r.report.as_ref().expect("checked");
+        let turn = rep.get(Family::TranslationMonotonic);
+        assert!(!turn.satisfied(), "the test needs a violated turn");
+        let text = summary(&r);
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("violated"))
+            .expect("a violated line");
+        let expected = format!(
+            "translation_monotonic (by {:.3e} deg turn)",
+            turn.max_violation().to_degrees()
+        );
+        assert!(line.contains(&expected), "{line}\nexpected {expected}");
+        assert!(!line.contains("m^2"), "{line}");
     }
 }
