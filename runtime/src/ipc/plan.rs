@@ -84,7 +84,11 @@ pub struct PlanPayload {
     pub _pad2: u32,
     /// @31176 u64: solver wall time, us.
     pub solve_time_us: u64,
-    /// @31184 f64: largest constraint violation (0 when feasible), in the constraint's unit.
+    /// @31184 f64: the solver's largest constraint-row violation in units
+    /// of the checker's tolerance for the row's family (dimensionless; the
+    /// solver counts the plan as meeting its constraints at or below
+    /// `SqpSettings::feasibility_fraction`, 0.5). Not the checker's verdict,
+    /// which is `feasible`: a feasible plan may carry a small non-zero value.
     pub max_violation: f64,
 }
 
