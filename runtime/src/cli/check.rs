@@ -98,16 +98,25 @@ fn read_plan(path: &PathBuf) -> Result<Plan, String> {
             .ok_or_else(|| format!("{}: no `intervals` list", path.display()))?,
         "intervals",
     )?;
-    let mode = match v.get("mode").and_then(Value::as_str) {
-        None => None,
-        Some("paper") => Some(Mode::Paper),
-        Some("smooth") => Some(Mode::Smooth),
-        Some(other) => return Err(format!("plan: mode {other:?} is not paper or smooth")),
+    // Optional, but a value that is there must mean something: a `mode`
+    // that is not a string or a Q that is not a whole number is an error,
+    // not silently the default.
+    let mode = match v.get("mode") {
+        None | Some(Value::Null) => None,
+        Some(m) => match m.as_str() {
+            Some("paper") => Some(Mode::Paper),
+            Some("smooth") => Some(Mode::Smooth),
+            _ => return Err(format!("plan: mode {m} is not \"paper\" or \"smooth\"")),
+        },
     };
-    let waypoints = v
-        .get("waypoints_per_segment")
-        .and_then(Value::as_u64)
-        .map(|q| q as usize);
+    let waypoints = match v.get("waypoints_per_segment") {
+        None | Some(Value::Null) => None,
+        Some(q) => Some(
+            q.as_u64()
+                .ok_or_else(|| format!("plan: waypoints_per_segment {q} is not a whole number"))?
+                as usize,
+        ),
+    };
     Ok(Plan {
         keypoints,
         intervals,
@@ -345,4 +354,61 @@ pub fn run(config: &Config, a: CheckArgs) -> Result<(), String> {
         std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_file(name: &str, extra: &str) -> PathBuf {
+        let path = std::env::temp_dir().join(format!(
+            "excavator-check-{}-{name}.json",
+            std::process::id()
+        ));
+        let text = format!(
+            r#"{{"keypoints": [[0, 0.5, -1.5, -1], [0, 0.4, -1.4, -1]], "intervals": [1.0]{extra}}}"#
+        );
+        std::fs::write(&path, text).expect("temp file");
+        path
+    }
+
+    #[test]
+    fn a_plan_whose_mode_or_q_is_malformed_is_an_error_not_the_default() {
+        for (name, extra, what) in [
+            (
+                "q-float",
+                r#", "waypoints_per_segment": 20.0"#,
+                "waypoints_per_segment",
+            ),
+            (
+                "q-negative",
+                r#", "waypoints_per_segment": -20"#,
+                "waypoints_per_segment",
+            ),
+            (
+                "q-string",
+                r#", "waypoints_per_segment": "20""#,
+                "waypoints_per_segment",
+            ),
+            ("mode-number", r#", "mode": 1"#, "mode"),
+            ("mode-name", r#", "mode": "cubic""#, "mode"),
+        ] {
+            let path = plan_file(name, extra);
+            let r = read_plan(&path);
+            let _ = std::fs::remove_file(&path);
+            let e = r.err().unwrap_or_else(|| panic!("{name}: accepted"));
+            assert!(e.contains(what), "{name}: {e}");
+        }
+        let path = plan_file("ok", r#", "waypoints_per_segment": 20, "mode": "smooth""#);
+        let r = read_plan(&path);
+        let _ = std::fs::remove_file(&path);
+        let plan = r.expect("a well-formed plan");
+        assert_eq!(plan.waypoints, Some(20));
+        assert_eq!(plan.mode, Some(Mode::Smooth));
+        let path = plan_file("absent", "");
+        let r = read_plan(&path);
+        let _ = std::fs::remove_file(&path);
+        let plan = r.expect("mode and Q are optional");
+        assert_eq!((plan.waypoints, plan.mode), (None, None));
+    }
 }
