@@ -85,8 +85,9 @@ impl JitterStats {
         self.max_us
     }
 
-    /// The `p`-quantile (0..=1) of the period error, us (upper edge of its
-    /// 1 us bin; 0 with no data).
+    /// The `p`-quantile (0..=1) of the period error, us: the upper edge of
+    /// its 1 us bin, but never above the largest error recorded (a report
+    /// must not show p99 > max); 0 with no data.
     pub fn quantile_us(&self, p: f64) -> f64 {
         if self.periods == 0 {
             return 0.0;
@@ -99,7 +100,7 @@ impl JitterStats {
                 return if i == FINE_BINS - 1 {
                     self.max_us
                 } else {
-                    (i + 1) as f64
+                    ((i + 1) as f64).min(self.max_us)
                 };
             }
         }
@@ -134,7 +135,11 @@ mod tests {
         }
         assert_eq!(s.quantile_us(0.5), 50.0);
         assert_eq!(s.quantile_us(0.99), 99.0);
-        assert_eq!(s.quantile_us(1.0), 100.0);
+        // The bin's upper edge would be 100: capped at the largest error.
+        assert_eq!(s.quantile_us(1.0), 99.0);
+        let mut one = JitterStats::new(1_000_000);
+        one.add_error_us(57.397);
+        assert_eq!(one.quantile_us(0.5), 57.397);
         s.add_error_us(1e6);
         assert_eq!(s.quantile_us(1.0), 1e6);
         assert_eq!(JitterStats::new(1).quantile_us(0.5), 0.0);
