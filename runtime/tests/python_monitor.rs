@@ -103,3 +103,31 @@ fn python_monitor_reads_plan_and_state_published_by_excavator() {
         );
     }
 }
+
+#[test]
+fn python_monitor_writes_non_finite_numbers_as_null() {
+    if !peer_available(&["iceoryx2"]) {
+        return;
+    }
+    // A plan that could not be evaluated carries NaN; strict JSON has none.
+    let out = Command::new(python())
+        .current_dir(repo_root().join("tools/monitor"))
+        .args([
+            "-c",
+            "import json, monitor; \
+             v = {'swept_volume': float('nan'), 'tip': [[1.5, float('inf')]], 'n': 3}; \
+             print(json.dumps(monitor.json_safe(v), allow_nan=False))",
+        ])
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: Value = serde_json::from_slice(&out.stdout).expect("strict JSON");
+    assert_eq!(
+        got,
+        serde_json::json!({"swept_volume": null, "tip": [[1.5, null]], "n": 3})
+    );
+}

@@ -100,6 +100,19 @@ assert ctypes.sizeof(StatePayload) == 200 and ctypes.alignment(StatePayload) == 
 assert StatePayload.setpoint_q.offset == 24 and StatePayload.tracking_error.offset == 192
 
 
+def json_safe(v):
+    """`v` with every non-finite float as None: strict JSON has no NaN or
+    inf (a plan that could not be evaluated carries NaN), and `excavator
+    plan --json` writes them as null too."""
+    if isinstance(v, float):
+        return v if v == v and abs(v) != float("inf") else None
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    return v
+
+
 def plan_dict(p: PlanPayload) -> dict:
     """The fields a monitor shows, as plain Python values."""
     n = min(p.n_keypoints, MAX_KEYPOINTS)
@@ -197,7 +210,8 @@ def main() -> int:
         pass
 
     if a.json:
-        print(json.dumps({"prefix": a.prefix, "plans": plans, "states": states}, indent=1))
+        out = {"prefix": a.prefix, "plans": plans, "states": states}
+        print(json.dumps(json_safe(out), indent=1, allow_nan=False))
     return 0 if a.count == 0 or done() else 1
 
 
