@@ -28,8 +28,8 @@ pub struct MonitorArgs {
     /// State or status older than this is flagged STALE, ms.
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     stale_ms: u64,
-    /// Stop after this many refreshes (default: until Ctrl-C).
-    #[arg(long)]
+    /// Stop after this many refreshes, at least 1 (default: until Ctrl-C).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     count: Option<u64>,
     /// Print one JSON summary at the end instead of the live screen.
     #[arg(long)]
@@ -267,4 +267,22 @@ pub fn run(config: &Config, a: MonitorArgs) -> Result<(), String> {
         super::print_json(&v)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        monitor: super::MonitorArgs,
+    }
+
+    #[test]
+    fn a_count_of_zero_refreshes_is_refused() {
+        let parse = |count: &str| Cli::try_parse_from(["monitor", "--count", count]);
+        assert!(parse("0").is_err());
+        assert_eq!(parse("1").expect("1 refresh").monitor.count, Some(1));
+    }
 }
