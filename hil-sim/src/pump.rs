@@ -6,7 +6,9 @@
 //! displacement and the supply pressure drops to the `ps < p_r` at which the
 //! valves' supply edges pass exactly `pump_flow_max` between them (each
 //! edge's flow grows with `ps`, so that `ps` is unique; it is found by
-//! bisection). The axis with the lightest load gets the most oil, as on a
+//! bisection between the lowest chamber pressure, where no edge passes
+//! anything, and `p_r`: with inlet chambers drained to the cavitation floor
+//! it can lie below the tank pressure). The axis with the lightest load gets the most oil, as on a
 //! real machine without flow sharing. The supply line's own compressibility
 //! is neglected (quasi-static): its time constant is far below the step.
 
@@ -49,7 +51,16 @@ pub fn supply(demands: &[Demand], p_relief: f64, p_tank: f64, q_max: f64) -> Sup
             flow_limited: false,
         };
     }
-    let (mut lo, mut hi) = (p_tank, p_relief);
+    // The bracket's low end is the lowest chamber pressure (and at most the
+    // tank's): there every supply edge has `dp <= 0` and passes nothing, so
+    // the `ps` that passes `q_max` lies inside. Starting at the tank pressure
+    // is not enough: inlet chambers drained to the cavitation floor by an
+    // overrunning load take more than `q_max` even at `ps = p_tank`.
+    let lowest = demands
+        .iter()
+        .map(|d| d.p_a.min(d.p_b))
+        .fold(p_tank, f64::min);
+    let (mut lo, mut hi) = (lowest, p_relief);
     for _ in 0..48 {
         let mid = 0.5 * (lo + hi);
         if total(demands, mid) > q_max {
@@ -92,5 +103,38 @@ mod tests {
         let idle = supply(&d[..1], 3.43e7, 5e5, 1.0);
         assert!(!idle.flow_limited);
         assert_eq!(idle.pressure, 3.43e7);
+    }
+
+    /// Inlet chambers emptied by an overrunning load (make-up from the tank,
+    /// near 0 bar): the open supply edges take more than the pump's flow
+    /// even at tank pressure, so the supply pressure that shares exactly
+    /// `q_max` between them lies below the tank pressure.
+    #[test]
+    fn flow_limit_holds_with_the_inlet_chambers_below_tank_pressure() {
+        let v = Valve::new(0.62, 2e-4, 870.0, 2e5);
+        let d = [
+            Demand {
+                valve: v,
+                spool: -1.0,
+                p_a: 1.2e7,
+                p_b: 0.0,
+            },
+            Demand {
+                valve: v,
+                spool: 1.0,
+                p_a: 0.0,
+                p_b: 9e6,
+            },
+        ];
+        let (p_tank, q_max) = (5e5, 7e-3);
+        assert!(total(&d, p_tank) > q_max, "the case needs ps < p_tank");
+        let s = supply(&d, 3.43e7, p_tank, q_max);
+        assert!(s.flow_limited);
+        assert!(
+            (total(&d, s.pressure) - q_max).abs() < 1e-8,
+            "the valves take {} m^3/s at {} Pa, the pump gives {q_max}",
+            total(&d, s.pressure),
+            s.pressure
+        );
     }
 }

@@ -178,3 +178,39 @@ fn hydraulic_power_in_covers_mechanical_power_out() {
         st.hydraulic_energy / 1e3, st.mechanical_energy / 1e3, (p.stored_energy() - e0) / 1e3
     );
 }
+
+/// The pump never delivers more than `pump_flow_max`, even when overrunning
+/// loads drain the inlet chambers down to the cavitation floor (all spools
+/// fully open with the arm falling: make-up oil from the tank, inlet chambers
+/// near 0 bar, so the supply edges would pass more than the pump's flow even
+/// at tank pressure).
+#[test]
+fn pump_flow_never_exceeds_its_limit() {
+    let cfg = config();
+    let q_max = cfg.machine.hydraulics.pump_flow_max;
+    for (q0, cmd) in [
+        ([0.0, 0.8, -1.2, -1.0], [1.0, -1.0, 1.0, -1.0]),
+        (MID, [-1.0; 4]),
+    ] {
+        let mut p = plant(&cfg, "soft", q0);
+        p.set_spool_commands(cmd);
+        let (mut worst, mut at) = (0.0f64, 0.0);
+        for _ in 0..12_000 {
+            p.step().unwrap();
+            let o = p.outputs();
+            if o.pump_flow > worst {
+                (worst, at) = (o.pump_flow, o.supply_pressure);
+            }
+        }
+        println!(
+            "from {q0:?} spools {cmd:?}: highest pump flow {:.3} l/s (limit {:.1}) at {:.2} bar supply",
+            worst * 1e3,
+            q_max * 1e3,
+            at / 1e5
+        );
+        assert!(
+            worst <= q_max * (1.0 + 1e-9),
+            "the pump delivers {worst} m^3/s, its limit is {q_max}"
+        );
+    }
+}
