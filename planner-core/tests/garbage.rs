@@ -30,11 +30,26 @@ fn vec4() -> impl Strategy<Value = [f64; 4]> {
     [any_number(), any_number(), any_number(), any_number()]
 }
 
+/// Joint angles: mostly inside each joint's range, so that the `Ok` branches
+/// below (finite results from finite, in-range angles with garbage rates,
+/// accelerations and forces) are exercised; `vec4()` alone lands all four
+/// angles in range in about 1 case of 3000.
+fn joint_angles() -> impl Strategy<Value = [f64; 4]> {
+    let lim = common::machine().limits();
+    let angle = |j: usize| {
+        prop_oneof![
+            4 => lim[j].q_min..=lim[j].q_max,
+            1 => any_number(),
+        ]
+    };
+    [angle(0), angle(1), angle(2), angle(3)]
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(3000))]
 
     #[test]
-    fn algorithms_never_panic(q in vec4(), qd in vec4(), qdd in vec4(), f in [any_number(), any_number(), any_number()]) {
+    fn algorithms_never_panic(q in joint_angles(), qd in vec4(), qdd in vec4(), f in [any_number(), any_number(), any_number()]) {
         let model = common::model();
         let mut d = Data::new(&model);
         let ext = ExternalWrench::Tip { force: f, moment: [0.0, 1.0, 0.0] };
