@@ -347,6 +347,7 @@ impl Plant {
         out.pump_limited = sup.flow_limited;
         // 3. pressures
         let mut relief = false;
+        let mut relief_volume = 0.0;
         let mut cavit = false;
         let mut ds_dq = [0.0; NJ];
         for j in 0..NJ {
@@ -372,7 +373,7 @@ impl Plant {
             let mut cap = |p: f64, v: f64| {
                 if p > self.p_relief {
                     relief = true;
-                    self.stats.relief_volume += (p - self.p_relief) * v / self.beta;
+                    relief_volume += (p - self.p_relief) * v / self.beta;
                     self.p_relief
                 } else if p < self.settings.cavitation_floor {
                     cavit = true;
@@ -433,6 +434,7 @@ impl Plant {
         self.stats.hydraulic_energy += out.hydraulic_power * dt;
         self.stats.mechanical_energy += out.mechanical_power * dt;
         self.stats.relief_steps += relief as u64;
+        self.stats.relief_volume += relief_volume;
         self.stats.cavitation_steps += cavit as u64;
         self.stats.pump_limited_steps += sup.flow_limited as u64;
         for a in &next.axes {

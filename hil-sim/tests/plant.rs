@@ -214,3 +214,21 @@ fn pump_flow_never_exceeds_its_limit() {
         );
     }
 }
+
+/// A step that fails leaves the plant as it was, its counters included: a
+/// chamber above the relief pressure (the relief would count oil) and a
+/// joint speed that overflows the integration.
+#[test]
+fn a_failed_step_changes_neither_the_state_nor_the_counters() {
+    let cfg = config();
+    let mut p = plant(&cfg, "soft", MID);
+    p.advance(0.1).unwrap();
+    let mut s: PlantState = *p.state();
+    s.axes[1].p_a = 1e9;
+    s.qd[1] = 1e300;
+    p.set_state(s).unwrap();
+    let (state, stats) = (*p.state(), *p.stats());
+    assert!(p.step().is_err(), "the step overflows");
+    assert_eq!(*p.state(), state);
+    assert_eq!(*p.stats(), stats);
+}
