@@ -4,7 +4,8 @@
 //! (default 1 ms) and at the plan's own waypoints, on the TRUE
 //! piecewise-linear terrain, and reports per family the worst value, its
 //! bounds and where it occurs. It shares only the model with the solver's
-//! linearisation: forward kinematics, [`rnea_with_soil`] and the linkage's
+//! linearisation: forward kinematics, the soil load and RNEA of
+//! [`crate::soil_dynamics::rnea_with_soil`] and the linkage's
 //! pump flow. None of the row code of [`crate::constraints`] is used (only its
 //! [`Family`] names and summary types), and the geometric families are
 //! written differently on purpose, in angles rather than hyperplanes:
@@ -27,10 +28,12 @@
 //! `a_i = (v_i - v_{i-1}) / ((h_{i-1} + h_i) / 2)` (`v_0 / h_0` at the start,
 //! `-v_{M-1} / h_{M-1}` at the end) and both adjacent velocities,
 //! `(k_i, v_{i-1}, a_i)` and `(k_i, v_i, a_i)`; never `dv / 1 ms`. Smooth
-//! mode: the spline itself ([`Trajectory::sample`]). Torque and pump flow are
-//! not evaluated at a state outside the joint range (the dynamics refuse it);
-//! such a state is already a joint-limit violation and is counted in
-//! [`CheckReport::out_of_range_states`].
+//! mode: the spline itself ([`Trajectory::sample`]). Torque is not evaluated
+//! at a state outside the joint range by more than constraint 10's tolerance
+//! ([`Family::tolerance`]); such a state is already a joint-limit violation
+//! and is counted in [`CheckReport::out_of_range_states`]. A state outside
+//! the range by less than that meets constraint 10, so its torque is
+//! evaluated, at the state itself.
 //!
 //! Also reported, not constrained: the smallest clearance of the boom and
 //! the stick (11 points along each pin-to-pin line) above the terrain
@@ -45,12 +48,13 @@ use crate::constraints::{
     check_scenario, check_task, ConstraintError, Family, FamilySummary, Location, Part, WorstRow,
     CAPACITY_FACTOR, DIG_KEYPOINTS, N_FAMILIES, SURFACE_BAND,
 };
+use crate::dynamics::rnea_pass;
 use crate::kinematics::{bucket_point, forward_kinematics_unchecked, heading};
 use crate::linkage::Linkage;
 use crate::model::{Data, Model};
 use crate::params::{ScenarioParams, SoilSmoothing, NJ};
 use crate::soil::{bucket_soil, DefaultBucketElements, SoilError, SoilModel};
-use crate::soil_dynamics::{rnea_with_soil, SoilContext};
+use crate::soil_dynamics::{soil_load, SoilContext};
 use crate::terrain::{DefaultTerrain, TerrainError};
 use crate::trajectory::{InterpolationMode, Trajectory, TrajectoryError};
 
@@ -180,7 +184,7 @@ pub struct CheckReport {
     /// Whether each family counts for feasibility (pump flow can be off).
     pub enforced: [bool; N_FAMILIES],
     /// Torque cost on the plan's own waypoints, N^2 m^2 s (`None` if a
-    /// waypoint is outside the joint range).
+    /// waypoint is outside the joint range beyond its tolerance).
     pub torque_cost: Option<f64>,
     /// Boom clearance outside the dig zone (`None`: never outside it).
     pub boom_clearance: Option<Clearance>,
@@ -188,7 +192,8 @@ pub struct CheckReport {
     pub stick_clearance: Option<Clearance>,
     /// Fine-grid points evaluated.
     pub grid_points: usize,
-    /// States whose dynamics were not evaluated (outside the joint range).
+    /// States whose dynamics were not evaluated (outside the joint range
+    /// by more than constraint 10's tolerance).
     pub out_of_range_states: usize,
     /// Total duration, s.
     pub duration: f64,
@@ -347,8 +352,13 @@ struct Dyn {
 }
 
 impl Env<'_> {
+    /// Inside the joint range within constraint 10's tolerance (a state the
+    /// problem allows, so its torque must be checked); false for NaN.
     fn in_range(&self, q: &[f64; NJ]) -> bool {
-        self.model.check_position(q).is_ok()
+        let tol = |limit: f64| Family::JointLimits.tolerance(limit);
+        q.iter()
+            .zip(self.model.limits.iter())
+            .all(|(&x, l)| x >= l.q_min - tol(l.q_min) && x <= l.q_max + tol(l.q_max))
     }
 
     /// Velocity, joint range, torque, pump flow and link clearance at one state.
@@ -416,8 +426,14 @@ impl Env<'_> {
             surface: self.terrain,
             elements: self.elements,
         };
-        match rnea_with_soil(self.model, data, &ctx, q, qd, qdd) {
-            Ok((tau, _)) => {
+        // `rnea_with_soil` without its range check (which allows only
+        // rounding, not constraint 10's tolerance); FK ran above.
+        let tau = soil_load(data, &ctx, qd)
+            .map(|load| rnea_pass(self.model, data, qd, qdd, &load.base))
+            .ok()
+            .filter(|tau| qd.iter().chain(qdd).chain(tau).all(|x| x.is_finite()));
+        match tau {
+            Some(tau) => {
                 for j in 0..NJ {
                     let l = Location {
                         joint: Some(j),
@@ -433,7 +449,7 @@ impl Env<'_> {
                 }
                 Some(tau)
             }
-            Err(_) => {
+            None => {
                 // Finite in-range states never fail; an overflow counts as violated.
                 let l = Location { joint: None, ..loc };
                 out.acc.put(

@@ -4,7 +4,7 @@ mod common;
 use planner_core::checker::{check, CheckError, CheckReport, CheckSettings};
 use planner_core::constraints::Family;
 use planner_core::model::{Data, Model};
-use planner_core::params::ScenarioParams;
+use planner_core::params::{MachineParams, ScenarioParams};
 use planner_core::trajectory::{waypoints_for_step, InterpolationMode};
 
 const SCENARIOS: [&str; 6] = [
@@ -403,4 +403,86 @@ fn a_still_tip_has_no_direction_and_the_turn_is_measured_across_it() {
         (back.max_violation() - std::f64::consts::PI).abs() < 1e-6,
         "{back:?}"
     );
+}
+
+/// exp3_hard_soil's initial plan with the boom's lower stop moved to
+/// `1e-7` rad above k4's boom angle (the lowest of the plan): k4 is then
+/// outside the range by far less than the joint-limit tolerance (1e-6 rad),
+/// so the plan still meets constraint 10, and every other state stays in
+/// range. Returns the machine, the scenario and the junction state at k4
+/// (incoming and outgoing velocity, Q-grid acceleration).
+fn hard_soil_with_boom_stop_at_k4() -> (MachineParams, ScenarioParams, [f64; 4], [f64; 4], [f64; 4])
+{
+    let cfg = excavator_config::Config::load_default().unwrap();
+    let sc = cfg.scenario("exp3_hard_soil").unwrap().params;
+    let k = &sc.initial_keypoints;
+    let lowest = (0..k.len())
+        .min_by(|&a, &b| k[a][1].total_cmp(&k[b][1]))
+        .unwrap();
+    assert_eq!(lowest, 4);
+    let mut mp = cfg.machine;
+    mp.boom.limits.q_min = k[4][1] + 1e-7;
+    // The junction at k4 as the checker evaluates it (Q = 50, T = 1 s).
+    let qf = 50.0;
+    let t = sc.timing.initial_interval;
+    let vin: [f64; 4] = std::array::from_fn(|j| (k[4][j] - k[3][j]) / t);
+    let vout: [f64; 4] = std::array::from_fn(|j| (k[5][j] - k[4][j]) / t);
+    let a: [f64; 4] = std::array::from_fn(|j| (vout[j] - vin[j]) / (t / qf));
+    (mp, sc, vin, vout, a)
+}
+
+#[test]
+fn checker_evaluates_torque_at_keypoints_within_the_joint_limit_tolerance() {
+    use planner_core::soil::{BucketElements, SoilModel};
+    use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
+    use planner_core::terrain::DefaultTerrain;
+    let (mut mp, sc, vin, vout, a) = hard_soil_with_boom_stop_at_k4();
+    let k = sc.initial_keypoints.clone();
+    // The boom torque at the k4 junction, on the original machine.
+    let mdl0 = Model::new(&excavator_config::Config::load_default().unwrap().machine).unwrap();
+    let mut data = Data::new(&mdl0);
+    let soil = SoilModel::new(sc.soil, Default::default(), mp.gravity).unwrap();
+    let el = BucketElements::<40>::new(&mp.bucket_shape, 10).unwrap();
+    let terrain = DefaultTerrain::new(&sc.terrain).unwrap();
+    let ctx = SoilContext {
+        soil: &soil,
+        surface: &terrain,
+        elements: &el,
+    };
+    let peak = [vin, vout]
+        .iter()
+        .map(|v| {
+            rnea_with_soil(&mdl0, &mut data, &ctx, &k[4], v, &a)
+                .unwrap()
+                .0[1]
+                .abs()
+        })
+        .fold(0.0, f64::max);
+    // A boom torque limit 2 % below that junction torque.
+    mp.boom.limits.torque_max = peak / 1.02;
+    let intervals = vec![sc.timing.initial_interval; k.len() - 1];
+    let settings = CheckSettings::new(InterpolationMode::Paper, 50);
+    let mdl = Model::new(&mp).unwrap();
+    let r = check(&mdl, &mut data, &sc, &k, &intervals, &settings).unwrap();
+    // Constraint 10 holds within its tolerance ...
+    let jl = r.get(Family::JointLimits);
+    assert!(jl.satisfied(), "{jl:?}");
+    // ... so the state at k4 is a legal state, and its torque (2 % over
+    // the limit: twenty times the 0.1 % tolerance) must be checked.
+    let tq = r.get(Family::Torque);
+    eprintln!(
+        "torque: {tq:?}\nout of range states: {}",
+        r.out_of_range_states
+    );
+    assert!(
+        !tq.satisfied(),
+        "torque over its limit at k4 passed: {tq:?}"
+    );
+    assert_eq!(tq.worst.unwrap().location.keypoint, Some(4));
+    assert!(!r.feasible());
+    assert!(
+        r.torque_cost.is_some(),
+        "a plan within its limits has a cost"
+    );
+    assert_eq!(r.out_of_range_states, 0);
 }
