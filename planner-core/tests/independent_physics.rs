@@ -1,6 +1,6 @@
-//! Independent cross-checks of the physics (review A): the RNEA against a
-//! Lagrangian written from scratch, the soil wrench against problem.md's
-//! formulas and virtual work, and the checker at the joint limits.
+//! Independent cross-checks of the physics: the RNEA against a Lagrangian
+//! written from scratch, the soil wrench against problem.md's formulas and
+//! virtual work, and the soil derivatives against finite differences.
 mod common;
 
 use common::{machine, model, Rng};
