@@ -288,8 +288,15 @@ fn rz(p: &Vector3<f64>) -> [f64; 2] {
 pub const STILL_TIP: f64 = 1e-3;
 
 /// Signed angle from `a` to `b`, counter-clockwise (+r towards +z) positive.
+/// An exact reversal is `+pi` whatever the sign of its zero cross product:
+/// it has no sense of turning, and `atan2(-0, -1) = -pi` would pass it as a
+/// clockwise turn while `(0, 1) -> (0, -1)` and `(0, -1) -> (0, 1)` are the
+/// same reversal.
 fn turn(a: [f64; 2], b: [f64; 2]) -> f64 {
-    libm::atan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1])
+    let cross = a[0] * b[1] - a[1] * b[0];
+    // `-0.0 == 0.0`: both zeros become +0.
+    let cross = if cross == 0.0 { 0.0 } else { cross };
+    libm::atan2(cross, a[0] * b[0] + a[1] * b[1])
 }
 
 /// Unsigned angle between `a` and `b`.
@@ -801,5 +808,25 @@ fn keypoint_families(
                 kp_loc(m, times[m], part),
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::turn;
+    use core::f64::consts::PI;
+
+    #[test]
+    fn an_exact_reversal_is_a_counter_clockwise_half_turn_whatever_the_zero_sign() {
+        // (0, 1) x (0, -1) = -0.0, (0, -1) x (0, 1) = +0.0, (1, 0) x (-1, 0) = +0.0.
+        assert_eq!(turn([0.0, 1.0], [0.0, -1.0]), PI);
+        assert_eq!(turn([0.0, -1.0], [0.0, 1.0]), PI);
+        assert_eq!(turn([1.0, 0.0], [-1.0, 0.0]), PI);
+        assert_eq!(turn([-2.0, 0.0], [3.0, -0.0]), PI);
+        // Not a reversal: unchanged.
+        assert_eq!(turn([1.0, 0.0], [2.0, 0.0]), 0.0);
+        assert!((turn([1.0, 0.0], [0.0, -1.0]) + PI / 2.0).abs() < 1e-15);
+        assert!(turn([0.0, 1.0], [-1e-9, -1.0]) > 0.0);
+        assert!(turn([0.0, 1.0], [1e-9, -1.0]) < 0.0);
     }
 }
