@@ -1,7 +1,9 @@
 //! The CasADi + IPOPT peer (tools/peers/ipopt_plan.py) states the same NLP:
 //! its cost and every constraint family at the scenarios' initial
-//! trajectories match `excavator check` (`--selfcheck`, ~5 s). The IPOPT
-//! solves themselves take minutes and are run by hand (README).
+//! trajectories match `excavator check`, and its own NLP rows judge every
+//! family violated exactly where the checker does on 12 probe plans per
+//! scenario (`--selfcheck`, ~20 s with a release binary). The IPOPT solves
+//! themselves take minutes and are run by hand (README).
 use std::process::Command;
 
 #[test]

@@ -886,6 +886,92 @@ def terrain_selfcheck(names):
     return worst
 
 
+# Probe plans of the NLP-row check: keypoint spreads (rad) and seeds. The
+# spreads put every family's boundary in reach (1 cm surface band at 0.01 rad,
+# depth window and cones at 0.05-0.1 rad); the seeds make it deterministic.
+PROBE_SIGMAS = (0.01, 0.03, 0.06, 0.1)
+PROBE_SEEDS = range(101, 104)
+# Torque and pump flow: the checker also evaluates the 1 ms grid between the
+# NLP's states, so it may find a violation the states miss; only one above
+# this fraction of the limit must show in the NLP rows too.
+PROBE_GRID_SLACK = 0.05
+
+
+def nlp_verdicts(prob, gval, x):
+    """Per family: does some NLP row (or variable bound) violate it, by the
+    checker's tolerance of that family (problem.md: 1e-6 relative for the
+    geometric families, 0.1 % of the limit for velocity, torque, pump flow)?"""
+    gr = prob.graph
+    fam = np.array(gr["family"])
+    lo, hi = gr["lbg"] * gr["scale"], gr["ubg"] * gr["scale"]
+    val = gval * gr["scale"]
+    out = {}
+    for f in sorted(set(gr["family"])):
+        sel = fam == f
+        bad = False
+        for v, l, u in zip(val[sel], lo[sel], hi[sel]):
+            lim = l if v - l <= u - v else u
+            if min(v - l, u - v) < -Acc.tol(f, lim):
+                bad = True
+                break
+        out[f] = bad
+    lbx, ubx = prob.x_bounds()
+    nk3 = 3 * prob.nk
+    out["joint_limits"] = bool(np.any(x[:nk3] < lbx[:nk3] - 1e-9) or np.any(x[:nk3] > ubx[:nk3] + 1e-9))
+    if not prob.fixed:
+        t, tl, tu = x[nk3:], lbx[nk3:], ubx[nk3:]
+        out["interval_bounds"] = bool(np.any(t < tl - 1e-6 * np.maximum(tl, 1))
+                                      or np.any(t > tu + 1e-6 * np.maximum(tu, 1)))
+    return out
+
+
+def probe_rows(machine, soils, name, workdir):
+    """The NLP's own rows (as IPOPT sees them) against `excavator check` on
+    probe plans around the initial trajectory: every family present in the
+    NLP must be judged violated exactly when the checker judges it violated
+    (torque and pump flow: see PROBE_GRID_SLACK). At the initial trajectory
+    alone most families are far from their bounds, so an NLP row with a wrong
+    bound or sign (an easier or a different problem) would pass unseen.
+    Returns (ok, per-family counts of probes the checker found violated,
+    probes, mismatches)."""
+    sc = load_scenario(name)
+    prob = Problem(machine, soils, sc, pump_flow=True, smoothing=0.0)
+    gr = prob.build()
+    fg = ca.Function("g_probe", [gr["x"]], [gr["g"]])
+    hits, mismatches, n = {}, [], 0
+    for sigma in PROBE_SIGMAS:
+        for seed in PROBE_SEEDS:
+            rng = np.random.default_rng(seed)
+            kp = prob.k0.copy()
+            kp[:, 1:] += rng.normal(0, sigma, kp[:, 1:].shape)
+            kp = np.clip(kp, machine.q_min, machine.q_max)
+            T = [prob.T0] * prob.M if prob.fixed else list(rng.uniform(0.25, 1.6, prob.M))
+            x = np.array(list(kp[:, 1:].reshape(-1)) + ([] if prob.fixed else T))
+            path = os.path.join(workdir, f"probe_{name}_{sigma}_{seed}.json")
+            with open(path, "w") as fh:
+                json.dump(dict(keypoints=kp.tolist(), intervals=T, mode="paper",
+                               waypoints_per_segment=prob.Q), fh)
+            rc = rust_check(name, path, workdir=workdir)
+            nlp = nlp_verdicts(prob, np.array(fg(x)).ravel(), x)
+            n += 1
+            for f in rc["families"]:
+                fn = f["family"]
+                if fn not in nlp:
+                    continue
+                rust_bad = not f["satisfied"]
+                hits[fn] = hits.get(fn, 0) + int(rust_bad)
+                if nlp[fn] == rust_bad:
+                    continue
+                if fn in ("torque", "pump_flow") and rust_bad and not nlp[fn]:
+                    lim = abs(f["worst"]["limit"])
+                    if f["max_violation"] <= PROBE_GRID_SLACK * lim:
+                        continue
+                mismatches.append(f"{fn} (sigma {sigma}, seed {seed}): checker "
+                                  f"{'violated' if rust_bad else 'satisfied'}, NLP rows "
+                                  f"{'violated' if nlp[fn] else 'satisfied'}")
+    return not mismatches, hits, n, mismatches
+
+
 def selfcheck(machine, soils, names, workdir):
     tw = terrain_selfcheck(names)
     print(f"terrain: closed form vs terrain.rs smooth_height/height/slope (W = 0, 0.2, 0.5, 2 m, "
@@ -962,7 +1048,15 @@ def selfcheck(machine, soils, names, workdir):
         print(f"  perturbed plan: torque_cost rust {rp['torque_cost']:.10e} peer "
               f"{mp['torque_cost']:.10e} rel {relp:.2e}; worst family |diff| (rel) {worst_fam:.2e}; "
               f"violated rust {sorted(rv_set)} peer {sorted(mv_set)} {'ok' if pok else 'MISMATCH'}")
+        rok, hits, nprobe, mism = probe_rows(machine, soils, name, workdir)
+        ok &= rok
+        print(f"  NLP rows vs checker on {nprobe} probe plans: "
+              + ", ".join(f"{f} {k}" for f, k in sorted(hits.items()))
+              + f" violated (by the checker); {'ok' if rok else 'MISMATCH'}")
+        for m_ in mism:
+            print(f"    MISMATCH {m_}")
         results.append(dict(scenario=name, torque_cost_rust=rust["torque_cost"],
+                            probes=dict(plans=nprobe, checker_violated=hits, mismatches=mism),
                             perturbed=dict(torque_cost_rust=rp["torque_cost"],
                                            torque_cost_peer=mp["torque_cost"], rel=relp,
                                            worst_family_rel_diff=worst_fam,
