@@ -1217,8 +1217,10 @@ def compare(machine, soils, names, pumps, args, workdir):
                 ours = {k: v for k, v in ours.items()
                         if k in keep or not isinstance(v, (list, dict))}
             rows.append(dict(ipopt=r, ours=ours))
+            # A reused result's time is the earlier run's, not a solve now.
+            how = f"reused from {args.ipopt_json}, solved" if (name, pf) in reuse else "solved"
             print(f"[{name} pump {'on' if pf else 'off'}] IPOPT {r['status']} J={r['torque_cost']:.6e} "
-                  f"in {r['solve_time_s']:.2f} s", file=sys.stderr)
+                  f"{how} in {r['solve_time_s']:.2f} s", file=sys.stderr)
     print("\n| scenario | pump | ours time ms | ours cost | ours feasible (checker) | IPOPT time s "
           "(build + solve) | IPOPT cost | IPOPT feasible (checker) | cost ratio ours/IPOPT | "
           "ours T s | IPOPT T s |")
