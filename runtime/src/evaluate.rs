@@ -31,7 +31,8 @@ pub struct DigTracking {
 }
 
 /// Compares the plant samples during `dig` (loop time; the loop started at
-/// monotonic `start_ns`) with `plan`. None without samples in the window.
+/// monotonic `start_ns`) with `plan`, up to the dig's end (a stop's, when
+/// it was cut short). None without samples in the window.
 pub fn dig_tracking(
     plan: &CyclePlan,
     dig: &DigRecord,
@@ -48,7 +49,13 @@ pub fn dig_tracking(
         &plan.intervals,
     )
     .ok()?;
-    let total = traj.total_time();
+    // A dig a stop cut short is judged up to the stop: after it the
+    // machine stood (or left along the cut) while the plan went on.
+    let total = if dig.complete {
+        traj.total_time()
+    } else {
+        (dig.end_s - dig.start_s).clamp(0.0, traj.total_time())
+    };
     let t0 = start_ns as f64 * 1e-9 + dig.start_s;
     let mut data = Data::new(model);
     let ctx = SoilContext {
@@ -110,4 +117,85 @@ pub fn dig_tracking(
             clamped_setpoints: 0,
         },
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use excavator_config::Config;
+    use planner_core::params::SoilSmoothing;
+    use planner_core::soil::bucket_soil;
+    use planner_core::sqp::SqpStatus;
+    use planner_core::terrain::DefaultTerrain;
+    use planner_core::trajectory::InterpolationMode;
+
+    #[test]
+    fn a_dig_cut_short_is_judged_up_to_its_stop_not_against_the_plan_after_it() {
+        let config = Config::load_default().expect("config");
+        let rt = config.runtime().expect("runtime.toml");
+        let scenario = config.scenario(&rt.planner.scenario).expect("scenario");
+        let model = Model::new(&config.machine).expect("model");
+        let (soil, elements) = bucket_soil(
+            &config.machine,
+            scenario.params.soil,
+            SoilSmoothing::default(),
+        )
+        .expect("soil");
+        let keypoints = scenario.params.initial_keypoints.clone();
+        let plan = CyclePlan {
+            cycle: 0,
+            warm: false,
+            status: SqpStatus::Converged,
+            feasible: true,
+            violated: None,
+            mode: InterpolationMode::Smooth,
+            waypoints_per_segment: 8,
+            intervals: (1..keypoints.len()).map(|_| 1.0).collect(),
+            keypoints,
+            torque_cost: 1.0,
+            iterations: 1,
+            max_violation: 0.0,
+            swept_volume: 1.0,
+            plan_time_us: 1,
+            solve_time_us: 1,
+            terrain: DefaultTerrain::new(&scenario.params.terrain).expect("terrain"),
+            alternative: None,
+        };
+        let traj = Trajectory::new(
+            plan.mode,
+            plan.waypoints_per_segment,
+            &plan.keypoints,
+            &plan.intervals,
+        )
+        .expect("trajectory");
+        let total = traj.total_time();
+        // The plant follows the plan exactly until a stop halfway through
+        // the dig, then stands where it stopped until the session ends.
+        let (start_s, stop) = (2.0, 0.5 * total);
+        let mut data = Data::new(&model);
+        let samples: Vec<PlantSample> = (0..=((total + 3.0) * 100.0) as u64)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                let (q, _, _) = traj.sample(t.min(stop)).expect("sample");
+                forward_kinematics(&model, &mut data, &q).expect("fk");
+                PlantSample {
+                    t_ns: ((start_s + t) * 1e9) as u64,
+                    q,
+                    tau: [0.0; NJ],
+                    tip: plane_coordinates(&tip_position(&data)),
+                }
+            })
+            .collect();
+        let mut dig = DigRecord::new(1, 0, start_s);
+        dig.end_s = start_s + stop;
+        assert!(!dig.complete);
+        let tr = dig_tracking(&plan, &dig, 0, &samples, &model, &soil, &elements)
+            .expect("samples in the dig");
+        assert!(tr.tip_rms < 1e-9, "tip RMS {} m", tr.tip_rms);
+        assert!(
+            tr.report.samples.iter().all(|s| s.t <= stop + 1e-9),
+            "a sample after the stop"
+        );
+        assert!(tr.report.duration <= stop + 1e-9);
+    }
 }
