@@ -4,7 +4,8 @@
 //! Cold (first cycle, or no previous plan): the reachability-map search
 //! gives the initial trajectory, the SQP optimises it. Warm (after a
 //! cycle): the previous plan is moved onto the lowered terrain
-//! ([`shift_onto_terrain`]) and the SQP restarts from it with its QP state.
+//! ([`shift_onto_terrain`]) and the SQP restarts from it with its QP state
+//! (if the workspace's last solve ended in that plan; otherwise without).
 //! Every plan is then checked by the independent 1 ms checker on the true
 //! terrain; its verdict decides whether the plan may run.
 //!
@@ -124,6 +125,9 @@ pub trait CyclePlanner {
     ) -> Result<CyclePlan, PlanFailure>;
 }
 
+/// A plan's keypoints.
+type Keypoints = heapless::Vec<[f64; NJ], MAX_KEYPOINTS>;
+
 /// Wall clock for the solver's budget.
 #[derive(Debug)]
 struct Wall(Instant);
@@ -148,6 +152,11 @@ pub struct SqpPlanner {
     /// kept plan (its QP point and penalty) is the one the next warm
     /// replan starts from: the two are swapped when the cold plan wins.
     spare: Option<Box<DefaultSqpWorkspace>>,
+    /// The keypoints the last solve in `ws` (in `spare`) ended with: its
+    /// QP point and penalty belong to that plan and warm-start a replan
+    /// from it only.
+    ws_plan: Option<Keypoints>,
+    spare_plan: Option<Keypoints>,
     map: Box<DefaultReachabilityMap>,
     settings: PlannerSettings,
     mode: InterpolationMode,
@@ -197,6 +206,8 @@ impl SqpPlanner {
             elements,
             ws,
             spare,
+            ws_plan: None,
+            spare_plan: None,
             map,
             mode: match settings.mode {
                 PlanMode::Paper => InterpolationMode::Paper,
@@ -265,6 +276,7 @@ impl SqpPlanner {
                 );
                 if let Some(spare) = self.spare.as_mut() {
                     std::mem::swap(&mut self.ws, spare);
+                    std::mem::swap(&mut self.ws_plan, &mut self.spare_plan);
                 }
                 cold.alternative = Some(Alternative::Planned(Box::new(warm)));
                 cold
@@ -356,15 +368,23 @@ impl SqpPlanner {
         let settings = self.sqp_settings(warm);
         let clock = Wall(Instant::now());
         let mode = self.mode;
-        let ws = match (spare, self.spare.as_mut()) {
-            (true, Some(s)) => s,
-            _ => &mut self.ws,
+        let (ws, owner) = match (spare, self.spare.as_mut()) {
+            (true, Some(s)) => (s, &mut self.spare_plan),
+            _ => (&mut self.ws, &mut self.ws_plan),
         };
+        // The workspace's QP point and penalty are those of the last solve
+        // in it, which need not be `previous` (after a cycle whose plans
+        // were not kept, the loop replans from the last valid plan): then
+        // the shifted plan starts without them.
+        if warm && previous.map(|p| &p.keypoints) != owner.as_ref() {
+            ws.clear_warm_start();
+        }
         let out = self.threads.run(|fork| {
             sqp::solve_forked(
                 &problem, mode, q, &keypoints, &intervals, warm, &settings, ws, &clock, fork,
             )
         });
+        *owner = Some(out.keypoints.clone());
         if let SqpStatus::InvalidInput(what) = out.status {
             return Err(fail("invalid input", format!("SQP: invalid input: {what}")));
         }
@@ -495,6 +515,30 @@ mod tests {
         let warm_of_pair = if replan.warm { &replan } else { other };
         assert_eq!(warm_only.keypoints, warm_of_pair.keypoints);
         assert_eq!(warm_only.torque_cost, warm_of_pair.torque_cost);
+    }
+
+    #[test]
+    fn a_warm_replan_never_starts_from_the_qp_state_of_another_plan() {
+        // After a cycle whose plans were not kept (the loop ran the last
+        // valid plan again), the next warm replan starts from that plan;
+        // the workspace then holds the QP point and penalty of the solve
+        // that was not kept, which belong to another plan.
+        let s = setup();
+        let mut p = planner(&s, false);
+        let first = p.plan(0, &s.terrain, None).expect("cold plan");
+        assert!(first.valid(), "{first:?}");
+        let ground = lowered(&s, &first);
+        let other = p.plan(1, &ground, None).expect("a plan not kept");
+        assert_ne!(other.keypoints, first.keypoints);
+        let replan = p.plan(2, &ground, Some(&first)).expect("warm replan");
+        assert!(replan.warm);
+        // The same replan by a planner that has solved nothing else: the
+        // shifted plan with no QP state to carry.
+        let mut fresh = planner(&s, false);
+        let reference = fresh.plan(2, &ground, Some(&first)).expect("warm replan");
+        assert_eq!(replan.keypoints, reference.keypoints);
+        assert_eq!(replan.torque_cost, reference.torque_cost);
+        assert_eq!(replan.iterations, reference.iterations);
     }
 
     #[test]
