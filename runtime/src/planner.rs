@@ -321,9 +321,14 @@ impl SqpPlanner {
             message,
         };
         let q = self.settings.waypoints_per_segment;
+        // The task on the ground as it is now: the initial-trajectory search
+        // takes its geometry from the scenario's terrain (not from
+        // `Problem::surface`), and the checker judges on it.
+        let mut sc = self.scenario.clone();
+        sc.terrain = terrain.points().iter().copied().collect();
         let problem = Problem {
             model: &self.model,
-            scenario: &self.scenario,
+            scenario: &sc,
             surface: terrain,
             soil: &self.soil,
             elements: &self.elements,
@@ -389,8 +394,6 @@ impl SqpPlanner {
             return Err(fail("invalid input", format!("SQP: invalid input: {what}")));
         }
         // The independent check on the true terrain.
-        let mut sc = self.scenario.clone();
-        sc.terrain = terrain.points().iter().copied().collect();
         let cs = CheckSettings::new(self.mode, q);
         let report = check(
             &self.model,
@@ -482,6 +485,31 @@ mod tests {
         let mut t = plan.terrain;
         t.lower(&cut).expect("lower");
         t
+    }
+
+    #[test]
+    fn a_cold_plan_on_dug_ground_searches_that_ground_not_the_scenarios() {
+        // The search places the keypoints on the scenario's terrain; on dug
+        // ground that must be the ground the plan is for. A planner whose
+        // scenario was written for the dug ground must plan the same.
+        let s = setup();
+        let mut p = planner(&s, false);
+        // Two cycles' cuts: a pit the search's start must go down into.
+        let first = p.plan(0, &s.terrain, None).expect("cold plan");
+        let once = lowered(&s, &first);
+        let ground = lowered(&s, &p.plan(1, &once, None).expect("cold plan"));
+        let on_old_scenario = p.plan(2, &ground, None).expect("cold plan");
+        let mut sc = s.scenario.clone();
+        sc.terrain = ground.points().iter().copied().collect();
+        let settings = PlannerSettings {
+            compare_cold: false,
+            ..s.settings.clone()
+        };
+        let mut q = SqpPlanner::new(&s.config.machine, sc, settings).expect("planner");
+        let on_dug_scenario = q.plan(2, &ground, None).expect("cold plan");
+        assert!(!on_old_scenario.warm && !on_dug_scenario.warm);
+        assert_eq!(on_old_scenario.keypoints, on_dug_scenario.keypoints);
+        assert_eq!(on_old_scenario.torque_cost, on_dug_scenario.torque_cost);
     }
 
     #[test]
