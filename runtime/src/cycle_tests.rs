@@ -10,7 +10,7 @@ use planner_core::terrain::DefaultTerrain;
 
 use std::time::{Duration, Instant};
 
-use crate::cli::run::{apply_prefix, inproc_session};
+use crate::cli::run::{apply_prefix, inproc_session, Recording};
 use crate::ipc::{operator, supervisor, CommandPayload, Ipc, Publisher, ServiceNames};
 use crate::onboard::{PlannerHook, SessionResult};
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure, SqpPlanner};
@@ -48,7 +48,7 @@ fn hooked_session(
         scenario,
         cycles,
         publish,
-        None,
+        Recording::default(),
         &mut |_| {},
         Some(hook),
     )
@@ -330,9 +330,17 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
         }
         delivered
     });
-    let (session, plant, _) =
-        inproc_session(&config, &rt, &scenario, 2, true, None, &mut |_| {}, None)
-            .expect("session runs");
+    let (session, plant, _) = inproc_session(
+        &config,
+        &rt,
+        &scenario,
+        2,
+        true,
+        Recording::default(),
+        &mut |_| {},
+        None,
+    )
+    .expect("session runs");
     assert_eq!(
         operator.join().expect("operator thread"),
         2,

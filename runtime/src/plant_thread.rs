@@ -1,8 +1,9 @@
 //! The simulated machine for `run --can inproc` and `demo`: hil-sim's plant
 //! and four valve ECUs on the in-process bus, paced to the wall clock in
 //! their own thread, recording the plant every 10 ms (monotonic time, joint
-//! angles, actuator torques, tip) for the demo's tracking figures, and an
-//! optional whole-bus candump recorder thread.
+//! angles, actuator torques, tip) for the demo's tracking figures if asked
+//! (88 bytes a sample, 32 MB an hour: `run` does not ask), and an optional
+//! whole-bus candump recorder thread.
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -33,7 +34,7 @@ pub struct PlantSample {
 /// What the plant thread returns.
 #[derive(Debug, Clone)]
 pub struct PlantRun {
-    /// Samples every 10 ms.
+    /// Samples every 10 ms (empty unless `run_plant` was asked to keep them).
     pub samples: Vec<PlantSample>,
     /// Volumes dug, one per cycle marker `End`.
     pub cycles: Vec<DigResult>,
@@ -47,15 +48,21 @@ pub struct PlantRun {
     pub relief_steps: u64,
 }
 
-/// Runs `plant` and four ECU nodes on `bus` until `stop`.
-pub fn run_plant(plant: Plant, bus: &InProcessBus, stop: &AtomicBool) -> Result<PlantRun, String> {
+/// Runs `plant` and four ECU nodes on `bus` until `stop`, keeping a
+/// [`PlantSample`] every 10 ms if `keep_samples`.
+pub fn run_plant(
+    plant: Plant,
+    bus: &InProcessBus,
+    stop: &AtomicBool,
+    keep_samples: bool,
+) -> Result<PlantRun, String> {
     let nodes = ["swing", "boom", "stick", "bucket"].map(|n| bus.connect(&format!("ecu-{n}")));
     let mut rig = Rig::new(plant, nodes);
-    let mut samples = Vec::with_capacity(1 << 16);
+    let mut samples = Vec::with_capacity(if keep_samples { 1 << 16 } else { 0 });
     let mut ticks = 0u64;
     rig.run_paced(Duration::MAX, |r| {
         ticks += 1;
-        if ticks.is_multiple_of(10) {
+        if keep_samples && ticks.is_multiple_of(10) {
             let o = r.plant.outputs();
             samples.push(PlantSample {
                 t_ns: now_ns(),
@@ -105,4 +112,47 @@ pub fn record_bus(
     }
     out.flush().map_err(|e| format!("--can-log: {e}"))?;
     Ok(lines)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_io::transport::inproc::BusConfig;
+    use excavator_config::Config;
+    use hil_sim::PlantSettings;
+
+    fn run_for(keep_samples: bool, ms: u64) -> PlantRun {
+        let config = Config::load_default().expect("config/");
+        let sc = config
+            .scenario("exp1_constraint_satisfaction")
+            .expect("scenario");
+        let plant = Plant::new(
+            &config.machine,
+            sc.params.soil,
+            &sc.params.terrain,
+            sc.params.initial_keypoints[0],
+            PlantSettings::default(),
+        )
+        .expect("plant");
+        let bus = InProcessBus::new(BusConfig::default());
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let h = s.spawn(|| run_plant(plant, &bus, &stop, keep_samples));
+            std::thread::sleep(Duration::from_millis(ms));
+            stop.store(true, Ordering::Release);
+            h.join().expect("plant thread")
+        })
+        .expect("plant runs")
+    }
+
+    #[test]
+    fn the_plant_keeps_samples_only_when_asked() {
+        let kept = run_for(true, 200);
+        assert!(kept.ticks >= 10, "{} ticks", kept.ticks);
+        assert_eq!(kept.samples.len() as u64, kept.ticks / 10);
+        let not_kept = run_for(false, 200);
+        assert!(not_kept.ticks >= 10, "{} ticks", not_kept.ticks);
+        assert!(not_kept.samples.is_empty());
+        assert_eq!(not_kept.samples.capacity(), 0);
+    }
 }

@@ -165,7 +165,7 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
         }
     );
     let (report, plant_run, in_loop) = std::thread::scope(|s| {
-        let p = s.spawn(|| run_plant(plant, &bus, &stop_plant));
+        let p = s.spawn(|| run_plant(plant, &bus, &stop_plant, false));
         let h = s.spawn(|| streamer.run());
         // Replans while the loop runs (after it reached Ready).
         let mut in_loop = Ok((Vec::new(), Vec::new()));

@@ -17,7 +17,7 @@ use planner_core::soil::bucket_soil;
 use planner_core::trajectory::Trajectory;
 use serde_json::{json, Value};
 
-use super::run::{cycle_rows, inproc_session, stream_json};
+use super::run::{cycle_rows, inproc_session, stream_json, Recording};
 use crate::evaluate::{dig_tracking, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
 use crate::planner::{Alternative, CyclePlan};
@@ -92,7 +92,10 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         &scenario,
         a.cycles,
         a.ipc,
-        a.can_log.as_deref(),
+        Recording {
+            can_log: a.can_log.as_deref(),
+            plant_samples: true,
+        },
         &mut show,
         None,
     )?;

@@ -68,8 +68,18 @@ pub fn apply_prefix(rt: &mut RuntimeConfig, prefix: Option<&str>) {
     }
 }
 
+/// What an in-process session records besides its report.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Recording<'a> {
+    /// A candump log of the whole bus.
+    pub can_log: Option<&'a std::path::Path>,
+    /// The plant every 10 ms ([`PlantRun::samples`], for the demo's
+    /// tracking figures); off for `run`, which may go on for hours.
+    pub plant_samples: bool,
+}
+
 /// A session on the in-process bus with the simulated machine, and what the
-/// plant recorded; `can_log`: candump of the whole bus.
+/// plant recorded.
 #[allow(clippy::too_many_arguments)]
 pub fn inproc_session(
     config: &Config,
@@ -77,7 +87,7 @@ pub fn inproc_session(
     scenario: &Scenario,
     cycles: u32,
     publish: bool,
-    can_log: Option<&std::path::Path>,
+    recording: Recording<'_>,
     progress: &mut dyn FnMut(&str),
     hook: Option<PlannerHook<'_>>,
 ) -> Result<(SessionResult, PlantRun, Option<u64>), String> {
@@ -85,7 +95,7 @@ pub fn inproc_session(
         bitrate: rt.can.bitrate,
         ..BusConfig::default()
     });
-    let log_file = match can_log {
+    let log_file = match recording.can_log {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).map_err(|e| format!("--can-log {}: {e}", p.display()))?,
         )),
@@ -109,7 +119,7 @@ pub fn inproc_session(
             let stop = &stop_log;
             s.spawn(move || record_bus(&bus, f, stop))
         });
-        let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant));
+        let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant, recording.plant_samples));
         let session = run_session(
             config,
             rt,
@@ -246,7 +256,7 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
                 &scenario,
                 cycles,
                 !a.no_ipc,
-                None,
+                Recording::default(),
                 &mut progress,
                 None,
             )?;
