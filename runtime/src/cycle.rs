@@ -541,7 +541,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         dug_s: f64,
     ) -> Result<crate::stream::motion::Motion, String> {
         let c = &self.settings.cycle;
-        let back = Segment::backwards(SegmentKind::Retreat, dig_trajectory(plan)?, dug_s);
+        let back = Segment::backwards(
+            SegmentKind::Retreat,
+            plan.trajectory().map_err(|e| e.to_string())?,
+            dug_s,
+        );
         // The stop ramp ran on past the cut's last pose: back onto it first.
         let onto = joint_move(
             from,
@@ -904,7 +908,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             // transfer move, and a dig that starts with the tip still
             // catching up trips the tracking limit (seen under load).
             Segment::forward(SegmentKind::Settle, dwell(&entry, c.settle).map_err(e)?),
-            Segment::forward(SegmentKind::Dig, dig_trajectory(plan)?),
+            Segment::forward(
+                SegmentKind::Dig,
+                plan.trajectory().map_err(|e| e.to_string())?,
+            ),
             Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
         ];
         self.ending_at_dump(k, from, &lead, plan.terrain)
@@ -935,17 +942,6 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
         }
     }
-}
-
-/// A plan's dig as the streaming thread samples it.
-fn dig_trajectory(plan: &CyclePlan) -> Result<Trajectory, String> {
-    Trajectory::new(
-        plan.mode,
-        plan.waypoints_per_segment,
-        &plan.keypoints,
-        &plan.intervals,
-    )
-    .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

@@ -11,7 +11,6 @@ use planner_core::model::{Data, Model};
 use planner_core::params::NJ;
 use planner_core::soil::{DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
-use planner_core::trajectory::Trajectory;
 
 use crate::planner::CyclePlan;
 use crate::plant_thread::PlantSample;
@@ -42,13 +41,7 @@ pub fn dig_tracking(
     soil: &SoilModel,
     elements: &DefaultBucketElements,
 ) -> Option<DigTracking> {
-    let traj = Trajectory::new(
-        plan.mode,
-        plan.waypoints_per_segment,
-        &plan.keypoints,
-        &plan.intervals,
-    )
-    .ok()?;
+    let traj = plan.trajectory().ok()?;
     // A dig a stop cut short is judged up to the stop: after it the
     // machine stood (or left along the cut) while the plan went on.
     let total = if dig.complete {
@@ -161,13 +154,7 @@ mod tests {
             terrain: DefaultTerrain::new(&scenario.params.terrain).expect("terrain"),
             alternative: None,
         };
-        let traj = Trajectory::new(
-            plan.mode,
-            plan.waypoints_per_segment,
-            &plan.keypoints,
-            &plan.intervals,
-        )
-        .expect("trajectory");
+        let traj = plan.trajectory().expect("trajectory");
         let total = traj.total_time();
         // The plant follows the plan exactly until a stop halfway through
         // the dig, then stands where it stopped until the session ends.

@@ -10,7 +10,7 @@ use planner_core::params::NJ;
 use planner_core::soil::{DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 use planner_core::sqp::SqpStatus;
-use planner_core::trajectory::{InterpolationMode, Trajectory};
+use planner_core::trajectory::InterpolationMode;
 
 use crate::ipc::{mode, plan_status, PlanPayload, MAX_INTERVALS, MAX_KEYPOINTS, MAX_PATH_SAMPLES};
 use crate::planner::CyclePlan;
@@ -58,12 +58,7 @@ pub fn plan_payload(
     for (row, t) in p.intervals.iter_mut().zip(plan.intervals.iter()) {
         *row = *t;
     }
-    let Ok(traj) = Trajectory::new(
-        plan.mode,
-        plan.waypoints_per_segment,
-        &plan.keypoints,
-        &plan.intervals,
-    ) else {
+    let Ok(traj) = plan.trajectory() else {
         return p;
     };
     let total = traj.total_time();
@@ -153,13 +148,7 @@ mod tests {
         let p = plan_payload(&plan, 7, &model, &mut data, &soil, &elements);
         let n = p.n_tip_path as usize;
         assert_eq!(n, 601, "6 s at 100 samples per second");
-        let traj = Trajectory::new(
-            plan.mode,
-            plan.waypoints_per_segment,
-            &plan.keypoints,
-            &plan.intervals,
-        )
-        .expect("trajectory");
+        let traj = plan.trajectory().expect("trajectory");
         let mut outside = 0;
         for i in 0..n {
             let t = 6.0 * i as f64 / (n - 1) as f64;

@@ -32,7 +32,7 @@ use planner_core::sqp::{
     self, shift_onto_terrain, Clock, DefaultSqpWorkspace, SqpSettings, SqpStatus,
 };
 use planner_core::terrain::DefaultTerrain;
-use planner_core::trajectory::{InterpolationMode, MAX_SEGMENTS};
+use planner_core::trajectory::{InterpolationMode, Trajectory, TrajectoryError, MAX_SEGMENTS};
 
 use plan_threads::PlanThreads;
 
@@ -87,6 +87,17 @@ pub enum Alternative {
 }
 
 impl CyclePlan {
+    /// The plan's trajectory (its keypoints and intervals in its mode at
+    /// its waypoints per segment).
+    pub fn trajectory(&self) -> Result<Trajectory, TrajectoryError> {
+        Trajectory::new(
+            self.mode,
+            self.waypoints_per_segment,
+            &self.keypoints,
+            &self.intervals,
+        )
+    }
+
     /// This cycle's planning was a warm replan: the kept plan is warm, or
     /// it is the cold plan a comparison preferred.
     pub fn warm_replan(&self) -> bool {
@@ -436,7 +447,6 @@ mod tests {
     use super::*;
     use excavator_config::Config;
     use planner_core::sqp::dug_profile;
-    use planner_core::trajectory::Trajectory;
 
     struct Setup {
         config: Config,
@@ -474,13 +484,7 @@ mod tests {
     fn lowered(s: &Setup, plan: &CyclePlan) -> DefaultTerrain {
         let model = Model::new(&s.config.machine).expect("model");
         let mut data = Data::new(&model);
-        let traj = Trajectory::new(
-            plan.mode,
-            plan.waypoints_per_segment,
-            &plan.keypoints,
-            &plan.intervals,
-        )
-        .expect("trajectory");
+        let traj = plan.trajectory().expect("trajectory");
         let cut = dug_profile(&model, &mut data, &traj).expect("cut");
         let mut t = plan.terrain;
         t.lower(&cut).expect("lower");

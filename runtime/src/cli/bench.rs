@@ -71,13 +71,7 @@ fn replan_times(
         cold.push(t0.elapsed().as_secs_f64() * 1e3);
         // The ground after this plan's dig (the plan's own tip path).
         let mut lowered = *terrain;
-        let traj = planner_core::trajectory::Trajectory::new(
-            p.mode,
-            p.waypoints_per_segment,
-            &p.keypoints,
-            &p.intervals,
-        )
-        .map_err(|e| e.to_string())?;
+        let traj = p.trajectory().map_err(|e| e.to_string())?;
         let cut =
             planner_core::sqp::dug_profile(&model, &mut data, &traj).map_err(|e| e.to_string())?;
         if lowered.lower(&cut).is_ok() {

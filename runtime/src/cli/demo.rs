@@ -14,7 +14,6 @@ use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_positi
 use planner_core::model::{Data, Model};
 use planner_core::params::SoilSmoothing;
 use planner_core::soil::bucket_soil;
-use planner_core::trajectory::Trajectory;
 use serde_json::{json, Value};
 
 use super::run::{cycle_rows, inproc_session, stream_json, Recording};
@@ -283,12 +282,7 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
 }
 
 fn planned_path(plan: &CyclePlan, model: &Model, data: &mut Data) -> Vec<(f64, f64)> {
-    let Ok(traj) = Trajectory::new(
-        plan.mode,
-        plan.waypoints_per_segment,
-        &plan.keypoints,
-        &plan.intervals,
-    ) else {
+    let Ok(traj) = plan.trajectory() else {
         return Vec::new();
     };
     let total = traj.total_time();
