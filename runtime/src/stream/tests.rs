@@ -194,6 +194,18 @@ fn env() -> Env {
     }
 }
 
+/// [`env`] publishing on iceoryx2 under services of this process and `tag`
+/// (concurrent tests never share them), and their names.
+fn env_with_ipc(tag: &str) -> (Env, crate::ipc::ServiceNames) {
+    let mut e = env();
+    let names = crate::ipc::ServiceNames::with_prefix(&format!(
+        "excavator-test-{}-{tag}",
+        std::process::id()
+    ));
+    e.setup.ipc = Some(names.clone());
+    (e, names)
+}
+
 /// What a test's driver gets.
 struct Ctx<'c, 'q> {
     cycle: &'c mut CycleEnd<'q>,
@@ -618,12 +630,7 @@ fn a_stream_of_discarded_frames_is_counted_as_timed_out_in_the_status() {
     // the feedback timeout has passed, the receivers judge each such frame
     // `Timeout`, and the published counters must say so, although no cycle
     // is silent.
-    let mut e = env();
-    let names = crate::ipc::ServiceNames::with_prefix(&format!(
-        "excavator-test-{}-stream-repeat-timeouts",
-        std::process::id()
-    ));
-    e.setup.ipc = Some(names.clone());
+    let (e, names) = env_with_ipc("stream-repeat-timeouts");
     let timeouts = std::cell::Cell::new(0u64);
     run_loop(&e, |c| {
         let ipc = crate::ipc::Ipc::with_names(names.clone()).unwrap();
@@ -752,12 +759,7 @@ fn operator_stop_then_resume_then_new_motion() {
 
 #[test]
 fn operator_commands_over_iceoryx2_a_resume_waits_for_the_stop_to_end_and_a_cut_dig_is_reported() {
-    let mut e = env();
-    let names = crate::ipc::ServiceNames::with_prefix(&format!(
-        "excavator-test-{}-stream-operator",
-        std::process::id()
-    ));
-    e.setup.ipc = Some(names.clone());
+    let (e, names) = env_with_ipc("stream-operator");
     let a = e.q0;
     let mut b = a;
     b[0] += 1.0;
