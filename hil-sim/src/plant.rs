@@ -7,13 +7,15 @@
 //!
 //! 1. spools: exact first-order lag towards the command, `x` in [-1, 1];
 //! 2. supply pressure from the pump's flow limit ([`crate::pump`]);
-//! 3. chamber pressures, linearly implicit in the orifice flows:
+//! 3. chamber pressures, linearly implicit in the orifice flows (and the
+//!    swing motor's leakage, [`crate::actuator`]):
 //!    `p+ = p + dt (beta / V) (Q - A sdot) / (1 - dt (beta / V) dQ/dp)`,
 //!    then the port reliefs (ideal: the pressure is capped at the relief
 //!    setting, the excess oil counted as relief flow) and the cavitation floor;
 //! 4. arm: `(M + dt (dID/dqd + D)) dqd = dt (tau_hyd + tau_fric + tau_stop - ID(q, qd, 0, R_soil))`,
 //!    i.e. `M qdd = tau - b + J^T R` with the velocity-dependent terms
-//!    (Coriolis, soil, friction, end-stop damping) taken implicitly; then `q += dt qd+`.
+//!    (Coriolis, soil, friction, the motor's torque loss, end-stop damping)
+//!    taken implicitly; then `q += dt qd+`.
 //!
 //! The pressures use the old `sdot` and the arm the new pressures
 //! (semi-implicit / symplectic Euler for the hydraulic spring), see the
@@ -271,7 +273,9 @@ impl Plant {
         Ok(core::array::from_fn(|j| {
             let a = &self.actuators[j];
             let d = a.displacement(qc[j]);
-            let k = a.torque_factor() * d.ds_dq;
+            // At rest the motor's efficiency takes nothing (its torque loss
+            // is proportional to the power), so tau = ds/dq (pA AA - pB AB).
+            let k = d.ds_dq;
             // tau = k (pA AA - pB AB) = g  ->  required generalised force
             let f = if k.abs() > 1e-9 { g[j] / k } else { 0.0 };
             let (p_a, p_b) = if f >= 0.0 {
@@ -363,13 +367,27 @@ impl Plant {
                 ax.p_a,
                 ax.p_b,
             );
+            // The swing motor's cross-port leak A -> B (0 for a cylinder).
+            let (q_leak, g_leak) = a.motor_leakage(ax.p_a, ax.p_b, sdot);
             let (va, vb) = a.volumes(d.s);
             let upd = |p: f64, q_in: f64, g: f64, v: f64, area_rate: f64| {
                 let c = dt * self.beta / v;
                 p + c * (q_in - area_rate) / (1.0 - c * g)
             };
-            let pa = upd(ax.p_a, fl.into_a(), fl.dqa_dpa, va, a.area_a * sdot);
-            let pb = upd(ax.p_b, fl.into_b(), fl.dqb_dpb, vb, -a.area_b * sdot);
+            let pa = upd(
+                ax.p_a,
+                fl.into_a() - q_leak,
+                fl.dqa_dpa - g_leak,
+                va,
+                a.area_a * sdot,
+            );
+            let pb = upd(
+                ax.p_b,
+                fl.into_b() + q_leak,
+                fl.dqb_dpb - g_leak,
+                vb,
+                -a.area_b * sdot,
+            );
             let mut cap = |p: f64, v: f64| {
                 if p > self.p_relief {
                     relief = true;
@@ -404,13 +422,16 @@ impl Plant {
             let a = &self.actuators[j];
             let f_p = next.axes[j].p_a * a.area_a - next.axes[j].p_b * a.area_b;
             let (f_fric, c_fric) = a.friction(out.piston_speed[j], self.settings.coulomb_velocity);
+            // The motor's torque loss opposes the motion like a friction and,
+            // as friction, its slope goes into the implicit velocity update.
+            let (loss, c_loss) = a.motor_torque_loss(f_p, out.piston_speed[j]);
             let (t_stop, c_stop) = a.stop_torque(st.q[j], st.qd[j], self.ranges[j]);
-            let t_act = ds_dq[j] * (a.torque_factor() * f_p + f_fric);
+            let t_act = ds_dq[j] * (f_p - loss + f_fric);
             out.piston_force[j] = f_p;
             out.tau_actuator[j] = t_act;
             out.mechanical_power += f_p * out.piston_speed[j];
             rhs[j] = dt * (t_act + t_stop - td.tau[j]);
-            damping[(j, j)] = ds_dq[j] * ds_dq[j] * c_fric + c_stop;
+            damping[(j, j)] = ds_dq[j] * ds_dq[j] * (c_fric + c_loss) + c_stop;
         }
         let lhs = td.dtau_dqdd + (td.dtau_dqd + damping) * dt;
         let dqd = lhs

@@ -33,6 +33,11 @@ pub struct PlantSettings {
     pub swing_friction_viscous: f64,
     /// Swing-motor Coulomb friction at the swing joint, N m.
     pub swing_friction_coulomb: f64,
+    /// Power scale over which the swing motor's efficiency blends from
+    /// motoring to pumping (`crate::actuator` module doc), W. Small next to
+    /// the swing's tens of kW, large enough that the blend is smooth for
+    /// the integrator.
+    pub motor_power_scale: f64,
 }
 
 impl Default for PlantSettings {
@@ -50,6 +55,7 @@ impl Default for PlantSettings {
             swing_stop_damping: 2.0e6,
             swing_friction_viscous: 5.0e3,
             swing_friction_coulomb: 2.0e3,
+            motor_power_scale: 100.0,
         }
     }
 }
