@@ -20,6 +20,30 @@
 //! The pressures use the old `sdot` and the arm the new pressures
 //! (semi-implicit / symplectic Euler for the hydraulic spring), see the
 //! crate doc for why this is stable at the chosen `dt`.
+//!
+//! ## Energy bookkeeping
+//!
+//! [`PlantStats`] follows the pump's energy to where it goes, with the
+//! flows and forces the step actually applies, so that over any run
+//!
+//! ```text
+//! pump in = actuator work on the arm + d(oil stored)
+//!         + throttling + relief + make-up + motor leakage + motor torque loss + friction
+//! actuator work on the arm + end-stop work + load work = d(kinetic energy)
+//! ```
+//!
+//! (load work = that of gravity, soil and the Coriolis terms, i.e. `-d(potential)`
+//! plus the soil's work). Each step is linearly implicit, so a flow that
+//! enters the chamber equation as `Q + dQ/dp dp` is billed at that value,
+//! and each chamber's energy change is `p_mid (V / beta) dp` with
+//! `p_mid = p + dp / 2`: throttling across an edge is
+//! `(p_port - p_mid) Q`. Two small terms stay out of the books: the linear
+//! chamber model `dp/dt = beta/V (Q - dV/dt)` has no exact energy function
+//! (`V p^2 / (2 beta)` changes by `p^2 dV / (2 beta)` more than the flows and
+//! the piston's work give, at most `p / (2 beta)` = 1.4 % of the displacement
+//! work at 343 bar), and the symplectic split (pressures with the old
+//! `sdot`, the arm with the new pressures) shifts `O(omega_h dt)` of the
+//! oscillating energy between steps without accumulating it.
 
 use nalgebra::Matrix4;
 use planner_core::dynamics::rnea;
@@ -125,23 +149,54 @@ pub struct StepOutputs {
     pub piston_speed: [f64; NJ],
     /// Soil wrench on the bucket in the base frame, N (force part).
     pub soil_force: [f64; 3],
-    /// Net hydraulic power taken from the circuit, `ps Q_P - pt Q_T`, W.
+    /// Net hydraulic power taken from the circuit, `ps Q_P - pt Q_T`, W,
+    /// with the edge flows the step's implicit pressure update passed
+    /// (`Q + dQ/dp dp`; `pump_flow` is the flow at the step's start, which the
+    /// pump's flow limit applies to).
     pub hydraulic_power: f64,
-    /// Power the pressures deliver to the pistons, `sum F_p sdot`, W.
+    /// Power the pressures deliver to the pistons, `sum F_p sdot` (mid-step
+    /// pressures, the step's `sdot`), W.
     pub mechanical_power: f64,
     /// Bucket tip `(r, z)` in the excavation plane, m.
     pub tip: [f64; 2],
 }
 
-/// Counters over the plant's life.
+/// Counters over the plant's life. The energies (J) follow the module doc's
+/// balance; every loss is `>= 0` up to the integration error.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PlantStats {
     /// Sub-steps taken.
     pub steps: u64,
-    /// Energy taken from the circuit, `∫ (ps Q_P - pt Q_T) dt`, J.
+    /// Energy taken from the circuit, `∫ (ps Q_P - pt Q_T) dt`, J (the
+    /// pump's delivery less what the tank line takes back at tank pressure).
     pub hydraulic_energy: f64,
-    /// Work of the pressures on the pistons, `∫ sum F_p sdot dt`, J.
+    /// Work of the pressures on the pistons (the motor's displacement),
+    /// `∫ sum F_p sdot dt`, J.
     pub mechanical_energy: f64,
+    /// Work the actuators do on the arm, `∫ sum tau_act qd dt` (after the
+    /// motor's torque loss and the friction), J.
+    pub actuator_energy: f64,
+    /// Throttled across the valves' metering edges, `∫ sum (p_up - p_down) Q dt`, J.
+    pub throttling_energy: f64,
+    /// Taken out of the chambers by the port reliefs (the oil's pressure
+    /// energy above the relief setting, dumped to the tank), J.
+    pub relief_energy: f64,
+    /// Removed from the oil by the cavitation floor (the make-up valves fill
+    /// a chamber that would fall below it; negative if the floor adds energy), J.
+    pub makeup_energy: f64,
+    /// Lost in the swing motor's internal leakage, `∫ Q_L (p_A - p_B) dt`, J.
+    pub motor_leakage_energy: f64,
+    /// Lost in the swing motor's torque loss, `∫ L_t sdot dt`, J.
+    pub motor_torque_loss_energy: f64,
+    /// Dissipated by the actuators' viscous and Coulomb friction, `-∫ sum F_fric sdot dt`, J.
+    pub friction_energy: f64,
+    /// Work the end stops do on the arm, `∫ sum tau_stop qd dt` (<= 0 apart
+    /// from the energy the stop springs hold), J.
+    pub end_stop_energy: f64,
+    /// Work gravity, the soil and the Coriolis terms do on the arm,
+    /// `-∫ ID(q, qd, 0, R_soil) qd dt`, J: minus the potential energy gained,
+    /// plus the soil's (negative) work.
+    pub load_energy: f64,
     /// Sub-steps in which a port relief opened (a chamber reached the relief setting).
     pub relief_steps: u64,
     /// Oil through the port reliefs, m^3.
@@ -354,56 +409,75 @@ impl Plant {
         let mut relief_volume = 0.0;
         let mut cavit = false;
         let mut ds_dq = [0.0; NJ];
+        // Powers of this step for the energy books (W; module doc).
+        let mut p_throttle = 0.0;
+        let mut p_leak = 0.0;
+        // Energies the reliefs and the floor take out of the oil this step, J.
+        let mut e_relief = 0.0;
+        let mut e_makeup = 0.0;
         for j in 0..NJ {
             let a = &self.actuators[j];
             let d = a.displacement(st.q[j]);
             ds_dq[j] = d.ds_dq;
             let sdot = d.ds_dq * st.qd[j];
             let ax = st.axes[j];
-            let fl = a.valve.flows(
-                next.axes[j].spool,
-                sup.pressure,
-                self.p_tank,
-                ax.p_a,
-                ax.p_b,
-            );
+            let x = next.axes[j].spool;
+            let fl = a.valve.flows(x, sup.pressure, self.p_tank, ax.p_a, ax.p_b);
             // The swing motor's cross-port leak A -> B (0 for a cylinder).
             let (q_leak, g_leak) = a.motor_leakage(ax.p_a, ax.p_b, sdot);
             let (va, vb) = a.volumes(d.s);
-            let upd = |p: f64, q_in: f64, g: f64, v: f64, area_rate: f64| {
+            // Pressure change, linearly implicit in the chamber's own pressure.
+            let dp = |q_in: f64, g: f64, v: f64, area_rate: f64| {
                 let c = dt * self.beta / v;
-                p + c * (q_in - area_rate) / (1.0 - c * g)
+                c * (q_in - area_rate) / (1.0 - c * g)
             };
-            let pa = upd(
-                ax.p_a,
+            let dpa = dp(
                 fl.into_a() - q_leak,
                 fl.dqa_dpa - g_leak,
                 va,
                 a.area_a * sdot,
             );
-            let pb = upd(
-                ax.p_b,
+            let dpb = dp(
                 fl.into_b() + q_leak,
                 fl.dqb_dpb - g_leak,
                 vb,
                 -a.area_b * sdot,
             );
+            // Books: the flows the implicit update passed, at mid-step pressure.
+            // One valve edge at most is open to each chamber: P for the inlet,
+            // T for the outlet (x > 0: A inlet; x < 0: B inlet).
+            let (port_a, port_b) = if x > 0.0 {
+                (sup.pressure, self.p_tank)
+            } else {
+                (self.p_tank, sup.pressure)
+            };
+            let valve_a = fl.into_a() + fl.dqa_dpa * dpa;
+            let valve_b = fl.into_b() + fl.dqb_dpb * dpb;
+            let (pm_a, pm_b) = (ax.p_a + 0.5 * dpa, ax.p_b + 0.5 * dpb);
+            out.hydraulic_power += port_a * valve_a + port_b * valve_b;
+            p_throttle += (port_a - pm_a) * valve_a + (port_b - pm_b) * valve_b;
+            p_leak += pm_a * (q_leak + g_leak * dpa) - pm_b * (q_leak - g_leak * dpb);
+            out.mechanical_power += (pm_a * a.area_a - pm_b * a.area_b) * sdot;
+            let floor = self.settings.cavitation_floor;
             let mut cap = |p: f64, v: f64| {
+                // Energy the cap takes out of the oil, V (p^2 - p_cap^2) / (2 beta).
+                let taken = |p_cap: f64| v * (p * p - p_cap * p_cap) / (2.0 * self.beta);
                 if p > self.p_relief {
                     relief = true;
                     relief_volume += (p - self.p_relief) * v / self.beta;
+                    e_relief += taken(self.p_relief);
                     self.p_relief
-                } else if p < self.settings.cavitation_floor {
+                } else if p < floor {
                     cavit = true;
-                    self.settings.cavitation_floor
+                    e_makeup += taken(floor);
+                    floor
                 } else {
                     p
                 }
             };
-            next.axes[j].p_a = cap(pa, va);
-            next.axes[j].p_b = cap(pb, vb);
+            next.axes[j].p_a = cap(ax.p_a + dpa, va);
+            next.axes[j].p_b = cap(ax.p_b + dpb, vb);
             out.pump_flow += fl.from_supply();
-            out.hydraulic_power += sup.pressure * fl.from_supply() - self.p_tank * fl.to_tank();
             out.piston_speed[j] = sdot;
         }
         // 4. arm
@@ -418,20 +492,26 @@ impl Plant {
                 .map_err(|e| PlantError::Dynamics(e.to_string()))?;
         let mut rhs = [0.0; NJ];
         let mut damping = Matrix4::<f64>::zeros();
+        // Per axis: hydraulic force after the motor's loss, the loss, friction
+        // (each at the old speed) and their slopes in sdot; end-stop torque and slope.
+        let mut forces = [(0.0, 0.0, 0.0, 0.0, 0.0); NJ];
+        let mut stops = [(0.0, 0.0); NJ];
         for j in 0..NJ {
             let a = &self.actuators[j];
+            let sdot = out.piston_speed[j];
             let f_p = next.axes[j].p_a * a.area_a - next.axes[j].p_b * a.area_b;
-            let (f_fric, c_fric) = a.friction(out.piston_speed[j], self.settings.coulomb_velocity);
+            let (f_fric, c_fric) = a.friction(sdot, self.settings.coulomb_velocity);
             // The motor's torque loss opposes the motion like a friction and,
             // as friction, its slope goes into the implicit velocity update.
-            let (loss, c_loss) = a.motor_torque_loss(f_p, out.piston_speed[j]);
+            let (loss, c_loss) = a.motor_torque_loss(f_p, sdot);
             let (t_stop, c_stop) = a.stop_torque(st.q[j], st.qd[j], self.ranges[j]);
             let t_act = ds_dq[j] * (f_p - loss + f_fric);
             out.piston_force[j] = f_p;
             out.tau_actuator[j] = t_act;
-            out.mechanical_power += f_p * out.piston_speed[j];
             rhs[j] = dt * (t_act + t_stop - td.tau[j]);
             damping[(j, j)] = ds_dq[j] * ds_dq[j] * (c_fric + c_loss) + c_stop;
+            forces[j] = (f_p, loss, c_loss, f_fric, c_fric);
+            stops[j] = (t_stop, c_stop);
         }
         let lhs = td.dtau_dqdd + (td.dtau_dqd + damping) * dt;
         let dqd = lhs
@@ -443,7 +523,39 @@ impl Plant {
             next.q[j] = st.q[j] + dt * next.qd[j];
         }
         next.time = st.time + dt;
-        if !next.is_finite() || !out.hydraulic_power.is_finite() {
+        // Books of the arm: each force as the implicit update applied it
+        // (linearised at the new speed), times the new speed (q moves by
+        // dt qd+ in this step).
+        let (mut p_act, mut p_loss, mut p_fric, mut p_stop) = (0.0, 0.0, 0.0, 0.0);
+        let id_new = nalgebra::Vector4::from(td.tau) + td.dtau_dqd * dqd;
+        let mut p_load = 0.0;
+        for j in 0..NJ {
+            let (f_p, loss, c_loss, f_fric, c_fric) = forces[j];
+            let (t_stop, c_stop) = stops[j];
+            let ds = ds_dq[j] * dqd[j];
+            let sdot_new = ds_dq[j] * next.qd[j];
+            let loss = loss + c_loss * ds;
+            let fric = f_fric - c_fric * ds;
+            p_act += (f_p - loss + fric) * sdot_new;
+            p_loss += loss * sdot_new;
+            p_fric -= fric * sdot_new;
+            p_stop += (t_stop - c_stop * dqd[j]) * next.qd[j];
+            p_load -= id_new[j] * next.qd[j];
+        }
+        let powers = [
+            out.hydraulic_power,
+            out.mechanical_power,
+            p_throttle,
+            p_leak,
+            e_relief,
+            e_makeup,
+            p_act,
+            p_loss,
+            p_fric,
+            p_stop,
+            p_load,
+        ];
+        if !next.is_finite() || !powers.iter().all(|x| x.is_finite()) {
             return Err(PlantError::NonFinite);
         }
         out.soil_force = [load.base.f.x, load.base.f.y, load.base.f.z];
@@ -454,6 +566,15 @@ impl Plant {
         self.stats.steps += 1;
         self.stats.hydraulic_energy += out.hydraulic_power * dt;
         self.stats.mechanical_energy += out.mechanical_power * dt;
+        self.stats.actuator_energy += p_act * dt;
+        self.stats.throttling_energy += p_throttle * dt;
+        self.stats.relief_energy += e_relief;
+        self.stats.makeup_energy += e_makeup;
+        self.stats.motor_leakage_energy += p_leak * dt;
+        self.stats.motor_torque_loss_energy += p_loss * dt;
+        self.stats.friction_energy += p_fric * dt;
+        self.stats.end_stop_energy += p_stop * dt;
+        self.stats.load_energy += p_load * dt;
         self.stats.relief_steps += relief as u64;
         self.stats.relief_volume += relief_volume;
         self.stats.cavitation_steps += cavit as u64;

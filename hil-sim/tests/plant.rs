@@ -3,8 +3,9 @@
 mod common;
 
 use common::*;
-use hil_sim::PlantState;
-use planner_core::dynamics::gravity_torque;
+use hil_sim::{Plant, PlantState};
+use planner_core::dynamics::{crba_pass, gravity_torque, potential_energy};
+use planner_core::kinematics::forward_kinematics_unchecked;
 use planner_core::model::{Data, Model};
 
 /// Started with both chambers of every axis at the same 8 MPa (not the
@@ -143,13 +144,75 @@ fn pressures_never_exceed_the_relief_setting() {
     assert!(max_p <= relief && st.max_pressure <= relief);
 }
 
-/// Over moves driven by random spool commands, the circuit takes at least
-/// the energy the pressures put into the pistons plus what the oil stores.
-#[test]
-fn hydraulic_power_in_covers_mechanical_power_out() {
+/// The arm's kinetic and potential energy at `(q, qd)`, J, from
+/// planner-core's rigid-body model (not from the plant's books).
+fn arm_energy(model: &Model, data: &mut Data, q: &[f64; 4], qd: &[f64; 4]) -> f64 {
+    forward_kinematics_unchecked(model, data, q);
+    let pe = potential_energy(model, data);
+    let m = crba_pass(data);
+    let v = nalgebra::Vector4::from(*qd);
+    0.5 * (v.transpose() * m * v)[0] + pe
+}
+
+/// One checkpoint of [`random_spool_books`], J.
+#[derive(Debug, Clone, Copy)]
+struct Books {
+    /// Time, s.
+    t: f64,
+    /// Pump energy in (`PlantStats::hydraulic_energy`).
+    pump: f64,
+    /// What the arm gained from the actuators: `d(KE + PE) - end-stop work`.
+    mech_out: f64,
+    /// Oil compression energy gained.
+    stored: f64,
+    /// Throttling, relief, make-up, motor leakage and torque loss, friction.
+    losses: f64,
+    /// Throttling alone.
+    throttling: f64,
+    /// `∫ p^2 dV / (2 beta)`: the linear chamber model's stored energy
+    /// `V p^2 / (2 beta)` grows by this much more than the flows and the
+    /// piston work put in (plant module doc).
+    volume_term: f64,
+    /// Residual of the hydraulic books alone: pump - (piston work + stored
+    /// - volume term + throttling + relief + make-up + leakage).
+    hydraulic_residual: f64,
+    /// Smallest single loss (each must be >= 0).
+    least_loss: f64,
+    /// Work exchanged between oil and arm either way, `∫ sum |F_p sdot| dt`.
+    exchanged: f64,
+}
+
+impl Books {
+    /// `pump - (mech_out + (stored - volume_term) + losses)`.
+    fn residual(&self) -> f64 {
+        self.pump - (self.mech_out + self.stored - self.volume_term + self.losses)
+    }
+}
+
+/// 4 s of random spool commands (a new one every 0.1 s) from MID, above
+/// the ground, at sub-step `dt`, with the books at every command.
+fn random_spool_books(dt: f64) -> Vec<Books> {
     let cfg = config();
-    let mut p = plant(&cfg, "soft", MID);
-    let e0 = p.stored_energy();
+    let sc = scenario(&cfg, "exp3_soft_soil");
+    let settings = hil_sim::PlantSettings {
+        dt,
+        ..Default::default()
+    };
+    let mut p = Plant::new(
+        &cfg.machine,
+        cfg.soils["soft"],
+        &sc.params.terrain,
+        MID,
+        settings,
+    )
+    .unwrap();
+    let model = Model::new(&cfg.machine).unwrap();
+    let mut data = Data::new(&model);
+    let beta = p.bulk_modulus();
+    let (e0, arm0) = (
+        p.stored_energy(),
+        arm_energy(&model, &mut data, &p.state().q, &p.state().qd),
+    );
     let mut seed = 0x1234_5678_u64;
     let mut rnd = || {
         seed ^= seed << 13;
@@ -157,25 +220,151 @@ fn hydraulic_power_in_covers_mechanical_power_out() {
         seed ^= seed << 17;
         (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
     };
-    for k in 0..40 {
+    let mut volume_term = 0.0;
+    let mut exchanged = 0.0;
+    let mut out = Vec::new();
+    let n = (0.1 / dt).round() as usize;
+    for _ in 0..40 {
         let cmd = [0.3 * rnd(), 0.6 * rnd(), 0.6 * rnd(), 0.6 * rnd()];
         p.set_spool_commands(cmd);
-        p.advance(0.1).unwrap();
-        let st = p.stats();
-        let de = p.stored_energy() - e0;
+        for _ in 0..n {
+            let before = *p.state();
+            p.step().unwrap();
+            let after = p.state();
+            let o = p.outputs();
+            exchanged += (0..4)
+                .map(|j| (o.piston_force[j] * o.piston_speed[j]).abs())
+                .sum::<f64>()
+                * dt;
+            assert_eq!(
+                p.outputs().soil_force,
+                [0.0; 3],
+                "the bucket stays clear of the soil"
+            );
+            for (j, a) in p.actuators().iter().enumerate() {
+                let (va0, vb0) = a.volumes(a.displacement(before.q[j]).s);
+                let (va1, vb1) = a.volumes(a.displacement(after.q[j]).s);
+                let ax = after.axes[j];
+                volume_term +=
+                    (ax.p_a * ax.p_a * (va1 - va0) + ax.p_b * ax.p_b * (vb1 - vb0)) / (2.0 * beta);
+            }
+        }
+        let st = *p.stats();
+        let s = p.state();
+        let stored = p.stored_energy() - e0;
+        let each = [
+            st.throttling_energy,
+            st.relief_energy,
+            st.makeup_energy,
+            st.motor_leakage_energy,
+            st.motor_torque_loss_energy,
+            st.friction_energy,
+        ];
+        out.push(Books {
+            t: s.time,
+            pump: st.hydraulic_energy,
+            mech_out: arm_energy(&model, &mut data, &s.q, &s.qd) - arm0 - st.end_stop_energy,
+            stored,
+            losses: each.iter().sum(),
+            throttling: st.throttling_energy,
+            volume_term,
+            hydraulic_residual: st.hydraulic_energy
+                - (st.mechanical_energy
+                    + stored
+                    + st.throttling_energy
+                    + st.relief_energy
+                    + st.makeup_energy
+                    + st.motor_leakage_energy
+                    - volume_term),
+            least_loss: each.iter().cloned().fold(f64::INFINITY, f64::min),
+            exchanged,
+        });
+    }
+    out
+}
+
+/// Where the pump's energy goes, over 4 s of random spool commands: the
+/// arm's mechanical energy (kinetic + potential from planner-core's model,
+/// less the end stops' work), the oil's compression energy and the losses
+/// (throttling, relief, make-up, motor leakage and torque loss, friction)
+/// add up to it. Checked at every command (0.1 s):
+///
+/// - the hydraulic books follow the integrator exactly, to 1e-9: pump =
+///   piston work + d(stored) - volume term + throttling + relief + make-up
+///   plus leakage (the volume term `∫ p^2 dV / (2 beta)`, at most
+///   `p / (2 beta)` = 1.4 % of the displacement work, is the linear chamber
+///   model's, see the plant module doc);
+/// - no loss is negative (none of them makes energy);
+/// - pump = mech out + d(stored) - volume term + losses to 1 % of the work
+///   exchanged between oil and arm either way (`∫ sum |F_p sdot| dt`, 191 kJ
+///   over the run, where the integrator's error lives; measured <= 0.44 %,
+///   and <= 1.1e-4 of the pump energy). What is left is the integrator's:
+///   the pressures see the old `sdot` and the arm the new pressures
+///   (symplectic Euler, first order), an `O(omega_h dt)` (<= 0.05) share of
+///   the exchanged work per oscillation that does not all cancel;
+/// - the residual halves with dt: extrapolated to dt = 0 (`2 r(dt/2) - r(dt)`)
+///   it is within 1e-5 of the pump energy (measured <= 1.1e-6), so no energy
+///   term is missing or made up (one would not shrink with the step).
+///
+/// The old check (`in >= out + stored`) had 97 % slack: 514 kJ in, 15 kJ out.
+#[test]
+fn pump_energy_balances_mechanical_out_stored_and_losses() {
+    let dt = hil_sim::PlantSettings::default().dt;
+    let coarse = random_spool_books(dt);
+    let fine = random_spool_books(0.5 * dt);
+    for (c, f) in coarse.iter().zip(&fine) {
         assert!(
-            st.hydraulic_energy >= st.mechanical_energy + de - 1e-3 * st.hydraulic_energy.abs(),
-            "after {} s: in {} J < out {} J + stored {} J",
-            (k + 1) as f64 * 0.1,
-            st.hydraulic_energy,
-            st.mechanical_energy,
-            de
+            c.hydraulic_residual.abs() <= 1e-9 * c.pump,
+            "t = {:.1} s: the hydraulic books miss {} J",
+            c.t,
+            c.hydraulic_residual
+        );
+        assert!(
+            c.least_loss >= -1e-9 * c.pump,
+            "t = {:.1} s: a loss is negative ({} J): energy made",
+            c.t,
+            c.least_loss
+        );
+        assert!(
+            c.residual().abs() <= 0.01 * c.exchanged,
+            "t = {:.1} s: pump {} J != mech out {} + stored {} - volume term {} + losses {} J \
+             (residual {} J)",
+            c.t,
+            c.pump,
+            c.mech_out,
+            c.stored,
+            c.volume_term,
+            c.losses,
+            c.residual()
+        );
+        // Richardson: the first-order residual extrapolated to dt = 0.
+        assert!(
+            (2.0 * f.residual() - c.residual()).abs() <= 1e-5 * c.pump,
+            "t = {:.1} s: the residual does not halve with dt ({} J at dt, {} J at dt/2): \
+             an energy term is missing or made up",
+            c.t,
+            c.residual(),
+            f.residual()
         );
     }
-    let st = p.stats();
+    let (c, f) = (coarse.last().unwrap(), fine.last().unwrap());
     println!(
-        "4 s of random spools: hydraulic energy in {:.0} kJ, mechanical out {:.0} kJ, stored {:+.1} kJ",
-        st.hydraulic_energy / 1e3, st.mechanical_energy / 1e3, (p.stored_energy() - e0) / 1e3
+        "4 s of random spools: pump {:.1} kJ = mech out {:.2} kJ + stored {:+.2} kJ - volume term {:.3} kJ \
+         + losses {:.1} kJ (throttling {:.1} kJ); residual {:.1} J = {:.1e} of the pump's, {:.1e} of \
+         the {:.0} kJ exchanged ({:.1} J at dt/2, extrapolated {:.2} J); hydraulic books {:.1e} J",
+        c.pump / 1e3,
+        c.mech_out / 1e3,
+        c.stored / 1e3,
+        c.volume_term / 1e3,
+        c.losses / 1e3,
+        c.throttling / 1e3,
+        c.residual(),
+        c.residual() / c.pump,
+        c.residual() / c.exchanged,
+        c.exchanged / 1e3,
+        f.residual(),
+        2.0 * f.residual() - c.residual(),
+        c.hydraulic_residual
     );
 }
 

@@ -90,11 +90,13 @@ fn a_coasting_swing_puts_no_more_energy_into_the_oil_than_it_loses() {
         "swing coasting at {w0:.3} rad/s (M00 {m00:.0} kg m^2) into its closed ports: at the stop \
          the arm lost {arm_loss:.1} J, the swing's oil gained {oil_gain:.1} J (ratio {:.4}, e^2 = {:.4}), \
          ports {:.1} / {:.1} bar; largest (oil gain - arm loss) over 2 s {worst_excess:.2} J; \
-         relief steps {}, cavitation steps {}",
+         motor losses over 2 s: torque {:.1} J, leakage {:.1} J; relief steps {}, cavitation steps {}",
         oil_gain / arm_loss,
         e * e,
         ports.p_a / 1e5,
         ports.p_b / 1e5,
+        p.stats().motor_torque_loss_energy,
+        p.stats().motor_leakage_energy,
         p.stats().relief_steps,
         p.stats().cavitation_steps,
     );
