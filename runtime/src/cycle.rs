@@ -775,7 +775,18 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         }
                     }
                 }
-                let m = match self.build_motion(k, &pose, &plan) {
+                // The ground the motion runs over: a plan's own is the
+                // runtime's terrain it was just planned on; a fallback was
+                // planned on the ground before the last dig, which still
+                // holds the soil that dig removed. Its transfer moves are
+                // checked against, and its feed-forward torque (soil force
+                // included) evaluated on, the ground as it is now.
+                let ground = if self.report.cycles[k as usize].fallback.is_some() {
+                    self.report.terrain
+                } else {
+                    plan.terrain
+                };
+                let m = match self.build_motion(k, &pose, &plan, &ground) {
                     Ok(m) => m,
                     Err(e) => {
                         self.reject_motion(k, "motion", &e);
@@ -891,16 +902,22 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         None
     }
 
+    /// Cycle `k`'s motion from `from`: to `plan`'s entry, the dig, to the
+    /// dump pose. `ground` is the ground it runs over: the transfer moves
+    /// are checked against it, and the motion carries it for the
+    /// feed-forward torque.
     fn build_motion(
         &mut self,
         k: u32,
         from: &[f64; NJ],
         plan: &CyclePlan,
+        ground: &DefaultTerrain,
     ) -> Result<crate::stream::motion::Motion, String> {
-        let entry = plan.keypoints[0];
-        let end = plan.keypoints[plan.keypoints.len() - 1];
+        let (Some(&entry), Some(&end)) = (plan.keypoints.first(), plan.keypoints.last()) else {
+            return Err("the plan has no keypoints".into());
+        };
         let e = |e: crate::stream::motion::MotionError| e.to_string();
-        let to_entry = self.transfer(from, &entry, &plan.terrain, "the move to the entry")?;
+        let to_entry = self.transfer(from, &entry, ground, "the move to the entry")?;
         let c = &self.settings.cycle;
         let lead = [
             Segment::forward(SegmentKind::ToEntry, to_entry),
@@ -914,7 +931,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             ),
             Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
         ];
-        self.ending_at_dump(k, from, &lead, plan.terrain)
+        self.ending_at_dump(k, from, &lead, *ground)
     }
 
     /// Lowers the runtime's terrain copy with the executed tip path; returns the area removed.

@@ -3,7 +3,8 @@
 //! valid plan run again once, then, after that motion has finished, the
 //! supervisor holds), an operator's stop and resume over iceoryx2, after a
 //! dig and in one, and a transfer move through the ground refused before
-//! anything moves.
+//! anything moves. And the loop against a scripted streaming end (no plant,
+//! no bus, no real time): what it hands over for a fallback.
 
 use excavator_config::{Config, RuntimeConfig, Scenario};
 use planner_core::terrain::DefaultTerrain;
@@ -550,4 +551,273 @@ fn the_wait_for_a_controlled_stop_covers_the_slowest_joint() {
     // The shipped limits at 0.05 rad/s^2 take longer than the 5 s the
     // loop used to wait.
     assert!(t > Duration::from_secs(5), "{t:?}");
+}
+
+// ---------------------------------------------------------------------------
+// The loop against a scripted streaming end: no plant, no bus, no real time.
+// Each motion handed over "runs" at once and exactly as planned (feedback =
+// setpoint), so what the loop hands over, publishes and records can be
+// checked to the bit.
+
+use core::sync::atomic::{AtomicBool, Ordering};
+
+use planner_core::params::NJ;
+
+use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
+use crate::stream::handover::{DigRecord, Event, Handover, StreamEnd};
+use crate::stream::motion::{Motion, SegmentKind};
+use crate::stream::{Dynamics, Shared};
+
+/// Sampling step of the scripted dig record (the streaming rate), s.
+const SCRIPT_DT: f64 = 0.01;
+
+/// What the scripted streaming end was given and did.
+#[derive(Debug, Default)]
+struct Streamed {
+    /// Every motion handed over, in order.
+    motions: Vec<Motion>,
+    /// The dig record it reported per motion with a dig.
+    digs: Vec<DigRecord>,
+    /// The triggers the loop sent the supervisor.
+    triggers: Vec<Trigger>,
+}
+
+/// Plays the streaming thread's part: the supervisor Ready with a pose
+/// (`start`), every motion executed at once, its segments started, its
+/// dig recorded from the planned tip path at [`SCRIPT_DT`] (what the
+/// streaming thread records when the feedback follows the setpoint) and
+/// the motion done; runs until `stop`.
+fn scripted_stream(
+    mut end: StreamEnd<'_>,
+    shared: &Shared,
+    dynamics: &mut Dynamics,
+    start: [f64; NJ],
+    stop: &AtomicBool,
+) -> Streamed {
+    let mut out = Streamed::default();
+    shared.set_pose(&start);
+    shared.state.store(State::Ready.code(), Ordering::Release);
+    let mut time_s = 0.0;
+    let emit = |end: &mut StreamEnd<'_>, e: Event| {
+        let mut e = e;
+        while let Err(back) = end.events.enqueue(e) {
+            if stop.load(Ordering::Acquire) {
+                return;
+            }
+            e = back;
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    };
+    loop {
+        while let Some(t) = end.control.dequeue() {
+            out.triggers.push(t);
+        }
+        let Some(m) = end.motions.dequeue() else {
+            if stop.load(Ordering::Acquire) {
+                return out;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+            continue;
+        };
+        for (index, seg) in m.segments.iter().enumerate() {
+            let kind = seg.kind;
+            let started = Event::SegmentStarted {
+                motion: m.id,
+                cycle: m.cycle,
+                index,
+                kind,
+                time_s,
+            };
+            emit(&mut end, started);
+            let length = seg.duration();
+            if kind == SegmentKind::Dig {
+                let mut d = DigRecord::new(m.id, m.cycle, time_s);
+                let n = (length / SCRIPT_DT).ceil() as usize;
+                for i in 0..=n {
+                    let (q, _, _) = seg
+                        .sample((i as f64 * SCRIPT_DT).min(length))
+                        .expect("sample");
+                    let tip = dynamics.tip(&q).expect("tip");
+                    d.record(tip[0].hypot(tip[1]), tip[2], 0.0);
+                }
+                d.end_s = time_s + length;
+                d.complete = true;
+                out.digs.push(d);
+                emit(&mut end, Event::DigDone(d));
+            }
+            time_s += length;
+        }
+        if let Some(last) = m.segments.last() {
+            shared.set_pose(&last.last());
+        }
+        let done = Event::MotionDone {
+            motion: m.id,
+            cycle: m.cycle,
+            time_s,
+        };
+        emit(&mut end, done);
+        out.motions.push(m);
+    }
+}
+
+/// `cycles` cycles of the loop with `planner` against [`scripted_stream`],
+/// starting at the scenario's first keypoint (where the plant starts); also
+/// returns every plan the loop published and the planner statistics.
+fn scripted_session(
+    config: &Config,
+    rt: &RuntimeConfig,
+    scenario: &Scenario,
+    cycles: u32,
+    planner: &mut dyn CyclePlanner,
+) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let settings = LoopSettings {
+        cycles,
+        cycle: rt.cycle.clone(),
+        limits: config.machine.limits(),
+        linkage: planner_core::linkage::Linkage::new(&config.machine.hydraulics),
+        bucket_width: config.machine.bucket_shape.width,
+        model,
+        ready_timeout: Duration::from_secs(2),
+        stop_time: crate::cycle::stop_time(
+            &config.machine.limits(),
+            &rt.supervisor.stop_deceleration,
+        ),
+    };
+    let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
+    let start = scenario.params.initial_keypoints[0];
+    let mut dynamics = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
+    let shared = Shared::default();
+    let stop = AtomicBool::new(false);
+    let mut handover = Handover::new();
+    let (mut cycle_end, stream_end) = handover.split();
+    let mut published = Vec::new();
+    let (report, streamed) = std::thread::scope(|s| {
+        let h = s.spawn(|| scripted_stream(stream_end, &shared, &mut dynamics, start, &stop));
+        let wait = |d: Duration| {
+            std::thread::sleep(d);
+            true
+        };
+        let mut publish = |p: &CyclePlan| published.push(p.clone());
+        let mut progress = |_: &str| {};
+        let report = CycleLoop::new(
+            &mut cycle_end,
+            &shared,
+            settings,
+            terrain,
+            &wait,
+            &mut publish,
+            &mut progress,
+        )
+        .run(planner);
+        stop.store(true, Ordering::Release);
+        (report, h.join().expect("scripted stream"))
+    });
+    (report, streamed, published, shared)
+}
+
+#[test]
+fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_planned_on() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // Cycle 0 plans and digs; cycle 1 has no plan and runs cycle 0's again,
+    // on the ground cycle 0 has dug.
+    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
+        .expect("planner");
+    let mut planner = FailCalls {
+        inner,
+        from: 1,
+        failures: u32::MAX,
+    };
+    let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 2, &mut planner);
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    let plan = report.cycles[0].plan.clone().expect("cycle 0 planned");
+    assert!(plan.valid(), "{plan:?}");
+    assert_eq!(report.cycles[1].fallback, Some(0));
+    let [own, fallback] = &streamed.motions[..] else {
+        panic!("{} motions", streamed.motions.len());
+    };
+    assert_eq!((own.cycle, fallback.cycle), (0, 1));
+
+    // The ground cycle 1 digs: cycle 0's, lowered by what cycle 0 dug
+    // (as the loop lowers its copy).
+    let mut ground = plan.terrain;
+    let mut tracker = hil_sim::dig::DigTracker::default();
+    for [r, z] in streamed.digs[0].path() {
+        tracker.record(&plan.terrain, r, z);
+    }
+    let cut = tracker
+        .finish(&mut ground, config.machine.bucket_shape.width)
+        .expect("lowered");
+    assert!(cut.area > 0.05, "cycle 0 dug {} m^2", cut.area);
+    assert_eq!(
+        own.terrain, plan.terrain,
+        "cycle 0 digs the ground it planned on"
+    );
+    assert_eq!(
+        fallback.terrain, ground,
+        "the fallback's feed-forward must see the ground as dug"
+    );
+
+    // What the streaming thread sends with each dig setpoint, against a
+    // fresh evaluation on either ground.
+    let dig = |m: &Motion| {
+        m.segments
+            .iter()
+            .find(|s| s.kind == SegmentKind::Dig)
+            .cloned()
+            .expect("a dig segment")
+    };
+    let (dig_own, dig_fallback) = (dig(own), dig(fallback));
+    let mut streamer = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let mut data = planner_core::model::Data::new(&model);
+    let (soil, elements) = planner_core::soil::bucket_soil(
+        &config.machine,
+        scenario.params.soil,
+        planner_core::params::SoilSmoothing::default(),
+    )
+    .expect("soil");
+    let on = |surface| planner_core::soil_dynamics::SoilContext {
+        soil: &soil,
+        surface,
+        elements: &elements,
+    };
+    let (now, then) = (on(&ground), on(&plan.terrain));
+    let length = dig_fallback.duration();
+    assert_eq!(length, dig_own.duration());
+    let n = (length / SCRIPT_DT) as usize;
+    let (mut soil_now, mut soil_then, mut different) = (0.0, 0.0, 0);
+    for i in 0..=n {
+        let t = (i as f64 * SCRIPT_DT).min(length);
+        let (q, qd, qdd) = dig_fallback.sample(t).expect("sample");
+        assert_eq!(
+            dig_own.sample(t).expect("sample"),
+            (q, qd, qdd),
+            "the same dig"
+        );
+        let streamed_own = streamer.torque(Some(own), &q, &qd, &qdd);
+        let streamed_fallback = streamer.torque(Some(fallback), &q, &qd, &qdd);
+        let mut fresh = |ctx| {
+            planner_core::soil_dynamics::rnea_with_soil(&model, &mut data, ctx, &q, &qd, &qdd)
+                .expect("dynamics")
+        };
+        let (tau_now, load_now) = fresh(&now);
+        let (tau_then, load_then) = fresh(&then);
+        assert_eq!(streamed_fallback, tau_now, "t = {t} s into the dig");
+        assert_eq!(streamed_own, tau_then, "t = {t} s into the dig");
+        different += usize::from(tau_now != tau_then);
+        soil_now += load_now.base.f.norm();
+        soil_then += load_then.base.f.norm();
+    }
+    println!(
+        "soil force summed over {} dig samples: {soil_then:.4e} N on the planned ground, {soil_now:.4e} N on the dug one; {different} samples differ",
+        n + 1
+    );
+    assert!(different > n / 2, "{different} of {} samples differ", n + 1);
+    assert!(
+        soil_now < 0.5 * soil_then,
+        "soil force {soil_now:.4e} N on the dug ground vs {soil_then:.4e} N planned"
+    );
 }

@@ -108,7 +108,9 @@ impl Shared {
             .then(|| core::array::from_fn(|j| f64::from_bits(self.pose[j].load(Ordering::Relaxed))))
     }
 
-    fn set_pose(&self, q: &[f64; NJ]) {
+    /// Stores the current setpoint pose (the streaming thread, or a test
+    /// that plays its part).
+    pub(crate) fn set_pose(&self, q: &[f64; NJ]) {
         for j in 0..NJ {
             self.pose[j].store(q[j].to_bits(), Ordering::Relaxed);
         }
@@ -164,7 +166,9 @@ impl core::fmt::Display for StreamError {
     }
 }
 
-struct Dynamics {
+/// The streaming thread's kinematics (the tip for the tracking error) and
+/// the feed-forward torque it sends with every setpoint.
+pub(crate) struct Dynamics {
     model: Model,
     data: Data,
     soil: SoilModel,
@@ -172,13 +176,33 @@ struct Dynamics {
 }
 
 impl Dynamics {
-    fn tip(&mut self, q: &[f64; NJ]) -> Option<[f64; 3]> {
+    /// For `machine` digging `soil` (the planner's soil model and bucket
+    /// elements, as the plans are made with).
+    pub(crate) fn new(machine: &MachineParams, soil: SoilParams) -> Result<Self, StreamError> {
+        let model = Model::new(machine).map_err(|e| StreamError::Setup(format!("{e:?}")))?;
+        let (soil, elements) = bucket_soil(machine, soil, SoilSmoothing::default())
+            .map_err(|e| StreamError::Setup(e.to_string()))?;
+        Ok(Self {
+            data: Data::new(&model),
+            model,
+            soil,
+            elements,
+        })
+    }
+
+    /// Bucket tip at `q` (base frame, m).
+    pub(crate) fn tip(&mut self, q: &[f64; NJ]) -> Option<[f64; 3]> {
         forward_kinematics(&self.model, &mut self.data, q).ok()?;
         let p = self.data.tip.translation;
         Some([p.x, p.y, p.z])
     }
 
-    fn torque(
+    /// The feed-forward joint torques (N m) at the setpoint `(q, qd, qdd)`
+    /// of motion `m`: rigid body and the soil force on the bucket where it
+    /// is below `m.terrain` (planner-core's `rnea_with_soil`, the model the
+    /// plans are optimised with). Zero without a motion, or where the pose
+    /// cannot be evaluated.
+    pub(crate) fn torque(
         &mut self,
         m: Option<&Motion>,
         q: &[f64; NJ],
@@ -280,9 +304,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         ends: StreamEnd<'q>,
         shared: Arc<Shared>,
     ) -> Result<Self, StreamError> {
-        let model = Model::new(&setup.machine).map_err(|e| StreamError::Setup(format!("{e:?}")))?;
-        let (soil, elements) = bucket_soil(&setup.machine, setup.soil, SoilSmoothing::default())
-            .map_err(|e| StreamError::Setup(e.to_string()))?;
+        let dyn_ = Dynamics::new(&setup.machine, setup.soil)?;
         let now = transport.now();
         let timeout_us = (setup.supervisor.feedback_timeout * 1e6) as u64;
         let inbox = Inbox::for_node(Node::Runtime, setup.addresses, timeout_us, now);
@@ -294,12 +316,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             seen: [false; 8],
             sup: Supervisor::new(),
             watchdog: Watchdog::new(setup.supervisor.clone(), now.0),
-            dyn_: Dynamics {
-                data: Data::new(&model),
-                model,
-                soil,
-                elements,
-            },
+            dyn_,
             ends,
             shared,
             jitter: JitterStats::new(setup.period_ns),

@@ -1,8 +1,8 @@
 //! What the streaming thread executes: a [`Motion`] is a short sequence of
 //! trajectory segments (return to the entry, dig, settle, move to the dump
 //! pose, dwell), each a planner-core [`Trajectory`] sampled at the
-//! streaming rate, plus the terrain the dig was planned on (for the
-//! feed-forward torque). Fixed size, `Copy`-free but plain data: it moves
+//! streaming rate, plus the ground the motion runs over (for the soil
+//! force in the feed-forward torque). Fixed size, `Copy`-free but plain data: it moves
 //! through the lock-free hand-over queue by value, no heap.
 //!
 //! Also here: joint-space transfer moves within the velocity and pump-flow
@@ -132,7 +132,11 @@ pub struct Motion {
     pub cycle: u32,
     /// Segments in order.
     pub segments: heapless::Vec<Segment, MAX_SEGMENTS>,
-    /// Terrain the dig was planned on.
+    /// The ground the motion runs over, m: the streaming thread's
+    /// feed-forward torque includes the soil force on the bucket below it.
+    /// A cycle's own plan: the terrain it was planned on (the runtime's
+    /// current one); a fallback (the last valid plan run again) and the
+    /// moves after a stop: the runtime's current terrain.
     pub terrain: DefaultTerrain,
 }
 
