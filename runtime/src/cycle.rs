@@ -42,7 +42,7 @@ use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::Trajectory;
 
 use crate::clearance::check_transfer;
-use crate::planner::{CyclePlan, CyclePlanner};
+use crate::planner::{CyclePlan, CyclePlanner, PlanFailure};
 use crate::stream::handover::{CycleEnd, DigRecord, Event};
 use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
 use crate::stream::Shared;
@@ -662,11 +662,23 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             if let Some(why) = &warm_failed {
                 log::warn!(target: "runtime::planner", "cycle {k}: {why}; planning cold");
                 (self.progress)(&format!("cycle {k}: planning (cold retry)"));
-                let spent = result.as_ref().map_or(0, |p| p.plan_time_us);
-                result = planner.plan(k, &terrain, None).map(|mut p| {
-                    p.plan_time_us += spent;
-                    p
-                });
+                // The cycle's planning time is both attempts', however the
+                // warm one ended: a warm start that fails outright can take
+                // its whole budget too.
+                let spent = match &result {
+                    Ok(p) => p.plan_time_us,
+                    Err(f) => f.elapsed_us,
+                };
+                result = match planner.plan(k, &terrain, None) {
+                    Ok(p) => Ok(CyclePlan {
+                        plan_time_us: p.plan_time_us.saturating_add(spent),
+                        ..p
+                    }),
+                    Err(f) => Err(PlanFailure {
+                        elapsed_us: f.elapsed_us.saturating_add(spent),
+                        ..f
+                    }),
+                };
                 self.report.cycles[k as usize].retry = warm_failed.clone();
             }
             self.pump();
@@ -726,7 +738,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     }
                 }
                 Err(f) => {
-                    log::warn!(target: "runtime::planner", "cycle {k}: {}", f.message);
+                    log::warn!(
+                        target: "runtime::planner",
+                        "cycle {k}: {} ({:.1} ms)",
+                        f.message,
+                        f.elapsed_us as f64 * 1e-3
+                    );
                     self.report.cycles[k as usize].failure = Some(f.message.clone());
                     self.control(Trigger::PlannerFailure {
                         cycle: k,

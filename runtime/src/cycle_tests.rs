@@ -63,6 +63,7 @@ fn no_plan(cycle: u32) -> PlanFailure {
         cycle,
         reason: "test",
         message: format!("cycle {cycle}: no plan (test planner)"),
+        elapsed_us: 0,
     }
 }
 
@@ -820,4 +821,94 @@ fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_
         soil_now < 0.5 * soil_then,
         "soil force {soil_now:.4e} N on the dug ground vs {soil_then:.4e} N planned"
     );
+}
+
+/// How long the scripted warm attempts of [`WarmFailsAfter`] take, us.
+const WARM_US: u64 = 40_000;
+/// How long its cold retries take, us.
+const COLD_US: u64 = 7_000;
+
+/// Cycle 0: `inner`'s plan. After that, every warm attempt ends after
+/// [`WARM_US`] as the failure or the plan says: with an `Err` in odd
+/// cycles, an infeasible plan in even ones; the cold retry is cycle 0's
+/// plan again, on the ground it is asked for, in [`COLD_US`].
+struct WarmFailsAfter {
+    inner: SqpPlanner,
+    first: Option<CyclePlan>,
+}
+
+impl CyclePlanner for WarmFailsAfter {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        let Some(first) = self.first.clone() else {
+            let p = self.inner.plan(cycle, terrain, previous)?;
+            self.first = Some(p.clone());
+            return Ok(p);
+        };
+        let again = CyclePlan {
+            cycle,
+            terrain: *terrain,
+            alternative: None,
+            ..first
+        };
+        match previous {
+            Some(_) if cycle % 2 == 1 => Err(PlanFailure {
+                elapsed_us: WARM_US,
+                ..no_plan(cycle)
+            }),
+            Some(_) => Ok(CyclePlan {
+                warm: true,
+                feasible: false,
+                violated: Some("swept_volume"),
+                plan_time_us: WARM_US,
+                ..again
+            }),
+            None => Ok(CyclePlan {
+                warm: false,
+                plan_time_us: COLD_US,
+                ..again
+            }),
+        }
+    }
+}
+
+#[test]
+fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
+        .expect("planner");
+    let mut planner = WarmFailsAfter { inner, first: None };
+    let (report, _, published, shared) = scripted_session(&config, &rt, &scenario, 3, &mut planner);
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    let times: Vec<u64> = report
+        .cycles
+        .iter()
+        .map(|c| c.plan.as_ref().expect("a plan").plan_time_us)
+        .collect();
+    // Cycle 1's warm attempt failed (Err), cycle 2's ended infeasible: both
+    // retries took the warm attempt's time and their own.
+    for k in [1, 2] {
+        let c = &report.cycles[k];
+        assert!(c.retry.is_some(), "cycle {k}: {c:?}");
+        assert_eq!(times[k], WARM_US + COLD_US, "cycle {k}: {:?}", c.retry);
+    }
+    assert!(report.cycles[1]
+        .retry
+        .as_deref()
+        .is_some_and(|r| r.starts_with("warm start failed")));
+    // The published plans are the recorded ones, times and all.
+    let published_times: Vec<u64> = published.iter().map(|p| p.plan_time_us).collect();
+    assert_eq!(published_times, times);
+    // The status service's figures: three cold-started plans with these times.
+    let (n, [last, mean, max]) = shared.planner.get(false);
+    assert_eq!((n, last), (3, WARM_US + COLD_US));
+    assert_eq!(mean, times.iter().sum::<u64>() / 3);
+    assert_eq!(max, times.iter().copied().max().unwrap_or(0));
+    assert_eq!(shared.planner.get(true).0, 0, "no warm plan was kept");
 }

@@ -65,7 +65,9 @@ pub struct CyclePlan {
     pub max_violation: f64,
     /// Swept volume by the checker, m^3.
     pub swept_volume: f64,
-    /// Planning time (search + SQP), us.
+    /// Planning time of the cycle, us: search, SQP and checker; both plans
+    /// of a compared replan; for a cold retry the cycle loop adds the warm
+    /// attempt it follows (a plan or a [`PlanFailure`]).
     pub plan_time_us: u64,
     /// SQP time alone, us.
     pub solve_time_us: u64,
@@ -123,6 +125,10 @@ pub struct PlanFailure {
     pub reason: &'static str,
     /// Full message.
     pub message: String,
+    /// Wall-clock time from the start of the call to the failure, us: the
+    /// cycle's planning time counts it (a cold retry after a failed warm
+    /// start adds it to its own).
+    pub elapsed_us: u64,
 }
 
 /// Plans a dig cycle on a terrain; `previous` is the last plan, for a warm start.
@@ -256,16 +262,26 @@ impl CyclePlanner for SqpPlanner {
         previous: Option<&CyclePlan>,
     ) -> Result<CyclePlan, PlanFailure> {
         let t0 = Instant::now();
-        let first = self.plan_in(cycle, terrain, previous, false)?;
+        let first = self
+            .plan_in(cycle, terrain, previous, false)
+            .map_err(|f| PlanFailure {
+                elapsed_us: elapsed_us(t0),
+                ..f
+            })?;
         if !(first.warm && first.valid() && self.spare.is_some()) {
             return Ok(first);
         }
         let cold = self.plan_in(cycle, terrain, None, true);
         let mut kept = self.keep_cheaper(cycle, first, cold);
         // The cycle's planning time: both plans.
-        kept.plan_time_us = t0.elapsed().as_micros() as u64;
+        kept.plan_time_us = elapsed_us(t0);
         Ok(kept)
     }
+}
+
+/// Microseconds since `t0` (saturating: a u64 of them is 584 000 years).
+fn elapsed_us(t0: Instant) -> u64 {
+    u64::try_from(t0.elapsed().as_micros()).unwrap_or(u64::MAX)
 }
 
 impl SqpPlanner {
@@ -330,6 +346,7 @@ impl SqpPlanner {
             cycle,
             reason,
             message,
+            elapsed_us: elapsed_us(t0),
         };
         let q = self.settings.waypoints_per_segment;
         // The task on the ground as it is now: the initial-trajectory search
@@ -434,7 +451,7 @@ impl SqpPlanner {
                 .get(Family::SweptVolume)
                 .worst
                 .map_or(f64::NAN, |w| w.value),
-            plan_time_us: t0.elapsed().as_micros() as u64,
+            plan_time_us: elapsed_us(t0),
             solve_time_us: out.solve_time_us,
             terrain: *terrain,
             alternative: None,
@@ -599,6 +616,7 @@ mod tests {
             cycle: 1,
             reason: "no initial trajectory",
             message: "test".into(),
+            elapsed_us: 1_000,
         };
         let kept = p.keep_cheaper(1, warm.clone(), Err(failure.clone()));
         assert!(kept.warm && kept.warm_replan());

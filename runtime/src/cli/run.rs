@@ -197,6 +197,7 @@ pub fn alternative_json(p: Option<&CyclePlan>) -> Value {
         Some(Alternative::Failed(f)) => json!({
             "warm": false,
             "failure": f.message,
+            "plan_time_ms": f.elapsed_us as f64 * 1e-3,
         }),
     }
 }
