@@ -99,7 +99,12 @@ pub struct CycleRecord {
     pub dig: Option<DigRecord>,
     /// Area the runtime's terrain copy lost, m^2.
     pub area_dug: f64,
-    /// Supervisor events during the cycle (transitions, noted triggers).
+    /// The cycle's supervisor events (transitions, noted and refused
+    /// triggers, aborted motions) and what the loop did about them: those
+    /// that name this cycle (its plan rejected, its planner failed) or came
+    /// while its motion ran, up to the end of its dump and return (which
+    /// overlaps the planning of the next cycle); those that came while no
+    /// motion ran belong to the latest cycle (see [`Event::cycle`]).
     pub events: Vec<String>,
 }
 
@@ -188,8 +193,17 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
     }
 
-    fn note(&mut self, text: String) {
-        if let Some(c) = self.report.cycles.last_mut() {
+    /// Keeps `text` in the events of cycle `cycle` ([`Event::cycle`]): the
+    /// loop plans cycle k + 1 while motion k dumps and returns, so what
+    /// that motion meets belongs to k, not to the latest record. `None`
+    /// (no motion ran), or a cycle without a record (none are expected):
+    /// the latest record, so that nothing is dropped.
+    fn note(&mut self, cycle: Option<u32>, text: String) {
+        let records = &mut self.report.cycles;
+        let at = cycle
+            .and_then(|k| records.iter().rposition(|c| c.cycle == k))
+            .or(records.len().checked_sub(1));
+        if let Some(c) = at.and_then(|i| records.get_mut(i)) {
             c.events.push(text);
         }
     }
@@ -197,24 +211,26 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// Takes every pending event: logs it and keeps what the loop needs.
     fn pump(&mut self) {
         while let Some(e) = self.end.events.dequeue() {
+            let cycle = e.cycle();
             match e {
-                Event::Transition(t) => {
+                Event::Transition { transition: t, .. } => {
                     if t.to.stopping() {
                         log::warn!(target: "runtime::supervisor", "{t}");
                     } else {
                         log::info!(target: "runtime::supervisor", "{t}");
                     }
                     self.report.transitions.push(t);
-                    self.note(format!("{:.2} s {t}", t.time_s));
+                    self.note(cycle, format!("{:.2} s {t}", t.time_s));
                 }
                 Event::Noted {
                     time_s,
                     trigger,
                     refused,
+                    ..
                 } => {
                     let verb = if refused { "refused" } else { "noted" };
                     log::warn!(target: "runtime::supervisor", "{verb}: {trigger}");
-                    self.note(format!("{time_s:.2} s {verb}: {trigger}"));
+                    self.note(cycle, format!("{time_s:.2} s {verb}: {trigger}"));
                 }
                 Event::SegmentStarted {
                     cycle,
@@ -243,7 +259,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     time_s,
                 } => {
                     log::warn!(target: "runtime::cycle", "cycle {cycle}: motion {motion} aborted at {time_s:.2} s");
-                    self.note(format!("{time_s:.2} s motion aborted"));
+                    self.note(Some(cycle), format!("{time_s:.2} s motion aborted"));
                     self.aborted.push(motion);
                 }
             }
@@ -526,7 +542,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         text: String,
     ) -> Result<(), Stop> {
         log::info!(target: "runtime::cycle", "cycle {k}: {text}");
-        self.note(text);
+        self.note(Some(k), text);
         let id = m.id;
         self.hand_over(m)?;
         self.wait_for_motion(id)
@@ -562,7 +578,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// A motion that could not be built: the supervisor holds.
     fn reject_motion(&mut self, k: u32, what: &str, e: &str) {
         log::error!(target: "runtime::cycle", "cycle {k}: {what}: {e}");
-        self.note(format!("{what} rejected: {e}"));
+        self.note(Some(k), format!("{what} rejected: {e}"));
         self.control(Trigger::PlanRejected {
             cycle: k,
             family: "motion",
@@ -910,7 +926,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let ready = self.wait_ready(Duration::from_secs(10));
             self.pump();
             if matches!(ready, Ok(true)) {
-                self.note(format!("recovered with a cold plan (attempt {attempt})"));
+                self.note(
+                    Some(k),
+                    format!("recovered with a cold plan (attempt {attempt})"),
+                );
                 self.report.cycles[k as usize].plan = Some(p.clone());
                 return Some(p);
             }

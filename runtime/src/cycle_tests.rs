@@ -661,6 +661,23 @@ fn scripted_stream(
     }
 }
 
+/// The loop's settings for `cycles` cycles, as a session makes them.
+fn loop_settings(config: &Config, rt: &RuntimeConfig, cycles: u32) -> LoopSettings {
+    LoopSettings {
+        cycles,
+        cycle: rt.cycle.clone(),
+        limits: config.machine.limits(),
+        linkage: planner_core::linkage::Linkage::new(&config.machine.hydraulics),
+        bucket_width: config.machine.bucket_shape.width,
+        model: planner_core::model::Model::new(&config.machine).expect("model"),
+        ready_timeout: Duration::from_secs_f64(rt.supervisor.startup_timeout + 1.0),
+        stop_time: crate::cycle::stop_time(
+            &config.machine.limits(),
+            &rt.supervisor.stop_deceleration,
+        ),
+    }
+}
+
 /// `cycles` cycles of the loop with `planner` against [`scripted_stream`],
 /// starting at the scenario's first keypoint (where the plant starts); also
 /// returns every plan the loop published and the planner statistics.
@@ -671,20 +688,7 @@ fn scripted_session(
     cycles: u32,
     planner: &mut dyn CyclePlanner,
 ) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
-    let model = planner_core::model::Model::new(&config.machine).expect("model");
-    let settings = LoopSettings {
-        cycles,
-        cycle: rt.cycle.clone(),
-        limits: config.machine.limits(),
-        linkage: planner_core::linkage::Linkage::new(&config.machine.hydraulics),
-        bucket_width: config.machine.bucket_shape.width,
-        model,
-        ready_timeout: Duration::from_secs(2),
-        stop_time: crate::cycle::stop_time(
-            &config.machine.limits(),
-            &rt.supervisor.stop_deceleration,
-        ),
-    };
+    let settings = loop_settings(config, rt, cycles);
     let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
     let start = scenario.params.initial_keypoints[0];
     let mut dynamics = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
@@ -911,4 +915,131 @@ fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error()
     assert_eq!(mean, times.iter().sum::<u64>() / 3);
     assert_eq!(max, times.iter().copied().max().unwrap_or(0));
     assert_eq!(shared.planner.get(true).0, 0, "no warm plan was kept");
+}
+
+// ---------------------------------------------------------------------------
+// The loop on the real streaming thread, against the scripted valve
+// controllers of the streaming tests (they echo the setpoints as feedback,
+// and report fault bits on cue).
+
+use std::sync::Mutex;
+
+use crate::stream::tests::Script;
+
+/// The real planner for cycle 0; no plan after that. Before failing cycle
+/// 1 the first time (it is asked right after dig 0 ended, while motion 0
+/// settles), it waits until motion 0 has left the dig's last pose for the
+/// dump pose, has the stick's valve report a fault, and waits for the
+/// supervisor's Fault.
+struct FaultInTheDump<'a> {
+    inner: SqpPlanner,
+    script: &'a Mutex<Script>,
+    shared: &'a Shared,
+    injected: bool,
+}
+
+impl CyclePlanner for FaultInTheDump<'_> {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if cycle == 0 {
+            return self.inner.plan(cycle, terrain, previous);
+        }
+        let last = previous.and_then(|p| p.keypoints.last().copied());
+        let (Some(last), false) = (last, self.injected) else {
+            return Err(no_plan(cycle));
+        };
+        self.injected = true;
+        let until = Instant::now() + Duration::from_secs(10);
+        let away = |q: [f64; NJ]| (0..NJ).any(|j| (q[j] - last[j]).abs() > 0.02);
+        while !self.shared.pose().is_some_and(away) {
+            assert!(Instant::now() < until, "motion 0 never left the dig's end");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.script.lock().expect("script").valve_faults = 0x01;
+        let until = Instant::now() + Duration::from_secs(2);
+        while self.shared.state.load(Ordering::Acquire) != State::Fault.code() {
+            assert!(Instant::now() < until, "no fault");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Err(no_plan(cycle))
+    }
+}
+
+#[test]
+fn a_fault_in_the_dump_of_cycle_0_is_filed_under_cycle_0_though_cycle_1_is_planned() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let env = crate::stream::tests::env();
+    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
+        .expect("planner");
+    let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
+    let out = crate::stream::tests::run_loop(&env, |c| {
+        let mut planner = FaultInTheDump {
+            inner,
+            script: c.script,
+            shared: c.shared,
+            injected: false,
+        };
+        let wait = |d: Duration| {
+            std::thread::sleep(d);
+            true
+        };
+        let mut publish = |_: &CyclePlan| {};
+        let mut progress = |_: &str| {};
+        CycleLoop::new(
+            c.cycle,
+            c.shared,
+            loop_settings(&config, &rt, 2),
+            terrain,
+            &wait,
+            &mut publish,
+            &mut progress,
+        )
+        .run(&mut planner)
+    });
+    let report = out.result;
+    assert_eq!(report.cycles.len(), 2, "{:?}", report.stopped);
+    assert!(
+        report
+            .stopped
+            .as_deref()
+            .is_some_and(|s| s.starts_with("supervisor fault: valve fault")),
+        "{:?}",
+        report.stopped
+    );
+    // The fault came after dig 0, in the move to the dump pose.
+    let dig = report.cycles[0].dig.expect("dig 0");
+    assert!(dig.complete);
+    let fault = report
+        .transitions
+        .iter()
+        .find(|t| t.to == State::Fault)
+        .expect("a fault");
+    assert!(fault.time_s > dig.end_s, "{fault:?} vs {dig:?}");
+    // Filed under the cycle whose motion it stopped, not the one being
+    // planned when it came.
+    let (c0, c1) = (&report.cycles[0].events, &report.cycles[1].events);
+    let is_fault = |e: &String| e.contains("-> fault (valve fault");
+    assert!(c0.iter().any(is_fault), "cycle 0: {c0:?}; cycle 1: {c1:?}");
+    assert!(
+        c0.iter().any(|e| e.ends_with("motion aborted")),
+        "cycle 0: {c0:?}"
+    );
+    assert!(!c1.iter().any(is_fault), "cycle 1: {c1:?}");
+    // Cycle 1's own: its planner failure (the machine already faulted).
+    assert!(
+        c1.iter()
+            .any(|e| e.contains("noted: planner failed for cycle 1")),
+        "cycle 1: {c1:?}"
+    );
+    assert!(!c0.iter().any(|e| e.contains("cycle 1")), "cycle 0: {c0:?}");
+    assert!(
+        !c1.iter().any(|e| e.ends_with("motion aborted")),
+        "cycle 1: {c1:?}"
+    );
 }

@@ -152,6 +152,18 @@ pub enum Trigger {
     Reset,
 }
 
+impl Trigger {
+    /// The dig cycle the trigger is about, if it names one (a plan's).
+    pub fn cycle(&self) -> Option<u32> {
+        match *self {
+            Trigger::PlanRejected { cycle, .. } | Trigger::PlannerFailure { cycle, .. } => {
+                Some(cycle)
+            }
+            _ => None,
+        }
+    }
+}
+
 impl fmt::Display for Trigger {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {

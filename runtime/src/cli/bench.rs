@@ -184,13 +184,14 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
     let mut events = Vec::new();
     while let Some(e) = cycle_end.events.dequeue() {
         match e {
-            crate::stream::handover::Event::Transition(t) => {
+            crate::stream::handover::Event::Transition { transition: t, .. } => {
                 events.push(format!("{:.3} s {t}", t.time_s))
             }
             crate::stream::handover::Event::Noted {
                 time_s,
                 trigger,
                 refused,
+                ..
             } => events.push(format!(
                 "{time_s:.3} s {} {trigger}",
                 if refused { "refused" } else { "noted" }

@@ -119,7 +119,12 @@ impl DigRecord {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Event {
     /// A supervisor transition.
-    Transition(Transition),
+    Transition {
+        /// What changed.
+        transition: Transition,
+        /// The dig cycle it belongs to ([`Event::cycle`]).
+        cycle: Option<u32>,
+    },
     /// A trigger that changed nothing (noted or refused), for the log.
     Noted {
         /// Time, s.
@@ -128,6 +133,8 @@ pub enum Event {
         trigger: Trigger,
         /// Whether the supervisor refused it.
         refused: bool,
+        /// The dig cycle it belongs to ([`Event::cycle`]).
+        cycle: Option<u32>,
     },
     /// A segment started.
     SegmentStarted {
@@ -162,6 +169,27 @@ pub enum Event {
         /// Time, s.
         time_s: f64,
     },
+}
+
+impl Event {
+    /// The dig cycle the event belongs to: the one its trigger names (a
+    /// plan's), else the one whose motion produced it: the motion streaming
+    /// when it came, the one starting (`Start`) or just ended
+    /// (`MotionFinished`). `None`: no motion was running (the machine held
+    /// a pose, e.g. between cycles or after a stop).
+    ///
+    /// The cycle thread files an event under that cycle's record: it plans
+    /// cycle k + 1 while motion k settles, dumps and returns, so "the
+    /// cycle being planned" is the wrong one for what that motion meets.
+    pub fn cycle(&self) -> Option<u32> {
+        match *self {
+            Event::Transition { cycle, .. } | Event::Noted { cycle, .. } => cycle,
+            Event::SegmentStarted { cycle, .. }
+            | Event::MotionDone { cycle, .. }
+            | Event::MotionAborted { cycle, .. } => Some(cycle),
+            Event::DigDone(d) => Some(d.cycle),
+        }
+    }
 }
 
 /// Cold / warm plan counts and times, us (last, sum, max).

@@ -503,7 +503,17 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         }
     }
 
+    /// A trigger for the supervisor during the running motion, if any.
     fn trigger(&mut self, t: Trigger) {
+        let during = self.running.as_ref().map(|r| r.motion.cycle);
+        self.trigger_for(t, during);
+    }
+
+    /// A trigger for the supervisor; its events belong to dig cycle `cycle`
+    /// (the motion's that runs, starts or ends), or to the cycle the
+    /// trigger names ([`Event::cycle`]).
+    fn trigger_for(&mut self, t: Trigger, cycle: Option<u32>) {
+        let cycle = t.cycle().or(cycle);
         let out = self.sup.handle(t, self.time_s);
         // A stop after a waiting resume or reset wins: the operator's or an e-stop
         // (also when already stopped), or any transition into a stop.
@@ -513,16 +523,18 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             self.deferred.clear();
         }
         let e = match out {
-            Outcome::Changed(tr) => Event::Transition(tr),
+            Outcome::Changed(transition) => Event::Transition { transition, cycle },
             Outcome::Noted => Event::Noted {
                 time_s: self.time_s,
                 trigger: t,
                 refused: false,
+                cycle,
             },
             Outcome::Refused => Event::Noted {
                 time_s: self.time_s,
                 trigger: t,
                 refused: true,
+                cycle,
             },
         };
         if let (Outcome::Changed(tr), Trigger::EmergencyStop { sender: 0xFF }) = (out, t) {
@@ -537,7 +549,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
         }
         // Noted fault triggers repeat every period while the condition lasts; report only changes.
-        if matches!(e, Event::Transition(_))
+        if matches!(e, Event::Transition { .. })
             || !matches!(
                 t,
                 Trigger::FeedbackTimeout { .. }
@@ -802,9 +814,10 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 continue;
             }
             let done = self.running.take().unwrap_or_else(|| unreachable!());
+            let cycle = done.motion.cycle;
             self.emit(Event::MotionDone {
                 motion: done.motion.id,
-                cycle: done.motion.cycle,
+                cycle,
                 time_s: end_s,
             });
             self.last_terrain = Some(done.motion);
@@ -815,7 +828,8 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                     }
                 }
                 None => {
-                    self.trigger(Trigger::MotionFinished);
+                    // Back to Ready because this motion ended: its cycle's.
+                    self.trigger_for(Trigger::MotionFinished, Some(cycle));
                     break;
                 }
             }
@@ -832,7 +846,8 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             self.reject(m);
             return;
         }
-        self.trigger(Trigger::Start);
+        // The motion is not running yet: the start is its cycle's all the same.
+        self.trigger_for(Trigger::Start, Some(m.cycle));
         if self.sup.state() == State::Active {
             self.begin(m, self.time_s);
         }
@@ -840,8 +855,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     fn continue_with(&mut self, m: Motion, at: f64) -> bool {
         if !self.starts_here(&m) {
+            let cycle = m.cycle;
             self.reject(m);
-            self.trigger(Trigger::MotionFinished);
+            self.trigger_for(Trigger::MotionFinished, Some(cycle));
             return false;
         }
         self.begin(m, at);
@@ -1062,4 +1078,4 @@ fn message_stream(m: &Message) -> Option<usize> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

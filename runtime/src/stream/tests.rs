@@ -25,13 +25,13 @@ const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
 
 /// How the fake ECUs behave (changed by the test while the loop runs).
 #[derive(Debug, Clone, Default)]
-struct Script {
+pub(crate) struct Script {
     /// Axis that sends nothing.
     silent: Option<usize>,
     /// Report this position for every axis instead of echoing the setpoint.
     frozen: bool,
     /// Valve fault bits on the stick.
-    valve_faults: u8,
+    pub(crate) valve_faults: u8,
     /// Send an active e-stop from the boom ECU.
     estop: bool,
     /// Every ECU repeats the alive counter of its last frame: each frame
@@ -147,13 +147,15 @@ impl Fake {
     }
 }
 
-struct Env {
+pub(crate) struct Env {
     setup: StreamSetup,
     q0: [f64; NJ],
     pos0: [f32; NJ],
 }
 
-fn env() -> Env {
+/// The shipped configuration on `exp3_soft_soil`, the ECUs at its first
+/// keypoint (also the cycle loop's tests, `crate::cycle::tests`).
+pub(crate) fn env() -> Env {
     let cfg = Config::load_default().unwrap();
     let rt = cfg.runtime().unwrap();
     let sc = cfg.scenario("exp3_soft_soil").unwrap();
@@ -207,26 +209,26 @@ fn env_with_ipc(tag: &str) -> (Env, crate::ipc::ServiceNames) {
 }
 
 /// What a test's driver gets.
-struct Ctx<'c, 'q> {
-    cycle: &'c mut CycleEnd<'q>,
-    shared: &'c Shared,
-    script: &'c Mutex<Script>,
+pub(crate) struct Ctx<'c, 'q> {
+    pub(crate) cycle: &'c mut CycleEnd<'q>,
+    pub(crate) shared: &'c Shared,
+    pub(crate) script: &'c Mutex<Script>,
     bus: &'c InProcessBus,
     runtime: NodeId,
     ecus: NodeId,
     log: &'c mut Vec<Event>,
 }
 
-struct Outcome<R> {
+pub(crate) struct Outcome<R> {
     report: StreamReport,
     seen: Seen,
     events: Vec<Event>,
-    result: R,
+    pub(crate) result: R,
 }
 
 /// Runs the loop and the fake ECUs; `drive` gets the cycle end, the shared
 /// state, the script and the bus, and returns when the test is done.
-fn run_loop<R>(env: &Env, drive: impl FnOnce(Ctx<'_, '_>) -> R) -> Outcome<R> {
+pub(crate) fn run_loop<R>(env: &Env, drive: impl FnOnce(Ctx<'_, '_>) -> R) -> Outcome<R> {
     let bus = InProcessBus::new(BusConfig::default());
     let mut rt_node = bus.connect("runtime");
     let fake_node = bus.connect("ecus");
@@ -323,7 +325,7 @@ fn transitions(events: &[Event]) -> Vec<(State, State)> {
     events
         .iter()
         .filter_map(|e| match e {
-            Event::Transition(t) => Some((t.from, t.to)),
+            Event::Transition { transition: t, .. } => Some((t.from, t.to)),
             _ => None,
         })
         .collect()
@@ -571,7 +573,7 @@ fn reason_of(out: &Outcome<()>, to: State) -> Trigger {
     out.events
         .iter()
         .find_map(|e| match e {
-            Event::Transition(t) if t.to == to => Some(t.reason),
+            Event::Transition { transition: t, .. } if t.to == to => Some(t.reason),
             _ => None,
         })
         .unwrap_or_else(|| panic!("no transition to {}: {:?}", to.name(), out.events))
@@ -607,7 +609,7 @@ fn e2e_errors_over_the_threshold_fault() {
         Trigger::E2eErrors { .. } | Trigger::FeedbackTimeout { .. }
     ));
     let first_fault = out.events.iter().find_map(|e| match e {
-        Event::Transition(t) if t.to == State::Fault => Some(t.reason),
+        Event::Transition { transition: t, .. } if t.to == State::Fault => Some(t.reason),
         _ => None,
     });
     // CRC errors arrive every period, the timeout only after 50 ms: E2E wins.
@@ -1196,5 +1198,89 @@ fn a_reset_during_a_faults_stop_ramp_waits_until_the_machine_stands() {
                 (State::Init, State::Ready),
             ]
         );
+    });
+}
+
+#[test]
+fn events_name_the_cycle_whose_motion_produced_them_or_the_one_their_trigger_names() {
+    let e = env();
+    sim(&e, |sim| {
+        // Motion 3 (cycle 3) from Ready to its end: the start and the end
+        // are cycle 3's, also the Start that comes before it runs.
+        let mut b = e.q0;
+        b[0] += 0.2;
+        assert!(sim
+            .cycle
+            .motions
+            .enqueue(simple_motion(&e, 3, e.q0, b, &FLAT))
+            .is_ok());
+        sim.until(1000, "motion 3 done", |s| {
+            s.state() == State::Ready
+                && s.log
+                    .iter()
+                    .any(|e| matches!(e, Event::MotionDone { motion: 3, .. }))
+        });
+        let tagged = |log: &[Event], to: State| {
+            log.iter().find_map(|e| match e {
+                Event::Transition { transition, cycle } if transition.to == to => Some(*cycle),
+                _ => None,
+            })
+        };
+        assert_eq!(
+            tagged(&sim.log, State::Active),
+            Some(Some(3)),
+            "{:?}",
+            sim.log
+        );
+        assert_eq!(
+            tagged(&sim.log, State::Ready),
+            Some(None),
+            "the self test ran before any motion"
+        );
+        let finished = sim.log.iter().rev().find_map(|e| match e {
+            Event::Transition { transition, cycle }
+                if transition.reason == Trigger::MotionFinished =>
+            {
+                Some(*cycle)
+            }
+            _ => None,
+        });
+        assert_eq!(finished, Some(Some(3)));
+        sim.log.clear();
+        // Motion 4 runs; the planner's failure for cycle 5 comes meanwhile
+        // (the cycle loop plans the next cycle while a motion runs), then
+        // a valve fault stops it.
+        assert!(sim
+            .cycle
+            .motions
+            .enqueue(simple_motion(&e, 4, b, e.q0, &FLAT))
+            .is_ok());
+        sim.until(3, "motion 4 started", |s| s.state() == State::Active);
+        let failure = Trigger::PlannerFailure {
+            cycle: 5,
+            reason: "test",
+            fallback: true,
+        };
+        assert!(sim.cycle.control.enqueue(failure).is_ok());
+        sim.tick();
+        sim.script.lock().unwrap().valve_faults = ValveFaults::SPOOL.bits();
+        sim.until(5, "valve fault", |s| s.state() == State::Fault);
+        assert_eq!(tagged(&sim.log, State::Active), Some(Some(4)));
+        assert_eq!(
+            tagged(&sim.log, State::Fault),
+            Some(Some(4)),
+            "{:?}",
+            sim.log
+        );
+        let noted = sim.log.iter().find_map(|e| match e {
+            Event::Noted { trigger, cycle, .. } if *trigger == failure => Some(*cycle),
+            _ => None,
+        });
+        assert_eq!(noted, Some(Some(5)), "{:?}", sim.log);
+        for e in &sim.log {
+            if let Event::MotionAborted { motion, .. } = e {
+                assert_eq!((*motion, e.cycle()), (4, Some(4)));
+            }
+        }
     });
 }
