@@ -6,10 +6,12 @@
 //! fixed sub-step `dt` of [`PlantSettings`]:
 //!
 //! 1. spools: exact first-order lag towards the command, `x` in [-1, 1];
-//! 2. supply pressure from the pump's flow limit ([`crate::pump`]);
+//! 2. supply pressure from the pump's flow limit ([`crate::pump`]), applied
+//!    to the flows step 3 passes (`Q + dQ/dp dp`, not the start-of-step `Q`);
 //! 3. chamber pressures, linearly implicit in the orifice flows (and the
 //!    swing motor's leakage, [`crate::actuator`]):
-//!    `p+ = p + dt (beta / V) (Q - A sdot) / (1 - dt (beta / V) dQ/dp)`,
+//!    `p+ = p + dt (beta / V) (Q - A sdot) / (1 - dt (beta / V) dQ/dp)`
+//!    ([`crate::pump::Chamber::dp`]),
 //!    then the port reliefs (ideal: the pressure is capped at the relief
 //!    setting, the excess oil counted as relief flow) and the cavitation floor;
 //! 4. arm: `(M + dt (dID/dqd + D)) dqd = dt (tau_hyd + tau_fric + tau_stop - ID(q, qd, 0, R_soil))`,
@@ -57,7 +59,7 @@ use planner_core::terrain::DefaultTerrain;
 
 use crate::actuator::Actuator;
 use crate::dig::{DigResult, DigTracker};
-use crate::pump::{supply, Demand};
+use crate::pump::{supply, Chamber, Demand};
 use crate::settings::PlantSettings;
 
 /// Margin the plant's dynamics model allows beyond each joint range (the end
@@ -139,8 +141,15 @@ pub struct StepOutputs {
     pub supply_pressure: f64,
     /// True when the pump's flow limit set the supply pressure.
     pub pump_limited: bool,
-    /// Flow delivered by the pump, m^3/s.
+    /// Flow delivered by the pump, m^3/s: what the supply edges passed in
+    /// the step. The linearly implicit pressure update passes `Q + dQ/dp dp`
+    /// (the flow the energy books bill), and the pump's flow limit applies
+    /// to it ([`crate::pump`]).
     pub pump_flow: f64,
+    /// The supply edges' `Q` at the step's supply pressure and its start's
+    /// chamber pressures, m^3/s. It can exceed the pump's limit (by up to
+    /// 8 % under random spools) where inlet chamber pressures fall in the step.
+    pub pump_flow_at_start: f64,
     /// Actuator (hydraulic force minus friction) torque at each joint, N m.
     pub tau_actuator: [f64; NJ],
     /// Generalised piston force `p_A A_A - p_B A_B` of each axis, N (N m).
@@ -151,8 +160,7 @@ pub struct StepOutputs {
     pub soil_force: [f64; 3],
     /// Net hydraulic power taken from the circuit, `ps Q_P - pt Q_T`, W,
     /// with the edge flows the step's implicit pressure update passed
-    /// (`Q + dQ/dp dp`; `pump_flow` is the flow at the step's start, which the
-    /// pump's flow limit applies to).
+    /// (`Q + dQ/dp dp`; the pump's part is `pump_flow`).
     pub hydraulic_power: f64,
     /// Power the pressures deliver to the pistons, `sum F_p sdot` (mid-step
     /// pressures, the step's `sdot`), W.
@@ -394,12 +402,39 @@ impl Plant {
             let x = st.axes[j].spool + alpha * (self.command[j] - st.axes[j].spool);
             next.axes[j].spool = x.clamp(-1.0, 1.0);
         }
-        // 2. supply
-        let demands: [Demand; NJ] = core::array::from_fn(|j| Demand {
-            valve: self.actuators[j].valve,
-            spool: next.axes[j].spool,
-            p_a: st.axes[j].p_a,
-            p_b: st.axes[j].p_b,
+        // 2. supply, for the flows the step's implicit pressure update will
+        // pass (crate::pump module doc): each chamber's update is set up
+        // first, with the old `sdot` and the motor's leak at the old pressures.
+        let mut ds_dq = [0.0; NJ];
+        let mut volumes = [(0.0, 0.0); NJ];
+        let mut leaks = [(0.0, 0.0); NJ];
+        let demands: [Demand; NJ] = core::array::from_fn(|j| {
+            let a = &self.actuators[j];
+            let d = a.displacement(st.q[j]);
+            ds_dq[j] = d.ds_dq;
+            let sdot = d.ds_dq * st.qd[j];
+            let ax = st.axes[j];
+            // The swing motor's cross-port leak A -> B (0 for a cylinder).
+            let (q_leak, g_leak) = a.motor_leakage(ax.p_a, ax.p_b, sdot);
+            leaks[j] = (q_leak, g_leak);
+            let (va, vb) = a.volumes(d.s);
+            volumes[j] = (va, vb);
+            Demand {
+                valve: a.valve,
+                spool: next.axes[j].spool,
+                a: Chamber {
+                    p: ax.p_a,
+                    c: dt * self.beta / va,
+                    q_other: -q_leak - a.area_a * sdot,
+                    g_other: -g_leak,
+                },
+                b: Chamber {
+                    p: ax.p_b,
+                    c: dt * self.beta / vb,
+                    q_other: q_leak + a.area_b * sdot,
+                    g_other: -g_leak,
+                },
+            }
         });
         let sup = supply(&demands, self.p_relief, self.p_tank, self.q_pump);
         out.supply_pressure = sup.pressure;
@@ -408,7 +443,6 @@ impl Plant {
         let mut relief = false;
         let mut relief_volume = 0.0;
         let mut cavit = false;
-        let mut ds_dq = [0.0; NJ];
         // Powers of this step for the energy books (W; module doc).
         let mut p_throttle = 0.0;
         let mut p_leak = 0.0;
@@ -417,32 +451,17 @@ impl Plant {
         let mut e_makeup = 0.0;
         for j in 0..NJ {
             let a = &self.actuators[j];
-            let d = a.displacement(st.q[j]);
-            ds_dq[j] = d.ds_dq;
-            let sdot = d.ds_dq * st.qd[j];
+            let sdot = ds_dq[j] * st.qd[j];
             let ax = st.axes[j];
             let x = next.axes[j].spool;
+            let dm = &demands[j];
             let fl = a.valve.flows(x, sup.pressure, self.p_tank, ax.p_a, ax.p_b);
-            // The swing motor's cross-port leak A -> B (0 for a cylinder).
-            let (q_leak, g_leak) = a.motor_leakage(ax.p_a, ax.p_b, sdot);
-            let (va, vb) = a.volumes(d.s);
-            // Pressure change, linearly implicit in the chamber's own pressure.
-            let dp = |q_in: f64, g: f64, v: f64, area_rate: f64| {
-                let c = dt * self.beta / v;
-                c * (q_in - area_rate) / (1.0 - c * g)
-            };
-            let dpa = dp(
-                fl.into_a() - q_leak,
-                fl.dqa_dpa - g_leak,
-                va,
-                a.area_a * sdot,
-            );
-            let dpb = dp(
-                fl.into_b() + q_leak,
-                fl.dqb_dpb - g_leak,
-                vb,
-                -a.area_b * sdot,
-            );
+            let (q_leak, g_leak) = leaks[j];
+            let (va, vb) = volumes[j];
+            // Pressure change, linearly implicit in the chamber's own pressure
+            // (the same expression the pump's split used).
+            let dpa = dm.a.dp(fl.into_a(), fl.dqa_dpa);
+            let dpb = dm.b.dp(fl.into_b(), fl.dqb_dpb);
             // Books: the flows the implicit update passed, at mid-step pressure.
             // One valve edge at most is open to each chamber: P for the inlet,
             // T for the outlet (x > 0: A inlet; x < 0: B inlet).
@@ -477,7 +496,15 @@ impl Plant {
             };
             next.axes[j].p_a = cap(ax.p_a + dpa, va);
             next.axes[j].p_b = cap(ax.p_b + dpb, vb);
-            out.pump_flow += fl.from_supply();
+            out.pump_flow_at_start += fl.from_supply();
+            // The inlet chamber's implicit valve flow is its supply edge's.
+            out.pump_flow += if x > 0.0 {
+                valve_a
+            } else if x < 0.0 {
+                valve_b
+            } else {
+                0.0
+            };
             out.piston_speed[j] = sdot;
         }
         // 4. arm

@@ -368,38 +368,85 @@ fn pump_energy_balances_mechanical_out_stored_and_losses() {
     );
 }
 
-/// The pump never delivers more than `pump_flow_max`, even when overrunning
-/// loads drain the inlet chambers down to the cavitation floor (all spools
-/// fully open with the arm falling: make-up oil from the tank, inlet chambers
-/// near 0 bar, so the supply edges would pass more than the pump's flow even
-/// at tank pressure).
+/// The pump never delivers more than `pump_flow_max` in a step: checked on
+/// the flow the supply edges actually pass (`pump_flow`, the linearly
+/// implicit `Q + dQ/dp dp`, which the energy books bill), not on the
+/// start-of-step `Q` (`pump_flow_at_start`). Cases: an overrunning load
+/// that drains the inlet chambers to the cavitation floor (all spools fully
+/// open with the arm falling: make-up oil from the tank, inlet chambers near
+/// 0 bar, so the supply edges would pass more than the pump's flow even at
+/// tank pressure), all spools at -1, and 4 s of random full-range spools.
+///
+/// With the split made on the start-of-step flows (the plant before this
+/// test) the valves passed up to 15.0 % more than the pump gives (8.05 l/s,
+/// overrunning), 7.3 % (all at -1) and 9.7 % (random): inlet chambers whose
+/// pressure falls in the step take more than `Q`. Now: <= 7.000000 l/s in
+/// every step, while the start-of-step flow reaches 7.55 l/s.
+///
+/// While the pump is at its limit it also gives its flow, on average to
+/// 0.1 % (measured: short by <= 0.03 %, random spools). In about 2 % of
+/// those steps it gives less (down to 6.49 l/s in one step): the split
+/// lands on a chamber whose pressure equals the supply pressure, whose
+/// load check is judged at the step's start, so that edge's flow jumps
+/// from 0 to `dQ/dp dp` as `ps` crosses the chamber pressure.
 #[test]
 fn pump_flow_never_exceeds_its_limit() {
     let cfg = config();
     let q_max = cfg.machine.hydraulics.pump_flow_max;
-    for (q0, cmd) in [
-        ([0.0, 0.8, -1.2, -1.0], [1.0, -1.0, 1.0, -1.0]),
-        (MID, [-1.0; 4]),
-    ] {
+    let mut seed = 0x9e37_79b9_u64;
+    let mut rnd = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let random: Vec<[f64; 4]> = (0..40).map(|_| [rnd(), rnd(), rnd(), rnd()]).collect();
+    // (name, initial pose, spool commands at step k)
+    type Case<'a> = (&'a str, [f64; 4], &'a dyn Fn(usize) -> [f64; 4]);
+    let cases: [Case; 3] = [
+        ("overrunning", [0.0, 0.8, -1.2, -1.0], &|_| {
+            [1.0, -1.0, 1.0, -1.0]
+        }),
+        ("all at -1", MID, &|_| [-1.0; 4]),
+        ("random spools", MID, &|k| random[(k / 400).min(39)]),
+    ];
+    for (name, q0, cmd) in cases {
         let mut p = plant(&cfg, "soft", q0);
-        p.set_spool_commands(cmd);
-        let (mut worst, mut at) = (0.0f64, 0.0);
-        for _ in 0..12_000 {
+        let (mut worst, mut at, mut least, mut start) = (0.0f64, 0.0, f64::INFINITY, 0.0f64);
+        let (mut limited_volume, mut limited_steps, mut short) = (0.0, 0u32, 0u32);
+        for k in 0..16_000 {
+            p.set_spool_commands(cmd(k));
             p.step().unwrap();
             let o = p.outputs();
+            start = start.max(o.pump_flow_at_start);
             if o.pump_flow > worst {
                 (worst, at) = (o.pump_flow, o.supply_pressure);
             }
+            if o.pump_limited {
+                least = least.min(o.pump_flow);
+                (limited_volume, limited_steps) = (limited_volume + o.pump_flow, limited_steps + 1);
+                short += (o.pump_flow < q_max * (1.0 - 1e-6)) as u32;
+            }
         }
         println!(
-            "from {q0:?} spools {cmd:?}: highest pump flow {:.3} l/s (limit {:.1}) at {:.2} bar supply",
+            "{name}: highest pump flow passed {:.6} l/s (limit {:.1}) at {:.2} bar supply; \
+             start-of-step flow up to {:.3} l/s; at the limit in {limited_steps} of 16000 steps, \
+             mean {:.6} l/s there, lowest {:.3} l/s, {short} steps short by > 1e-6",
             worst * 1e3,
             q_max * 1e3,
-            at / 1e5
+            at / 1e5,
+            start * 1e3,
+            limited_volume / limited_steps.max(1) as f64 * 1e3,
+            least * 1e3,
         );
         assert!(
             worst <= q_max * (1.0 + 1e-9),
-            "the pump delivers {worst} m^3/s, its limit is {q_max}"
+            "{name}: the valves pass {worst} m^3/s in a step, the pump gives {q_max}"
+        );
+        let mean = limited_volume / limited_steps.max(1) as f64;
+        assert!(
+            limited_steps > 1000 && mean >= q_max * (1.0 - 1e-3),
+            "{name}: at its limit the pump delivers {mean} m^3/s of {q_max} on average"
         );
     }
 }
