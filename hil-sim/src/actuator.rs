@@ -187,6 +187,18 @@ impl Actuator {
         }
     }
 
+    /// Volumetric efficiency `e` of the drive, (0, 1]: the motor takes
+    /// `D i w / e` motoring and delivers `e D i w` pumping (module doc); 1
+    /// for a cylinder. A value outside (0, 1] (not from a validated
+    /// `machine.toml`) gives 1, so a feed-forward never divides by 0.
+    pub fn volumetric_efficiency(&self) -> f64 {
+        match self.drive {
+            Drive::Cylinder(_) => 1.0,
+            Drive::Motor { efficiency, .. } if efficiency > 0.0 && efficiency <= 1.0 => efficiency,
+            Drive::Motor { .. } => 1.0,
+        }
+    }
+
     /// The motor's torque loss `L_t` on `s` (N m) at generalised force `f_p`
     /// (`dp D i`, N m) and speed `sdot` (rad/s), and its slope
     /// `dL_t/dsdot >= 0` (N m s/rad): the shaft torque is `f_p - L_t`

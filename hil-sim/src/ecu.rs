@@ -26,7 +26,9 @@
 //!    flow characteristic at the measured pressures (pressure-compensated
 //!    feed-forward: `x = A v / (Cd A_max sqrt(2 dp / rho))`, with `dp` of the
 //!    meter-in edge for a resistive load and of the meter-out edge for an
-//!    overrunning one); saturated at |x| = 1 with anti-windup. Dynamic
+//!    overrunning one; for the swing motor the flow includes its volumetric
+//!    efficiency `e`, `A v / e` metered in, `e A v` metered out); saturated
+//!    at |x| = 1 with anti-windup. Dynamic
 //!    pressure feedback (`- k_pf HP(p_load)`, high-passed so it leaves no
 //!    static droop) damps the hydraulic resonance, which the pump-fed,
 //!    closed-centre circuit hardly damps by itself.
@@ -323,24 +325,33 @@ impl<T: CanTransport> ValveEcu<T> {
         x.clamp(-1.0, 1.0)
     }
 
-    /// Inverse valve characteristic: spool for piston speed `v` at the measured pressures.
+    /// Inverse valve characteristic: spool for piston speed `v` (m/s, rad/s
+    /// for the swing) at the measured pressures (Pa).
+    ///
+    /// The swing motor's volumetric efficiency `e` (the actuator's
+    /// parameters, as a real ECU has them from the motor's data sheet) is in
+    /// the flow: motoring (a resistive load, metered in) the motor takes
+    /// `D i w / e`, pumping (an overrunning one, metered out) it delivers
+    /// `e D i w` to the outlet ([`crate::actuator`] module doc). For a
+    /// cylinder `e` = 1.
     fn spool_for(&self, v: f64, m: &Measurement) -> f64 {
         let a = &self.actuator;
+        let e = a.volumetric_efficiency();
         let f_p = m.p_a * a.area_a - m.p_b * a.area_b;
         let dp = |d: f64| ssqrt(d.max(self.cfg.min_dp), a.valve.transition).0;
         let k = a.valve.gain;
         if v >= 0.0 {
             // extend: P->A in, B->T out
             if f_p >= 0.0 {
-                a.area_a * v / (k * dp(m.p_supply - m.p_a))
+                a.area_a * v / (e * k * dp(m.p_supply - m.p_a))
             } else {
-                a.area_b * v / (k * dp(m.p_b - m.p_tank))
+                e * a.area_b * v / (k * dp(m.p_b - m.p_tank))
             }
         } else if f_p <= 0.0 {
             // retract, resistive: P->B in
-            a.area_b * v / (k * dp(m.p_supply - m.p_b))
+            a.area_b * v / (e * k * dp(m.p_supply - m.p_b))
         } else {
-            a.area_a * v / (k * dp(m.p_a - m.p_tank))
+            e * a.area_a * v / (k * dp(m.p_a - m.p_tank))
         }
     }
 
