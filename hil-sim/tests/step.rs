@@ -43,7 +43,10 @@ fn step_axis(j: usize, delta: f64) -> StepResult {
     } else {
         acts[j].area_b
     };
-    let pump_speed = cfg.machine.hydraulics.pump_flow_max / a_in;
+    // The pump's whole flow into the inlet side: `Q / A` for a cylinder;
+    // the swing motor, motoring, takes `D i w / e` (its cross-port leak), so
+    // it turns at most at `e Q / (D i)`.
+    let pump_speed = acts[j].volumetric_efficiency() * cfg.machine.hydraulics.pump_flow_max / a_in;
     let mut reach = None;
     let mut t10 = None;
     let mut t90 = None;
