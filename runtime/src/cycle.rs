@@ -95,6 +95,13 @@ pub struct CycleRecord {
     pub retry: Option<String>,
     /// Motion id streamed.
     pub motion: Option<u64>,
+    /// The ground that motion ran over (None: no motion): its plan's own
+    /// for the cycle's plan, the runtime's terrain as it was then for a
+    /// fallback, whose plan was made on the ground before the last dig.
+    /// The feed-forward torque was evaluated and the transfer moves checked
+    /// on it, so the dig is to be judged against it too
+    /// ([`crate::evaluate::cycle_tracking`]).
+    pub ground: Option<DefaultTerrain>,
     /// What the streaming thread measured during the dig.
     pub dig: Option<DigRecord>,
     /// Area the runtime's terrain copy lost, m^2.
@@ -655,6 +662,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 failure: None,
                 retry: None,
                 motion: None,
+                ground: None,
                 dig: None,
                 area_dug: 0.0,
                 events: Vec::new(),
@@ -836,6 +844,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     return self.report;
                 }
                 self.report.cycles[k as usize].motion = Some(id);
+                self.report.cycles[k as usize].ground = Some(ground);
                 last_motion = Some(id);
                 let r = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
                     s.digs.iter().any(|d| d.motion == id)

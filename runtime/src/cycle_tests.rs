@@ -827,6 +827,115 @@ fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_
     );
 }
 
+#[test]
+fn a_fallbacks_dig_is_judged_and_drawn_on_the_ground_it_ran_over() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // As above: cycle 1 runs cycle 0's plan again on the ground cycle 0 dug.
+    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
+        .expect("planner");
+    let mut planner = FailCalls {
+        inner,
+        from: 1,
+        failures: u32::MAX,
+    };
+    let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 2, &mut planner);
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    assert_eq!(report.cycles[1].fallback, Some(0));
+    let plan = report.cycles[0].plan.clone().expect("cycle 0 planned");
+    let [own, fallback] = &streamed.motions[..] else {
+        panic!("{} motions", streamed.motions.len());
+    };
+    // The record keeps the ground each motion carried.
+    assert_eq!(report.cycles[0].ground, Some(own.terrain));
+    assert_eq!(report.cycles[1].ground, Some(fallback.terrain));
+    assert_ne!(fallback.terrain, plan.terrain, "cycle 0 dug nothing");
+
+    // A plant that does exactly what it was sent: the fallback's dig, with
+    // the feed-forward torque the streaming thread evaluates for it (the
+    // soil as dug), sampled at the streaming rate.
+    let dig = report.cycles[1].dig.expect("cycle 1 dug");
+    let segment = fallback
+        .segments
+        .iter()
+        .find(|s| s.kind == SegmentKind::Dig)
+        .cloned()
+        .expect("a dig segment");
+    let mut streamer = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
+    let length = segment.duration();
+    let samples: Vec<crate::plant_thread::PlantSample> = (0..=(length / SCRIPT_DT) as usize)
+        .map(|i| {
+            let t = (i as f64 * SCRIPT_DT).min(length);
+            let (q, qd, qdd) = segment.sample(t).expect("sample");
+            let tip = streamer.tip(&q).expect("tip");
+            crate::plant_thread::PlantSample {
+                t_ns: ((dig.start_s + t) * 1e9).round() as u64,
+                q,
+                tau: streamer.torque(Some(fallback), &q, &qd, &qdd),
+                tip: [tip[0].hypot(tip[1]), tip[2]],
+            }
+        })
+        .collect();
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let (soil, elements) = planner_core::soil::bucket_soil(
+        &config.machine,
+        scenario.params.soil,
+        planner_core::params::SoilSmoothing::default(),
+    )
+    .expect("soil");
+    let executed = crate::evaluate::executed_plan(&report.cycles, 1).expect("executed");
+    assert_eq!(executed.cycle, 0, "cycle 1 ran cycle 0's plan");
+    let tracking =
+        crate::evaluate::cycle_tracking(&report.cycles, 1, 0, &samples, &model, &soil, &elements)
+            .expect("samples in the dig");
+    // Against the plan's own (undug) ground the same plant is far off:
+    // what the demo reported for a fallback before.
+    let on_planned = crate::evaluate::dig_tracking(
+        executed,
+        &plan.terrain,
+        &dig,
+        0,
+        &samples,
+        &model,
+        &soil,
+        &elements,
+    )
+    .expect("samples in the dig");
+    println!(
+        "fallback torque NRMS on the ground it ran over {:?}, on its plan's ground {:?}",
+        tracking.torque_nrms, on_planned.torque_nrms
+    );
+    assert!(tracking.tip_rms < 1e-6, "tip RMS {} m", tracking.tip_rms);
+    assert!(
+        tracking.torque_nrms.iter().all(|&x| x < 1e-3),
+        "torque NRMS {:?} for a plant that did what it was sent",
+        tracking.torque_nrms
+    );
+    assert!(
+        on_planned.torque_nrms.iter().any(|&x| x > 0.05),
+        "the grounds give the same torques: {:?}",
+        on_planned.torque_nrms
+    );
+
+    // The terrain figure draws the fallback over that ground too.
+    let mut data = planner_core::model::Data::new(&model);
+    let curves = crate::figures::CycleCurves::of(
+        1,
+        executed,
+        report.cycles[1].ground.as_ref().expect("ground"),
+        &tracking,
+        &model,
+        &mut data,
+    );
+    let profile = |t: &DefaultTerrain| -> Vec<(f64, f64)> {
+        t.points().iter().map(|p| (p[0], p[1])).collect()
+    };
+    assert_eq!(curves.terrain, profile(&fallback.terrain));
+    assert_ne!(curves.terrain, profile(&plan.terrain));
+    assert_eq!(curves.executed.len(), tracking.report.samples.len());
+}
+
 /// How long the scripted warm attempts of [`WarmFailsAfter`] take, us.
 const WARM_US: u64 = 40_000;
 /// How long its cold retries take, us.

@@ -3,7 +3,13 @@
 //! (hil-sim's Exp IV measures): bucket-tip RMS error in the excavation
 //! plane, torque NRMS per joint `RMS(tau_plant - tau_plan) /
 //! max(range(tau_plan), 5 % tau_max)`, with the planned torque from
-//! `rnea_with_soil` on the terrain the plan was made for.
+//! `rnea_with_soil` on the ground the cycle's motion ran over
+//! ([`CycleRecord::ground`]): the terrain the plan was made for when the
+//! cycle ran its own plan, the ground as it was then for a fallback. The
+//! streaming thread's feed-forward is evaluated on that ground, and so is
+//! the plant's soil; the fallback plan's own terrain still holds the soil
+//! the last dig removed, and scoring against it charged the plant for a
+//! cut that was not there.
 
 use hil_sim::tracking::{TrackSample, TrackingErrors, TrackingReport};
 use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
@@ -12,6 +18,9 @@ use planner_core::params::NJ;
 use planner_core::soil::{DefaultBucketElements, SoilModel};
 use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 
+use planner_core::terrain::DefaultTerrain;
+
+use crate::cycle::CycleRecord;
 use crate::planner::CyclePlan;
 use crate::plant_thread::PlantSample;
 use crate::stream::handover::DigRecord;
@@ -29,11 +38,48 @@ pub struct DigTracking {
     pub report: TrackingReport,
 }
 
+/// The plan cycle `i` of `records` executed: its own when valid, the
+/// fallback's (the cycle it names) otherwise; None when neither is there.
+pub fn executed_plan(records: &[CycleRecord], i: usize) -> Option<&CyclePlan> {
+    let c = records.get(i)?;
+    match c.fallback {
+        Some(f) => records
+            .iter()
+            .find(|r| r.cycle == f)
+            .and_then(|r| r.plan.as_ref()),
+        None => c.plan.as_ref().filter(|p| p.valid()),
+    }
+}
+
+/// Tracking of cycle `i`'s dig ([`dig_tracking`]): the plan it executed
+/// ([`executed_plan`]) on the ground its motion ran over. None without a
+/// dig, a plan or a motion (no ground), or samples.
+pub fn cycle_tracking(
+    records: &[CycleRecord],
+    i: usize,
+    start_ns: u64,
+    samples: &[PlantSample],
+    model: &Model,
+    soil: &SoilModel,
+    elements: &DefaultBucketElements,
+) -> Option<DigTracking> {
+    let c = records.get(i)?;
+    let (plan, ground, dig) = (
+        executed_plan(records, i)?,
+        c.ground.as_ref()?,
+        c.dig.as_ref()?,
+    );
+    dig_tracking(plan, ground, dig, start_ns, samples, model, soil, elements)
+}
+
 /// Compares the plant samples during `dig` (loop time; the loop started at
-/// monotonic `start_ns`) with `plan`, up to the dig's end (a stop's, when
+/// monotonic `start_ns`) with `plan` run over `ground` (the ground its
+/// motion carried, see the module doc), up to the dig's end (a stop's, when
 /// it was cut short). None without samples in the window.
+#[allow(clippy::too_many_arguments)]
 pub fn dig_tracking(
     plan: &CyclePlan,
+    ground: &DefaultTerrain,
     dig: &DigRecord,
     start_ns: u64,
     samples: &[PlantSample],
@@ -53,7 +99,7 @@ pub fn dig_tracking(
     let mut data = Data::new(model);
     let ctx = SoilContext {
         soil,
-        surface: &plan.terrain,
+        surface: ground,
         elements,
     };
     let tau_max: [f64; NJ] = core::array::from_fn(|j| model.limits[j].torque_max);
@@ -119,7 +165,6 @@ mod tests {
     use planner_core::params::SoilSmoothing;
     use planner_core::soil::bucket_soil;
     use planner_core::sqp::SqpStatus;
-    use planner_core::terrain::DefaultTerrain;
     use planner_core::trajectory::InterpolationMode;
 
     #[test]
@@ -176,8 +221,17 @@ mod tests {
         let mut dig = DigRecord::new(1, 0, start_s);
         dig.end_s = start_s + stop;
         assert!(!dig.complete);
-        let tr = dig_tracking(&plan, &dig, 0, &samples, &model, &soil, &elements)
-            .expect("samples in the dig");
+        let tr = dig_tracking(
+            &plan,
+            &plan.terrain,
+            &dig,
+            0,
+            &samples,
+            &model,
+            &soil,
+            &elements,
+        )
+        .expect("samples in the dig");
         assert!(tr.tip_rms < 1e-9, "tip RMS {} m", tr.tip_rms);
         assert!(
             tr.report.samples.iter().all(|s| s.t <= stop + 1e-9),

@@ -5,19 +5,68 @@
 
 use std::path::Path;
 
+use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
+use planner_core::model::{Data, Model};
+use planner_core::terrain::DefaultTerrain;
 use plotters::prelude::*;
+
+use crate::evaluate::DigTracking;
+use crate::planner::CyclePlan;
 
 /// One cycle's curves for the terrain figure.
 #[derive(Debug, Clone)]
 pub struct CycleCurves {
     /// Cycle.
     pub cycle: u32,
-    /// Terrain the cycle was planned on, (r, z).
+    /// The ground the cycle's motion ran over ([`crate::cycle::CycleRecord::ground`]),
+    /// (r, z): for a fallback the ground as it was then, not the older one
+    /// its plan was made on.
     pub terrain: Vec<(f64, f64)>,
     /// Planned tip path, (r, z).
     pub planned: Vec<(f64, f64)>,
     /// Plant tip path during the dig, (r, z).
     pub executed: Vec<(f64, f64)>,
+}
+
+impl CycleCurves {
+    /// Cycle `cycle`'s curves: `plan`'s tip path (sampled at 401 instants)
+    /// over `ground`, and the plant's tip during the dig from `tracking`.
+    pub fn of(
+        cycle: u32,
+        plan: &CyclePlan,
+        ground: &DefaultTerrain,
+        tracking: &DigTracking,
+        model: &Model,
+        data: &mut Data,
+    ) -> Self {
+        Self {
+            cycle,
+            terrain: ground.points().iter().map(|p| (p[0], p[1])).collect(),
+            planned: planned_path(plan, model, data),
+            executed: tracking
+                .report
+                .samples
+                .iter()
+                .map(|s| (s.tip_plant[0], s.tip_plant[1]))
+                .collect(),
+        }
+    }
+}
+
+/// `plan`'s bucket-tip path, (r, z); empty when its trajectory cannot be built.
+fn planned_path(plan: &CyclePlan, model: &Model, data: &mut Data) -> Vec<(f64, f64)> {
+    let Ok(traj) = plan.trajectory() else {
+        return Vec::new();
+    };
+    let total = traj.total_time();
+    (0..=400)
+        .filter_map(|i| {
+            let (q, _, _) = traj.sample(total * i as f64 / 400.0).ok()?;
+            forward_kinematics(model, data, &q).ok()?;
+            let [r, z] = plane_coordinates(&tip_position(data));
+            Some((r, z))
+        })
+        .collect()
 }
 
 fn bounds(curves: &[CycleCurves], last_terrain: &[(f64, f64)]) -> (f64, f64, f64, f64) {

@@ -10,14 +10,13 @@ use std::time::Instant;
 
 use clap::Args;
 use excavator_config::Config;
-use planner_core::kinematics::{forward_kinematics, plane_coordinates, tip_position};
 use planner_core::model::{Data, Model};
 use planner_core::params::SoilSmoothing;
 use planner_core::soil::bucket_soil;
 use serde_json::{json, Value};
 
 use super::run::{cycle_rows, inproc_session, stream_json, Recording};
-use crate::evaluate::{dig_tracking, DigTracking};
+use crate::evaluate::{cycle_tracking, executed_plan, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
 use crate::planner::{Alternative, CyclePlan};
 
@@ -109,13 +108,6 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let mut data = Data::new(&model);
     let records = &session.cycles.cycles;
-    let executed = |i: usize| -> Option<&CyclePlan> {
-        let c = &records[i];
-        match c.fallback {
-            Some(f) => records.get(f as usize).and_then(|r| r.plan.as_ref()),
-            None => c.plan.as_ref().filter(|p| p.valid()),
-        }
-    };
     let loop_rows = cycle_rows(&session);
     let mut rows: Vec<Value> = Vec::new();
     let mut curves = Vec::new();
@@ -138,26 +130,25 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
     );
     for (i, c) in records.iter().enumerate() {
         let p = c.plan.as_ref();
-        let run_plan = executed(i);
-        let tracking: Option<DigTracking> = match (run_plan, &c.dig) {
-            (Some(plan), Some(d)) => dig_tracking(
-                plan,
-                d,
-                session.start_ns,
-                &plant.samples,
-                &model,
-                &soil,
-                &elements,
-            ),
-            _ => None,
-        };
+        let run_plan = executed_plan(records, i);
+        // Judged against the ground the motion ran over (a fallback's is
+        // the current one, not its plan's), as its feed-forward was.
+        let tracking: Option<DigTracking> = cycle_tracking(
+            records,
+            i,
+            session.start_ns,
+            &plant.samples,
+            &model,
+            &soil,
+            &elements,
+        );
         let volume = if c.dig.is_some() {
             digs += 1;
             plant.cycles.get(digs - 1).map(|r| r.volume)
         } else {
             None
         };
-        if let (Some(plan), Some(tr)) = (run_plan, &tracking) {
+        if let (Some(plan), Some(ground), Some(tr)) = (run_plan, &c.ground, &tracking) {
             let fig = a.out.join(format!("cycle{}_fig7.svg", c.cycle));
             hil_sim::plot::fig7(
                 &tr.report,
@@ -167,18 +158,9 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
                     c.cycle
                 ),
             )?;
-            let planned = planned_path(plan, &model, &mut data);
-            curves.push(CycleCurves {
-                cycle: c.cycle,
-                terrain: plan.terrain.points().iter().map(|p| (p[0], p[1])).collect(),
-                planned,
-                executed: tr
-                    .report
-                    .samples
-                    .iter()
-                    .map(|s| (s.tip_plant[0], s.tip_plant[1]))
-                    .collect(),
-            });
+            curves.push(CycleCurves::of(
+                c.cycle, plan, ground, tr, &model, &mut data,
+            ));
         }
         println!(
             "{:>5} {:>5} {:<16} {:>8} {:>9} {:>5} {:>11} {:>9} {:>9} {:>9} {:>27} {:>6} {:>6}",
@@ -279,21 +261,6 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
         Some(why) => Err(format!("demo stopped early: {why}")),
         None => Ok(()),
     }
-}
-
-fn planned_path(plan: &CyclePlan, model: &Model, data: &mut Data) -> Vec<(f64, f64)> {
-    let Ok(traj) = plan.trajectory() else {
-        return Vec::new();
-    };
-    let total = traj.total_time();
-    (0..=400)
-        .filter_map(|i| {
-            let (q, _, _) = traj.sample(total * i as f64 / 400.0).ok()?;
-            forward_kinematics(model, data, &q).ok()?;
-            let [r, z] = plane_coordinates(&tip_position(data));
-            Some((r, z))
-        })
-        .collect()
 }
 
 /// One line on a compared replan: both plans' costs and which one runs.
