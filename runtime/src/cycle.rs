@@ -905,6 +905,16 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
 
     /// After a hold for want of a plan: waits for the controlled stop, plans
     /// cold (twice at most) and, with a valid plan, resumes (Hold -> Ready).
+    ///
+    /// The two attempts are one planning, as a warm start and its cold
+    /// retry are: a failed attempt's time (an error's `elapsed_us`, a plan
+    /// that is not valid) counts in the next one's `plan_time_us`, and only
+    /// the outcome is published and counted in the planner statistics: the
+    /// valid plan, else the second attempt's plan if it returned one (an
+    /// error publishes nothing, as a failed cold retry does not). The
+    /// planning before the hold is a plan of its own (published and counted
+    /// when it returned one): the hold came between, and the cycle's record
+    /// keeps its failure.
     fn recover(
         &mut self,
         planner: &mut dyn CyclePlanner,
@@ -919,16 +929,46 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         if self.state() != State::Hold {
             return None;
         }
+        // Time the attempts so far took, us.
+        let mut spent: u64 = 0;
+        // The last attempt's plan, if it returned one that is not valid.
+        let mut rejected: Option<CyclePlan> = None;
         for attempt in 1..=2 {
             (self.progress)(&format!("cycle {k}: holding, cold replan {attempt}"));
-            let Ok(p) = planner.plan(k, terrain, None) else {
-                continue;
+            let p = match planner.plan(k, terrain, None) {
+                Ok(p) => CyclePlan {
+                    plan_time_us: p.plan_time_us.saturating_add(spent),
+                    ..p
+                },
+                Err(f) => {
+                    spent = spent.saturating_add(f.elapsed_us);
+                    rejected = None;
+                    let text = format!(
+                        "cold replan {attempt} failed: {} ({:.1} ms, {:.1} ms in all)",
+                        f.message,
+                        f.elapsed_us as f64 * 1e-3,
+                        spent as f64 * 1e-3
+                    );
+                    log::warn!(target: "runtime::planner", "cycle {k}: {text}");
+                    self.note(Some(k), text);
+                    continue;
+                }
             };
-            self.shared.planner.record(false, p.plan_time_us);
-            (self.publish)(&p);
+            spent = p.plan_time_us;
             if !p.valid() {
+                let text = format!(
+                    "cold replan {attempt} not valid: {} (feasible {}, {:.1} ms in all)",
+                    p.status,
+                    p.feasible,
+                    spent as f64 * 1e-3
+                );
+                log::warn!(target: "runtime::planner", "cycle {k}: {text}");
+                self.note(Some(k), text);
+                rejected = Some(p);
                 continue;
             }
+            self.shared.planner.record(false, p.plan_time_us);
+            (self.publish)(&p);
             // The streaming thread holds the resume until the stop ramp
             // ends. (`wait_for` would give up at once: the state is Hold.)
             self.control(Trigger::Resume);
@@ -937,12 +977,20 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             if matches!(ready, Ok(true)) {
                 self.note(
                     Some(k),
-                    format!("recovered with a cold plan (attempt {attempt})"),
+                    format!(
+                        "recovered with a cold plan (attempt {attempt}), {:.1} ms of planning",
+                        p.plan_time_us as f64 * 1e-3
+                    ),
                 );
                 self.report.cycles[k as usize].plan = Some(p.clone());
                 return Some(p);
             }
             return None;
+        }
+        // No valid plan: what the planning came to, if it was a plan.
+        if let Some(p) = rejected {
+            self.shared.planner.record(false, p.plan_time_us);
+            (self.publish)(&p);
         }
         None
     }

@@ -568,6 +568,7 @@ use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
 use crate::stream::handover::{DigRecord, Event, Handover, StreamEnd};
 use crate::stream::motion::{Motion, SegmentKind};
 use crate::stream::{Dynamics, Shared};
+use crate::supervisor::{Outcome as SupervisorOutcome, Supervisor};
 
 /// Sampling step of the scripted dig record (the streaming rate), s.
 const SCRIPT_DT: f64 = 0.01;
@@ -587,7 +588,10 @@ struct Streamed {
 /// (`start`), every motion executed at once, its segments started, its
 /// dig recorded from the planned tip path at [`SCRIPT_DT`] (what the
 /// streaming thread records when the feedback follows the setpoint) and
-/// the motion done; runs until `stop`.
+/// the motion done; runs until `stop`. The loop's triggers go to a real
+/// [`Supervisor`] (a planner failure without a fallback holds, a resume
+/// leaves the hold at once: the machine is at rest), whose transitions and
+/// noted triggers come back as the streaming thread reports them.
 fn scripted_stream(
     mut end: StreamEnd<'_>,
     shared: &Shared,
@@ -597,7 +601,9 @@ fn scripted_stream(
 ) -> Streamed {
     let mut out = Streamed::default();
     shared.set_pose(&start);
-    shared.state.store(State::Ready.code(), Ordering::Release);
+    let mut sup = Supervisor::new();
+    sup.handle(Trigger::SelfTestPassed, 0.0);
+    shared.state.store(sup.state().code(), Ordering::Release);
     let mut time_s = 0.0;
     let emit = |end: &mut StreamEnd<'_>, e: Event| {
         let mut e = e;
@@ -612,6 +618,20 @@ fn scripted_stream(
     loop {
         while let Some(t) = end.control.dequeue() {
             out.triggers.push(t);
+            let cycle = t.cycle();
+            let e = match sup.handle(t, time_s) {
+                SupervisorOutcome::Changed(transition) => Event::Transition { transition, cycle },
+                o => Event::Noted {
+                    time_s,
+                    trigger: t,
+                    refused: o == SupervisorOutcome::Refused,
+                    cycle,
+                },
+            };
+            // The event first: the loop takes a stop's events before it
+            // judges the state, as the streaming thread queues them.
+            emit(&mut end, e);
+            shared.state.store(sup.state().code(), Ordering::Release);
         }
         let Some(m) = end.motions.dequeue() else {
             if stop.load(Ordering::Acquire) {
@@ -1024,6 +1044,153 @@ fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error()
     assert_eq!(mean, times.iter().sum::<u64>() / 3);
     assert_eq!(max, times.iter().copied().max().unwrap_or(0));
     assert_eq!(shared.planner.get(true).0, 0, "no warm plan was kept");
+}
+
+/// One planner call of [`Steps`]: the real planner, or cycle 0's plan again
+/// (on the ground asked for) after this many us, failed, not valid or valid.
+#[derive(Debug, Clone, Copy)]
+enum Step {
+    Real,
+    Fail(u64),
+    Invalid(u64),
+    Valid(u64),
+}
+
+/// Answers the planner calls in order with `steps` (fails when they run
+/// out); the first step must be [`Step::Real`], whose plan the others
+/// repeat.
+struct Steps {
+    inner: SqpPlanner,
+    first: Option<CyclePlan>,
+    steps: std::collections::VecDeque<Step>,
+}
+
+impl CyclePlanner for Steps {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        let step = self.steps.pop_front().unwrap_or(Step::Fail(0));
+        let first = match (step, self.first.clone()) {
+            (Step::Real, _) => {
+                let p = self.inner.plan(cycle, terrain, previous)?;
+                self.first = Some(p.clone());
+                return Ok(p);
+            }
+            (_, Some(first)) => first,
+            (_, None) => return Err(no_plan(cycle)),
+        };
+        let again = |us, feasible: bool| CyclePlan {
+            cycle,
+            warm: previous.is_some(),
+            terrain: *terrain,
+            alternative: None,
+            feasible,
+            violated: (!feasible).then_some("swept_volume"),
+            plan_time_us: us,
+            ..first.clone()
+        };
+        match step {
+            Step::Real => Err(no_plan(cycle)),
+            Step::Fail(us) => Err(PlanFailure {
+                elapsed_us: us,
+                ..no_plan(cycle)
+            }),
+            Step::Invalid(us) => Ok(again(us, false)),
+            Step::Valid(us) => Ok(again(us, true)),
+        }
+    }
+}
+
+#[test]
+fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_the_outcome() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    use Step::*;
+    let (warm, cold) = (Fail(40_000), Fail(5_000));
+    // Cycle 0 plans; cycles 1, 3 and 5 run the last valid plan again;
+    // cycles 2, 4 and 6 have none either and hold, and the loop replans
+    // cold twice: an error then a valid plan (2), a plan that is not
+    // valid then a valid one (4), an error then a plan that is not valid
+    // (6: the loop ends).
+    let steps = [
+        vec![Real],
+        vec![warm, cold],
+        vec![warm, cold, Fail(30_000), Valid(7_000)],
+        vec![warm, cold],
+        vec![warm, cold, Invalid(30_000), Valid(7_000)],
+        vec![warm, cold],
+        vec![warm, cold, Fail(30_000), Invalid(20_000)],
+    ];
+    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
+        .expect("planner");
+    let mut planner = Steps {
+        inner,
+        first: None,
+        steps: steps.concat().into(),
+    };
+    let (report, _, published, shared) = scripted_session(&config, &rt, &scenario, 7, &mut planner);
+    assert!(planner.steps.is_empty(), "{:?} not asked", planner.steps);
+    assert_eq!(report.cycles.len(), 7, "{:?}", report.stopped);
+    assert!(
+        report
+            .stopped
+            .as_deref()
+            .is_some_and(|s| s.starts_with("supervisor hold: planner failed for cycle 6")),
+        "{:?}",
+        report.stopped
+    );
+    for k in [1, 3, 5] {
+        assert!(report.cycles[k].fallback.is_some(), "cycle {k}");
+    }
+    // The recovered plans: both attempts' time, the failed one's included.
+    for k in [2, 4] {
+        let c = &report.cycles[k];
+        let p = c.plan.as_ref().expect("recovered");
+        assert!(p.valid() && !p.warm, "cycle {k}: {p:?}");
+        assert_eq!(p.plan_time_us, 37_000, "cycle {k}: {:?}", c.events);
+        assert!(
+            c.events
+                .iter()
+                .any(|e| e.contains("recovered with a cold plan (attempt 2)")),
+            "cycle {k}: {:?}",
+            c.events
+        );
+        assert!(c.dig.is_some_and(|d| d.complete), "cycle {k}");
+    }
+    // Published: cycle 0's plan, the two recoveries and cycle 6's last
+    // attempt (not valid, both attempts' time); not cycle 4's first
+    // attempt, which the second one's time counts.
+    let got: Vec<(u32, bool, u64)> = published
+        .iter()
+        .map(|p| (p.cycle, p.valid(), p.plan_time_us))
+        .collect();
+    let first = report.cycles[0]
+        .plan
+        .as_ref()
+        .expect("cycle 0")
+        .plan_time_us;
+    assert_eq!(
+        got,
+        [
+            (0, true, first),
+            (2, true, 37_000),
+            (4, true, 37_000),
+            (6, false, 50_000)
+        ]
+    );
+    // The status service counts the same four cold plans.
+    let (n, [last, mean, max]) = shared.planner.get(false);
+    assert_eq!((n, last), (4, 50_000));
+    assert_eq!(mean, (first + 37_000 + 37_000 + 50_000) / 4);
+    assert_eq!(max, first.max(50_000));
+    assert!(report.cycles[6]
+        .events
+        .iter()
+        .any(|e| e.contains("cold replan 2 not valid") && e.contains("50.0 ms in all")));
 }
 
 // ---------------------------------------------------------------------------
