@@ -233,11 +233,14 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     time_s,
                     trigger,
                     refused,
+                    state,
                     ..
                 } => {
                     let verb = if refused { "refused" } else { "noted" };
-                    log::warn!(target: "runtime::supervisor", "{verb}: {trigger}");
-                    self.note(cycle, format!("{time_s:.2} s {verb}: {trigger}"));
+                    // In a stop a fallback does not run next: say what does.
+                    let what = trigger.noted_in(state);
+                    log::warn!(target: "runtime::supervisor", "{verb}: {what}");
+                    self.note(cycle, format!("{time_s:.2} s {verb}: {what}"));
                 }
                 Event::SegmentStarted {
                     cycle,

@@ -625,6 +625,7 @@ fn scripted_stream(
                     time_s,
                     trigger: t,
                     refused: o == SupervisorOutcome::Refused,
+                    state: sup.state(),
                     cycle,
                 },
             };
@@ -1308,11 +1309,20 @@ fn a_fault_in_the_dump_of_cycle_0_is_filed_under_cycle_0_though_cycle_1_is_plann
     );
     assert!(!c1.iter().any(is_fault), "cycle 1: {c1:?}");
     // Cycle 1's own: its planner failure (the machine already faulted).
+    // The last valid plan was offered, but in Fault it does not run next:
+    // the loop ended here (no operator wait), and would have run it only
+    // after a reset.
+    let failure = c1
+        .iter()
+        .find(|e| e.contains("noted: planner failed for cycle 1"))
+        .unwrap_or_else(|| panic!("cycle 1: {c1:?}"));
     assert!(
-        c1.iter()
-            .any(|e| e.contains("noted: planner failed for cycle 1")),
-        "cycle 1: {c1:?}"
+        failure.ends_with(
+            "noted: planner failed for cycle 1 (test), the machine stays stopped in fault: the last valid plan can run only after a reset"
+        ),
+        "{failure}"
     );
+    assert!(report.cycles[1].fallback.is_some() && report.cycles[1].motion.is_none());
     assert!(!c0.iter().any(|e| e.contains("cycle 1")), "cycle 0: {c0:?}");
     assert!(
         !c1.iter().any(|e| e.ends_with("motion aborted")),

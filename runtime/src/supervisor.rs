@@ -13,6 +13,7 @@
 //! | Active | `MotionFinished` (queue empty) | Ready | hold the final pose |
 //! | Ready, Active | `TrackingError`, `OperatorStop`, `PlanRejected { fallback: false }`, `PlannerFailure { fallback: false }` | Hold | controlled stop, then hold |
 //! | Ready, Active | `PlanRejected { fallback: true }`, `PlannerFailure { fallback: true }` | (stays) | logged; the last valid plan is executed again (the cycle loop offers that once in a row) |
+//! | Hold, Fault, EStop | `PlanRejected { fallback: true }`, `PlannerFailure { fallback: true }` | (stays) | logged as noted in that state ([`NotedIn`]): the machine stays stopped, the last valid plan can run only after a resume or reset |
 //! | Init, Ready, Active, Hold | `FeedbackTimeout`, `E2eErrors`, `BusOff`, `ValveFault`, `StartupTimeout` | Fault | controlled stop, then hold |
 //! | any but EStop | `EmergencyStop` (frame from any node, or the operator) | EStop | setpoints in `Hold` mode at once (ECUs latch the stop) |
 //! | Hold | `Resume` (accepted only when no fault condition is active) | Ready | hold |
@@ -161,6 +162,65 @@ impl Trigger {
             }
             _ => None,
         }
+    }
+}
+
+impl Trigger {
+    /// The trigger as the supervisor noted it in `state`, for the log and
+    /// the cycle's events ([`NotedIn`]).
+    pub fn noted_in(self, state: State) -> NotedIn {
+        NotedIn {
+            trigger: self,
+            state,
+        }
+    }
+}
+
+/// A noted trigger with the state it was noted in. A rejected plan or a
+/// planner failure with a fallback changes nothing in any state, but only
+/// in Ready or Active does the last valid plan run next: in Hold, Fault or
+/// EStop the machine stays stopped, and the cycle loop runs that plan only
+/// once the operator has resumed (Hold) or reset (Fault, a released
+/// EStop), after the move to the dump pose, if it waits for the operator
+/// at all (else the loop ends). The text says so instead of "executing
+/// the last valid plan"; any other trigger reads as its [`fmt::Display`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NotedIn {
+    /// The trigger.
+    pub trigger: Trigger,
+    /// The supervisor's state when it was noted.
+    pub state: State,
+}
+
+impl fmt::Display for NotedIn {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let after = match self.state {
+            State::Hold => "a resume",
+            State::Fault => "a reset",
+            State::EStop => "the e-stop's release and a reset",
+            State::Init | State::Ready | State::Active => return self.trigger.fmt(f),
+        };
+        match self.trigger {
+            Trigger::PlanRejected {
+                cycle,
+                family,
+                fallback: true,
+            } => write!(
+                f,
+                "plan for cycle {cycle} rejected by the checker ({family})"
+            )?,
+            Trigger::PlannerFailure {
+                cycle,
+                reason,
+                fallback: true,
+            } => write!(f, "planner failed for cycle {cycle} ({reason})")?,
+            t => return t.fmt(f),
+        }
+        write!(
+            f,
+            ", the machine stays stopped in {}: the last valid plan can run only after {after}",
+            self.state.name()
+        )
     }
 }
 
@@ -597,5 +657,52 @@ mod tests {
         );
         assert_eq!(State::EStop.code(), 5);
         assert!(State::Fault.stopping() && !State::Active.stopping());
+    }
+
+    #[test]
+    fn a_fallback_noted_in_a_stop_says_the_machine_stays_stopped() {
+        let failure = Trigger::PlannerFailure {
+            cycle: 3,
+            reason: "entry_heading",
+            fallback: true,
+        };
+        let rejected = Trigger::PlanRejected {
+            cycle: 3,
+            family: "torque",
+            fallback: true,
+        };
+        // Noted in every state; only in Ready and Active does the fallback run next.
+        for state in [Ready, Active, Hold, Fault, EStop] {
+            let mut s = at(state);
+            assert_eq!(s.handle(failure, 1.0), Outcome::Noted, "{state:?}");
+            assert_eq!(s.handle(rejected, 1.0), Outcome::Noted, "{state:?}");
+        }
+        assert_eq!(
+            failure.noted_in(Active).to_string(),
+            "planner failed for cycle 3 (entry_heading), executing the last valid plan"
+        );
+        assert_eq!(
+            failure.noted_in(Fault).to_string(),
+            "planner failed for cycle 3 (entry_heading), the machine stays stopped in fault: the last valid plan can run only after a reset"
+        );
+        assert_eq!(
+            rejected.noted_in(Hold).to_string(),
+            "plan for cycle 3 rejected by the checker (torque), the machine stays stopped in hold: the last valid plan can run only after a resume"
+        );
+        assert!(failure
+            .noted_in(EStop)
+            .to_string()
+            .ends_with("only after the e-stop's release and a reset"));
+        // Without a fallback, and any other trigger: as displayed.
+        let alone = Trigger::PlannerFailure {
+            cycle: 3,
+            reason: "entry_heading",
+            fallback: false,
+        };
+        assert_eq!(alone.noted_in(Fault).to_string(), alone.to_string());
+        assert_eq!(
+            Trigger::BusOff.noted_in(Fault).to_string(),
+            Trigger::BusOff.to_string()
+        );
     }
 }

@@ -191,10 +191,12 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
                 time_s,
                 trigger,
                 refused,
+                state,
                 ..
             } => events.push(format!(
-                "{time_s:.3} s {} {trigger}",
-                if refused { "refused" } else { "noted" }
+                "{time_s:.3} s {} {}",
+                if refused { "refused" } else { "noted" },
+                trigger.noted_in(state)
             )),
             _ => {}
         }

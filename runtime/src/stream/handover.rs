@@ -19,7 +19,7 @@ use core::sync::atomic::{AtomicU64, Ordering};
 use heapless::spsc::{Consumer, Producer, Queue};
 
 use crate::stream::motion::{Motion, SegmentKind};
-use crate::supervisor::{Transition, Trigger};
+use crate::supervisor::{State, Transition, Trigger};
 
 /// Motions in flight (one running is outside the queue): capacity 2.
 pub const MOTION_SLOTS: usize = 3;
@@ -133,6 +133,9 @@ pub enum Event {
         trigger: Trigger,
         /// Whether the supervisor refused it.
         refused: bool,
+        /// The supervisor's state when it came (it did not change): what
+        /// a noted trigger means depends on it ([`Trigger::noted_in`]).
+        state: State,
         /// The dig cycle it belongs to ([`Event::cycle`]).
         cycle: Option<u32>,
     },

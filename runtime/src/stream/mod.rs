@@ -528,12 +528,14 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 time_s: self.time_s,
                 trigger: t,
                 refused: false,
+                state: self.sup.state(),
                 cycle,
             },
             Outcome::Refused => Event::Noted {
                 time_s: self.time_s,
                 trigger: t,
                 refused: true,
+                state: self.sup.state(),
                 cycle,
             },
         };
