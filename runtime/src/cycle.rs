@@ -89,8 +89,11 @@ pub struct CycleRecord {
     pub plan: Option<CyclePlan>,
     /// The plan executed instead (the last valid one), if `plan` was not usable.
     pub fallback: Option<u32>,
-    /// Why the planner failed, if it did.
-    pub failure: Option<String>,
+    /// Why the planner failed, if it did, and how long that planning took
+    /// (`elapsed_us`: a cold retry's includes the failed warm attempt's).
+    /// A cycle recovered after it (a hold, a cold replan) keeps it beside
+    /// its new `plan`.
+    pub failure: Option<PlanFailure>,
     /// Why a warm start was retried cold, if it was.
     pub retry: Option<String>,
     /// Motion id streamed.
@@ -771,7 +774,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         f.message,
                         f.elapsed_us as f64 * 1e-3
                     );
-                    self.report.cycles[k as usize].failure = Some(f.message.clone());
+                    self.report.cycles[k as usize].failure = Some(f.clone());
                     self.control(Trigger::PlannerFailure {
                         cycle: k,
                         reason: f.reason,

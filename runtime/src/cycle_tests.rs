@@ -1192,6 +1192,27 @@ fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_th
         .events
         .iter()
         .any(|e| e.contains("cold replan 2 not valid") && e.contains("50.0 ms in all")));
+
+    // The failed plannings before each fallback and hold (warm and cold
+    // retry, 45 ms) are in the record and the JSON row: as the cycle's
+    // planning time when no plan came, beside the plan a recovery found.
+    let row = |k: usize| crate::cli::run::cycle_row(&report.cycles[k]);
+    let ms = |v: &serde_json::Value, field: &str| v[field].as_f64();
+    for k in 1..=6 {
+        let f = report.cycles[k].failure.as_ref().expect("a failure");
+        assert_eq!(f.elapsed_us, 45_000, "cycle {k}: {f:?}");
+        let r = row(k);
+        assert_eq!(ms(&r, "failure_time_ms"), Some(45.0), "cycle {k}: {r}");
+        assert_eq!(r["failure"].as_str(), Some(f.message.as_str()));
+        let planned = if k == 2 || k == 4 { 37.0 } else { 45.0 };
+        assert_eq!(ms(&r, "plan_time_ms"), Some(planned), "cycle {k}: {r}");
+    }
+    let r0 = row(0);
+    assert!(
+        r0["failure_time_ms"].is_null() && r0["failure"].is_null(),
+        "{r0}"
+    );
+    assert_eq!(ms(&r0, "plan_time_ms"), Some(first as f64 * 1e-3));
 }
 
 // ---------------------------------------------------------------------------

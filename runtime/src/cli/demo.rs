@@ -15,7 +15,7 @@ use planner_core::params::SoilSmoothing;
 use planner_core::soil::bucket_soil;
 use serde_json::{json, Value};
 
-use super::run::{cycle_rows, inproc_session, stream_json, Recording};
+use super::run::{cycle_rows, inproc_session, plan_time_us, stream_json, Recording};
 use crate::evaluate::{cycle_tracking, executed_plan, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
 use crate::planner::{Alternative, CyclePlan};
@@ -166,11 +166,14 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             "{:>5} {:>5} {:<16} {:>8} {:>9} {:>5} {:>11} {:>9} {:>9} {:>9} {:>27} {:>6} {:>6}",
             c.cycle,
             p.map_or("-".into(), |p| p.warm.to_string()),
-            p.map_or(c.failure.clone().unwrap_or("failed".into()), |p| p
-                .status
-                .to_string()),
+            p.map_or(
+                c.failure
+                    .as_ref()
+                    .map_or("failed".into(), |f| f.message.clone()),
+                |p| p.status.to_string()
+            ),
             p.map_or("-".into(), |p| p.feasible.to_string()),
-            fmt_opt(p.map(|p| p.plan_time_us as f64), 1e-3, 1),
+            fmt_opt(plan_time_us(c).map(|t| t as f64), 1e-3, 1),
             p.map_or("-".into(), |p| p.iterations.to_string()),
             p.map_or("-".into(), |p| format!("{:.4e}", p.torque_cost)),
             fmt_opt(p.map(|p| p.swept_volume), 1.0, 3),

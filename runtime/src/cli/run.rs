@@ -17,6 +17,7 @@ use hil_sim::{Plant, PlantSettings};
 use serde_json::{json, Value};
 
 use super::plan::status_detail;
+use crate::cycle::CycleRecord;
 use crate::onboard::{run_session, PlannerHook, SessionResult};
 use crate::planner::{Alternative, CyclePlan};
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
@@ -148,36 +149,45 @@ pub fn inproc_session(
 
 /// The loop's per-cycle summary as JSON rows (shared with `demo`).
 pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
-    r.cycles
-        .cycles
-        .iter()
-        .map(|c| {
-            let p = c.plan.as_ref();
-            let (family, field) = p.map_or((None, None), |p| status_detail(&p.status));
-            json!({
-                "cycle": c.cycle,
-                "warm": p.map(|p| p.warm),
-                "status": p.map(|p| p.status.name()),
-                "infeasible_family": family,
-                "invalid_input_field": field,
-                "feasible": p.map(|p| p.feasible),
-                "fallback_to_cycle": c.fallback,
-                "failure": c.failure,
-                "cold_retry_after": c.retry,
-                "alternative": alternative_json(p),
-                "plan_time_ms": p.map(|p| p.plan_time_us as f64 * 1e-3),
-                "iterations": p.map(|p| p.iterations),
-                "torque_cost": p.map(|p| p.torque_cost),
-                "swept_volume_m3": p.map(|p| p.swept_volume),
-                "area_dug_runtime_m2": c.area_dug,
-                "feedback_tracking_rms_m": c.dig.map(|d| d.tracking_rms()),
-                "feedback_tracking_max_m": c.dig.map(|d| d.tracking_max),
-                "deadline_misses": c.dig.map(|d| d.deadline_misses),
-                "supervisor_events": c.events,
-                "planned_on_terrain_m": p.map(|p| p.terrain.points().to_vec()),
-            })
-        })
-        .collect()
+    r.cycles.cycles.iter().map(cycle_row).collect()
+}
+
+/// The cycle's planning time, us: its plan's, else its failure's (a failed
+/// planning took time too; None only when neither is there).
+pub fn plan_time_us(c: &CycleRecord) -> Option<u64> {
+    c.plan
+        .as_ref()
+        .map(|p| p.plan_time_us)
+        .or(c.failure.as_ref().map(|f| f.elapsed_us))
+}
+
+/// One cycle's row of [`cycle_rows`].
+pub fn cycle_row(c: &CycleRecord) -> Value {
+    let p = c.plan.as_ref();
+    let (family, field) = p.map_or((None, None), |p| status_detail(&p.status));
+    json!({
+        "cycle": c.cycle,
+        "warm": p.map(|p| p.warm),
+        "status": p.map(|p| p.status.name()),
+        "infeasible_family": family,
+        "invalid_input_field": field,
+        "feasible": p.map(|p| p.feasible),
+        "fallback_to_cycle": c.fallback,
+        "failure": c.failure.as_ref().map(|f| &f.message),
+        "failure_time_ms": c.failure.as_ref().map(|f| f.elapsed_us as f64 * 1e-3),
+        "cold_retry_after": c.retry,
+        "alternative": alternative_json(p),
+        "plan_time_ms": plan_time_us(c).map(|t| t as f64 * 1e-3),
+        "iterations": p.map(|p| p.iterations),
+        "torque_cost": p.map(|p| p.torque_cost),
+        "swept_volume_m3": p.map(|p| p.swept_volume),
+        "area_dug_runtime_m2": c.area_dug,
+        "feedback_tracking_rms_m": c.dig.map(|d| d.tracking_rms()),
+        "feedback_tracking_max_m": c.dig.map(|d| d.tracking_max),
+        "deadline_misses": c.dig.map(|d| d.deadline_misses),
+        "supervisor_events": c.events,
+        "planned_on_terrain_m": p.map(|p| p.terrain.points().to_vec()),
+    })
 }
 
 /// The plan a compared replan did not keep (`planner.compare_cold`), as
