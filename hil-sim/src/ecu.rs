@@ -89,21 +89,64 @@ impl EcuConfig {
             feedback_period_us: 10_000,
             valve_period_us: 20_000,
             heartbeat_period_us: 100_000,
-            kp: 8.0,
-            ki: 4.0,
+            // The swing's loop is tuned for its own hydraulic resonance
+            // (`SWING_*` below); the cylinders keep 8 1/s, 4 1/s^2.
+            kp: if axis == Axis::Swing { SWING_KP } else { 8.0 },
+            ki: if axis == Axis::Swing { SWING_KI } else { 4.0 },
             in_position: if axis == Axis::Swing { 0.005 } else { 0.003 },
             min_dp: 5.0e5,
             // zeta = beta A^2 k_pf / (2 V omega_h) ~ 0.3 at mid-stroke (README).
             pressure_feedback: match axis {
-                Axis::Swing => 1.0e-7,
+                Axis::Swing => SWING_PRESSURE_FEEDBACK,
                 Axis::Boom => 2.0e-8,
                 Axis::Stick => 5.0e-8,
                 Axis::Bucket => 1.0e-7,
             },
-            pressure_feedback_tau: 0.05,
+            pressure_feedback_tau: if axis == Axis::Swing {
+                SWING_PRESSURE_FEEDBACK_TAU
+            } else {
+                0.05
+            },
         }
     }
 }
+
+// Swing ECU tuning, from the swing's hydraulic resonance (README, "Swing
+// loop"): `D i` = 4.30e-3 m^3/rad, port volume `V` = 4e-3 m^3 each,
+// `beta` = 1.2e9 Pa, swing inertia `J` ~ 1.05e5 kg m^2 at MID, so
+// `omega_h = sqrt(2 beta (D i)^2 / (V J))` ~ 10.3 rad/s, about 30 x the
+// inertia-to-stiffness ratio of a cylinder axis. With the flow-controlled
+// valve the loop is `kp / s` times that lightly damped resonance times the
+// spool's 80 ms lag.
+//
+// - The pressure feedback must be *proportional* at `omega_h` to damp it:
+//   `dp/dt = 2 beta D i / V (v_cmd - w)` with `v_cmd = u - k_pf p` gives
+//   `zeta = beta D i k_pf / (V omega_h)`. The cylinders' 50 ms high-pass
+//   (corner 20 rad/s) lies *above* the swing's 10 rad/s, where it is a
+//   derivative, `k_pf tau dp/dt`, which does not damp but divides the
+//   hydraulic stiffness by `1 + 2 beta D i k_pf tau / V` (13.9 with the old
+//   1e-7): `omega_h` fell to ~2.7 rad/s (0.44 Hz), below `kp` = 8 1/s, and the
+//   loop was unstable (growing ±0.45 rad, 0.43 Hz, pressures at the relief).
+//   A 2 s time constant (corner 0.5 rad/s, 20 x below `omega_h`) keeps it
+//   proportional at the resonance and still drains a held load pressure.
+// - `k_pf` = 5e-9 (rad/s)/Pa gives `zeta` ~ 0.6 at MID (100 bar of
+//   swing pressure lowers the speed command by 0.05 rad/s); without it
+//   (`k_pf` = 0) the loop oscillates, at 2e-8 the acceleration pressure's
+//   feedback costs tracking.
+// - `kp` = 5 1/s ~ 0.5 `omega_h`, the usual bound for a position loop
+//   around a hydraulic resonance with a spool lag of `1 / (12.5 rad/s)`;
+//   `ki` = 1 1/s^2 puts the integrator's corner (0.2 rad/s) well below it.
+//
+// Swept in `tests/swing_tracking.rs` (`swing_gain_sweep`): stable with
+// `kp` 4-6 for `k_pf` 5e-9-7e-9 and `tau` 2-5 s.
+/// Swing position gain, 1/s.
+pub const SWING_KP: f64 = 5.0;
+/// Swing integral gain, 1/s^2.
+pub const SWING_KI: f64 = 1.0;
+/// Swing dynamic pressure feedback gain, (rad/s)/Pa.
+pub const SWING_PRESSURE_FEEDBACK: f64 = 5.0e-9;
+/// Swing pressure-feedback high-pass time constant, s.
+pub const SWING_PRESSURE_FEEDBACK_TAU: f64 = 2.0;
 
 /// What the ECU's sensors read this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

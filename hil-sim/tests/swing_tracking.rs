@@ -1,0 +1,175 @@
+//! The swing axis under closed-loop tracking: a smooth trapezoidal swing
+//! move (0 -> 0.5 rad at 0.2 rad/s, well inside the pump's ~1.3 rad/s),
+//! streamed at 100 Hz through CAN and the swing ECU, the other axes held at
+//! MID. Every other experiment holds the swing at 0, so without this test an
+//! oscillating swing loop went unnoticed.
+
+mod common;
+
+use can_io::Addresses;
+use common::*;
+use hil_sim::ecu::{Axis, EcuConfig, ValveEcu};
+use hil_sim::rig::{position_ranges, LockStep};
+use hil_sim::stream::SetpointStreamer;
+
+/// Swing move: distance (rad), cruise speed (rad/s), acceleration (rad/s^2).
+const DIST: f64 = 0.5;
+const V_MAX: f64 = 0.2;
+const ACCEL: f64 = 0.4;
+/// Hold after the move, s.
+const HOLD: f64 = 2.0;
+
+/// Trapezoidal profile: angle (rad) and rate (rad/s) at `t` (s).
+fn profile(t: f64) -> (f64, f64) {
+    let ta = V_MAX / ACCEL;
+    let tc = DIST / V_MAX; // cruise ends (accel + decel cover one ta at V_MAX)
+    let tf = tc + ta;
+    if t <= 0.0 {
+        (0.0, 0.0)
+    } else if t < ta {
+        (0.5 * ACCEL * t * t, ACCEL * t)
+    } else if t < tc {
+        (0.5 * ACCEL * ta * ta + V_MAX * (t - ta), V_MAX)
+    } else if t < tf {
+        let r = tf - t;
+        (DIST - 0.5 * ACCEL * r * r, ACCEL * r)
+    } else {
+        (DIST, 0.0)
+    }
+}
+
+/// What one run measured.
+#[derive(Debug)]
+struct SwingRun {
+    /// RMS of the swing angle error over the whole run, rad.
+    rms: f64,
+    /// Largest |error|, rad.
+    max: f64,
+    /// Largest |error| over the last second (the hold), rad.
+    last_second: f64,
+    /// Other axes' largest drift from MID, rad.
+    others_drift: f64,
+}
+
+/// Streams the profile (angle + rate) at 100 Hz; `swing_ecu` replaces the
+/// swing ECU's configuration (default: the rig's).
+fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
+    let cfg = config();
+    let plant = plant(&cfg, "soft", pose);
+    let acts = *plant.actuators();
+    let ranges = position_ranges(&plant);
+    let mut plant = plant;
+    let wn = plant.natural_frequencies()[0];
+    let j_swing = plant.mass_matrix()[(0, 0)];
+    if trace {
+        println!("swing hydraulic natural frequency {wn:.2} rad/s, inertia {j_swing:.0} kg m^2");
+    }
+    let mut ls = LockStep::new(plant);
+    if let Some(c) = swing_ecu {
+        ls.rig.ecus[0] = ValveEcu::new(c, acts[0], ranges[0], ls.connect("ecu-swing-alt"));
+    }
+    let mut rt = SetpointStreamer::new(ls.connect("runtime"), acts, Addresses::DEFAULT);
+    let duration = DIST / V_MAX + V_MAX / ACCEL + HOLD;
+    let n = (duration * 1000.0).round() as u64;
+    let (mut sum2, mut count, mut max, mut last, mut drift) = (0.0, 0u64, 0.0f64, 0.0f64, 0.0f64);
+    for k in 0..n {
+        let t = k as f64 * 1e-3;
+        let (q0, qd0) = profile(t);
+        if k % 10 == 0 {
+            let mut q = pose;
+            q[0] = q0;
+            let mut qd = [0.0; 4];
+            qd[0] = qd0;
+            rt.send(&q, &qd, &[0.0; 4]).expect("setpoints sent");
+        }
+        ls.step().expect("plant steps");
+        let st = ls.rig.plant.state();
+        let (r, _) = profile(st.time);
+        let e = r - st.q[0];
+        sum2 += e * e;
+        count += 1;
+        max = max.max(e.abs());
+        if st.time >= duration - 1.0 {
+            last = last.max(e.abs());
+        }
+        if trace && k % 50 == 0 {
+            let a = &st.axes[0];
+            println!(
+                "t {:.2} ref {:.4} q {:.4} qd {:.3} pa {:.1} pb {:.1} spool {:.3}",
+                st.time,
+                r,
+                st.q[0],
+                st.qd[0],
+                a.p_a / 1e5,
+                a.p_b / 1e5,
+                a.spool
+            );
+        }
+        for j in 1..4 {
+            drift = drift.max((st.q[j] - pose[j]).abs());
+        }
+    }
+    SwingRun {
+        rms: (sum2 / count.max(1) as f64).sqrt(),
+        max,
+        last_second: last,
+        others_drift: drift,
+    }
+}
+
+/// A real swing controller tracks a gentle 0.2 rad/s move to within a
+/// centiradian RMS and is still at the end: RMS < 15 mrad (0.2 rad/s x 75 ms
+/// of lag), last second within 5 mrad (the ECU's `InPosition` tolerance).
+#[test]
+fn swing_tracks_a_smooth_move_without_oscillating() {
+    let r = run(None, false, MID);
+    println!(
+        "swing 0 -> {DIST} rad at {V_MAX} rad/s: RMS {:.1} mrad, max {:.1} mrad, \
+         last second max {:.1} mrad, other axes' drift {:.1} mrad",
+        r.rms * 1e3,
+        r.max * 1e3,
+        r.last_second * 1e3,
+        r.others_drift * 1e3
+    );
+    assert!(r.rms < 0.015, "swing RMS error {} rad", r.rms);
+    assert!(
+        r.last_second < 0.005,
+        "swing still moving at the end: {} rad",
+        r.last_second
+    );
+    assert!(
+        r.others_drift < 0.01,
+        "held axes drift {} rad",
+        r.others_drift
+    );
+}
+
+/// Exploration hook: `SWING_KP`, `SWING_KI`, `SWING_KPF`, `SWING_TAU` override
+/// the swing ECU's gains, `SWING_POSE=carry` tucks the arm, `SWING_TRACE`
+/// prints the run every 50 ms (run with `--ignored --nocapture`).
+#[test]
+#[ignore]
+fn swing_gain_sweep() {
+    let mut c = EcuConfig::new(Axis::Swing);
+    let get = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(kp) = get("SWING_KP") {
+        c.kp = kp;
+    }
+    if let Some(ki) = get("SWING_KI") {
+        c.ki = ki;
+    }
+    if let Some(kpf) = get("SWING_KPF") {
+        c.pressure_feedback = kpf;
+    }
+    if let Some(tau) = get("SWING_TAU") {
+        c.pressure_feedback_tau = tau;
+    }
+    // SWING_POSE=carry: arm tucked in (the smallest swing inertia).
+    let pose = if std::env::var("SWING_POSE").is_ok_and(|p| p == "carry") {
+        CARRY
+    } else {
+        MID
+    };
+    let r = run(Some(c), std::env::var("SWING_TRACE").is_ok(), pose);
+    println!("{c:?}\n{r:?}");
+}
