@@ -114,8 +114,8 @@ impl EcuConfig {
 // Swing ECU tuning, from the swing's hydraulic resonance (README, "Swing
 // loop"): `D i` = 4.30e-3 m^3/rad, port volume `V` = 4e-3 m^3 each,
 // `beta` = 1.2e9 Pa, swing inertia `J` ~ 1.05e5 kg m^2 at MID, so
-// `omega_h = sqrt(2 beta (D i)^2 / (V J))` ~ 10.3 rad/s, about 30 x the
-// inertia-to-stiffness ratio of a cylinder axis. With the flow-controlled
+// `omega_h = sqrt(2 beta (D i)^2 / (V J))` ~ 10.3 rad/s (the boom's is 28,
+// the bucket's 146 at MID). With the flow-controlled
 // valve the loop is `kp / s` times that lightly damped resonance times the
 // spool's 80 ms lag.
 //

@@ -62,7 +62,7 @@ fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
     let wn = plant.natural_frequencies()[0];
     let j_swing = plant.mass_matrix()[(0, 0)];
     if trace {
-        println!("swing hydraulic natural frequency {wn:.2} rad/s, inertia {j_swing:.0} kg m^2");
+        println!("swing hydraulic natural frequency {wn:.2} rad/s, inertia {j_swing:.0} kg m^2 (all axes: {:.1?} rad/s)", plant.natural_frequencies());
     }
     let mut ls = LockStep::new(plant);
     if let Some(c) = swing_ecu {
