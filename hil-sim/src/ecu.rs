@@ -127,26 +127,28 @@ impl EcuConfig {
 //   hydraulic stiffness by `1 + 2 beta D i k_pf tau / V` (13.9 with the old
 //   1e-7): `omega_h` fell to ~2.7 rad/s (0.44 Hz), below `kp` = 8 1/s, and the
 //   loop was unstable (growing ±0.45 rad, 0.43 Hz, pressures at the relief).
-//   A 2 s time constant (corner 0.5 rad/s, 20 x below `omega_h`) keeps it
+//   A 5 s time constant (corner 0.2 rad/s, 50 x below `omega_h`) keeps it
 //   proportional at the resonance and still drains a held load pressure.
 // - `k_pf` = 5e-9 (rad/s)/Pa gives `zeta` ~ 0.6 at MID (100 bar of
 //   swing pressure lowers the speed command by 0.05 rad/s); without it
 //   (`k_pf` = 0) the loop oscillates, at 2e-8 the acceleration pressure's
 //   feedback costs tracking.
-// - `kp` = 5 1/s ~ 0.5 `omega_h`, the usual bound for a position loop
-//   around a hydraulic resonance with a spool lag of `1 / (12.5 rad/s)`;
-//   `ki` = 1 1/s^2 puts the integrator's corner (0.2 rad/s) well below it.
+// - `kp` = 4 1/s ~ 0.4 `omega_h`, below the usual ~0.5 bound for a position
+//   loop around a hydraulic resonance with a spool lag of `1 / (12.5 rad/s)`:
+//   5 1/s tracks the gentle move slightly better but oscillates on a brisk
+//   0.6 rad/s one, where the pressures reach the relief;
+//   `ki` = 1 1/s^2 puts the integrator's corner (0.25 rad/s) well below it.
 //
-// Swept in `tests/swing_tracking.rs` (`swing_gain_sweep`): stable with
-// `kp` 4-6 for `k_pf` 5e-9-7e-9 and `tau` 2-5 s.
+// Swept in `tests/swing_tracking.rs` (`swing_gain_sweep`, README "Swing
+// loop").
 /// Swing position gain, 1/s.
-pub const SWING_KP: f64 = 5.0;
+pub const SWING_KP: f64 = 4.0;
 /// Swing integral gain, 1/s^2.
 pub const SWING_KI: f64 = 1.0;
 /// Swing dynamic pressure feedback gain, (rad/s)/Pa.
 pub const SWING_PRESSURE_FEEDBACK: f64 = 5.0e-9;
 /// Swing pressure-feedback high-pass time constant, s.
-pub const SWING_PRESSURE_FEEDBACK_TAU: f64 = 2.0;
+pub const SWING_PRESSURE_FEEDBACK_TAU: f64 = 5.0;
 
 /// What the ECU's sensors read this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -1,5 +1,6 @@
-//! The swing axis under closed-loop tracking: a smooth trapezoidal swing
-//! move (0 -> 0.5 rad at 0.2 rad/s, well inside the pump's ~1.3 rad/s),
+//! The swing axis under closed-loop tracking: smooth trapezoidal swing
+//! moves (0 -> 0.5 rad at 0.2 rad/s and 0 -> 1.2 rad at 0.6 rad/s, inside
+//! the pump's ~1.47 rad/s),
 //! streamed at 100 Hz through CAN and the swing ECU, the other axes held at
 //! MID. Every other experiment holds the swing at 0, so without this test an
 //! oscillating swing loop went unnoticed.
@@ -12,29 +13,59 @@ use hil_sim::ecu::{Axis, EcuConfig, ValveEcu};
 use hil_sim::rig::{position_ranges, LockStep};
 use hil_sim::stream::SetpointStreamer;
 
-/// Swing move: distance (rad), cruise speed (rad/s), acceleration (rad/s^2).
-const DIST: f64 = 0.5;
-const V_MAX: f64 = 0.2;
-const ACCEL: f64 = 0.4;
+/// A trapezoidal swing move from 0.
+#[derive(Debug, Clone, Copy)]
+struct Move {
+    /// Distance, rad.
+    dist: f64,
+    /// Cruise speed, rad/s.
+    v_max: f64,
+    /// Acceleration and deceleration, rad/s^2.
+    accel: f64,
+}
+
+/// The gentle move the test bounds tightly: 0 -> 0.5 rad at 0.2 rad/s.
+const GENTLE: Move = Move {
+    dist: 0.5,
+    v_max: 0.2,
+    accel: 0.4,
+};
+
+/// A brisk one: 0 -> 1.2 rad at 0.6 rad/s (of the swing's 0.785 rad/s
+/// `velocity_max`), 0.6 rad/s^2 (half the ~1.2 rad/s^2 its 343 bar gives).
+const FAST: Move = Move {
+    dist: 1.2,
+    v_max: 0.6,
+    accel: 0.6,
+};
+
 /// Hold after the move, s.
 const HOLD: f64 = 2.0;
 
-/// Trapezoidal profile: angle (rad) and rate (rad/s) at `t` (s).
-fn profile(t: f64) -> (f64, f64) {
-    let ta = V_MAX / ACCEL;
-    let tc = DIST / V_MAX; // cruise ends (accel + decel cover one ta at V_MAX)
-    let tf = tc + ta;
-    if t <= 0.0 {
-        (0.0, 0.0)
-    } else if t < ta {
-        (0.5 * ACCEL * t * t, ACCEL * t)
-    } else if t < tc {
-        (0.5 * ACCEL * ta * ta + V_MAX * (t - ta), V_MAX)
-    } else if t < tf {
-        let r = tf - t;
-        (DIST - 0.5 * ACCEL * r * r, ACCEL * r)
-    } else {
-        (DIST, 0.0)
+impl Move {
+    /// Duration of the move, s.
+    fn duration(&self) -> f64 {
+        self.dist / self.v_max + self.v_max / self.accel
+    }
+
+    /// Angle (rad) and rate (rad/s) at `t` (s).
+    fn profile(&self, t: f64) -> (f64, f64) {
+        let (d, v, a) = (self.dist, self.v_max, self.accel);
+        let ta = v / a;
+        let tc = d / v; // cruise ends (accel + decel cover one ta at v)
+        let tf = tc + ta;
+        if t <= 0.0 {
+            (0.0, 0.0)
+        } else if t < ta {
+            (0.5 * a * t * t, a * t)
+        } else if t < tc {
+            (0.5 * a * ta * ta + v * (t - ta), v)
+        } else if t < tf {
+            let r = tf - t;
+            (d - 0.5 * a * r * r, a * r)
+        } else {
+            (d, 0.0)
+        }
     }
 }
 
@@ -53,7 +84,7 @@ struct SwingRun {
 
 /// Streams the profile (angle + rate) at 100 Hz; `swing_ecu` replaces the
 /// swing ECU's configuration (default: the rig's).
-fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
+fn run(mv: &Move, swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
     let cfg = config();
     let plant = plant(&cfg, "soft", pose);
     let acts = *plant.actuators();
@@ -69,12 +100,12 @@ fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
         ls.rig.ecus[0] = ValveEcu::new(c, acts[0], ranges[0], ls.connect("ecu-swing-alt"));
     }
     let mut rt = SetpointStreamer::new(ls.connect("runtime"), acts, Addresses::DEFAULT);
-    let duration = DIST / V_MAX + V_MAX / ACCEL + HOLD;
+    let duration = mv.duration() + HOLD;
     let n = (duration * 1000.0).round() as u64;
     let (mut sum2, mut count, mut max, mut last, mut drift) = (0.0, 0u64, 0.0f64, 0.0f64, 0.0f64);
     for k in 0..n {
         let t = k as f64 * 1e-3;
-        let (q0, qd0) = profile(t);
+        let (q0, qd0) = mv.profile(t);
         if k % 10 == 0 {
             let mut q = pose;
             q[0] = q0;
@@ -84,7 +115,7 @@ fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
         }
         ls.step().expect("plant steps");
         let st = ls.rig.plant.state();
-        let (r, _) = profile(st.time);
+        let (r, _) = mv.profile(st.time);
         let e = r - st.q[0];
         sum2 += e * e;
         count += 1;
@@ -117,20 +148,27 @@ fn run(swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
     }
 }
 
-/// A real swing controller tracks a gentle 0.2 rad/s move to within a
-/// centiradian RMS and is still at the end: RMS < 15 mrad (0.2 rad/s x 75 ms
-/// of lag), last second within 5 mrad (the ECU's `InPosition` tolerance).
-#[test]
-fn swing_tracks_a_smooth_move_without_oscillating() {
-    let r = run(None, false, MID);
+fn report(mv: &Move, r: &SwingRun) {
     println!(
-        "swing 0 -> {DIST} rad at {V_MAX} rad/s: RMS {:.1} mrad, max {:.1} mrad, \
+        "swing 0 -> {} rad at {} rad/s, {} rad/s^2: RMS {:.1} mrad, max {:.1} mrad, \
          last second max {:.1} mrad, other axes' drift {:.1} mrad",
+        mv.dist,
+        mv.v_max,
+        mv.accel,
         r.rms * 1e3,
         r.max * 1e3,
         r.last_second * 1e3,
         r.others_drift * 1e3
     );
+}
+
+/// A real swing controller tracks a gentle 0.2 rad/s move to within a
+/// centiradian RMS and is still at the end: RMS < 15 mrad (0.2 rad/s x 75 ms
+/// of lag), last second within 5 mrad (the ECU's `InPosition` tolerance).
+#[test]
+fn swing_tracks_a_smooth_move_without_oscillating() {
+    let r = run(&GENTLE, None, false, MID);
+    report(&GENTLE, &r);
     assert!(r.rms < 0.015, "swing RMS error {} rad", r.rms);
     assert!(
         r.last_second < 0.005,
@@ -144,8 +182,30 @@ fn swing_tracks_a_smooth_move_without_oscillating() {
     );
 }
 
+/// The brisk move is tracked more loosely (the acceleration's lag: the
+/// pressure feedback lowers the speed command by `k_pf p` while the
+/// acceleration pressure builds, and the overshoot meets the relief) but
+/// must settle: RMS < 50 mrad, last second within 10 mrad.
+#[test]
+fn swing_settles_after_a_brisk_move() {
+    let r = run(&FAST, None, false, MID);
+    report(&FAST, &r);
+    assert!(r.rms < 0.05, "swing RMS error {} rad", r.rms);
+    assert!(
+        r.last_second < 0.01,
+        "swing still moving at the end: {} rad",
+        r.last_second
+    );
+    assert!(
+        r.others_drift < 0.01,
+        "held axes drift {} rad",
+        r.others_drift
+    );
+}
+
 /// Exploration hook: `SWING_KP`, `SWING_KI`, `SWING_KPF`, `SWING_TAU` override
-/// the swing ECU's gains, `SWING_POSE=carry` tucks the arm, `SWING_TRACE`
+/// the swing ECU's gains, `SWING_POSE=carry` tucks the arm, `SWING_MOVE=fast` runs
+/// the brisk move, `SWING_TRACE`
 /// prints the run every 50 ms (run with `--ignored --nocapture`).
 #[test]
 #[ignore]
@@ -170,6 +230,11 @@ fn swing_gain_sweep() {
     } else {
         MID
     };
-    let r = run(Some(c), std::env::var("SWING_TRACE").is_ok(), pose);
+    let mv = if std::env::var("SWING_MOVE").is_ok_and(|m| m == "fast") {
+        FAST
+    } else {
+        GENTLE
+    };
+    let r = run(&mv, Some(c), std::env::var("SWING_TRACE").is_ok(), pose);
     println!("{c:?}\n{r:?}");
 }
