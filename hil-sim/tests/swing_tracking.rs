@@ -162,16 +162,15 @@ fn report(mv: &Move, r: &SwingRun) {
     );
 }
 
-/// A real swing controller tracks a gentle 0.2 rad/s move to within a
-/// centiradian RMS and is still at the end: RMS < 15 mrad (0.2 rad/s x 75 ms
-/// of lag), last second within 5 mrad (the ECU's `InPosition` tolerance).
-#[test]
-fn swing_tracks_a_smooth_move_without_oscillating() {
-    let r = run(&GENTLE, None, false, MID);
-    report(&GENTLE, &r);
-    assert!(r.rms < 0.015, "swing RMS error {} rad", r.rms);
+/// Runs `mv` from MID with the default swing ECU, reports it, and checks
+/// the RMS error `< rms`, the last second's error `< last_second` (rad) and
+/// the held axes' drift `< 0.01` rad.
+fn assert_tracks(mv: &Move, rms: f64, last_second: f64) {
+    let r = run(mv, None, false, MID);
+    report(mv, &r);
+    assert!(r.rms < rms, "swing RMS error {} rad", r.rms);
     assert!(
-        r.last_second < 0.005,
+        r.last_second < last_second,
         "swing still moving at the end: {} rad",
         r.last_second
     );
@@ -182,25 +181,21 @@ fn swing_tracks_a_smooth_move_without_oscillating() {
     );
 }
 
+/// A real swing controller tracks a gentle 0.2 rad/s move to within a
+/// centiradian RMS and is still at the end: RMS < 15 mrad (0.2 rad/s x 75 ms
+/// of lag), last second within 5 mrad (the ECU's `InPosition` tolerance).
+#[test]
+fn swing_tracks_a_smooth_move_without_oscillating() {
+    assert_tracks(&GENTLE, 0.015, 0.005);
+}
+
 /// The brisk move is tracked more loosely (the acceleration's lag: the
 /// pressure feedback lowers the speed command by `k_pf p` while the
 /// acceleration pressure builds, and the overshoot meets the relief) but
 /// must settle: RMS < 50 mrad, last second within 10 mrad.
 #[test]
 fn swing_settles_after_a_brisk_move() {
-    let r = run(&FAST, None, false, MID);
-    report(&FAST, &r);
-    assert!(r.rms < 0.05, "swing RMS error {} rad", r.rms);
-    assert!(
-        r.last_second < 0.01,
-        "swing still moving at the end: {} rad",
-        r.last_second
-    );
-    assert!(
-        r.others_drift < 0.01,
-        "held axes drift {} rad",
-        r.others_drift
-    );
+    assert_tracks(&FAST, 0.05, 0.01);
 }
 
 /// Exploration hook: `SWING_KP`, `SWING_KI`, `SWING_KPF`, `SWING_TAU` override
