@@ -212,10 +212,7 @@ impl Actuator {
                 power_scale,
             } => {
                 let e = efficiency;
-                let (t, dt_dw) = blend(f_p * sdot, power_scale);
-                let (b, db) = loss_shape(t, 1.0 - e, 1.0 / e - 1.0);
-                // dL/dsdot = f_p db/dt dt/dW dW/dsdot, dW/dsdot = f_p.
-                (f_p * b, (f_p * f_p * db * dt_dw).max(0.0))
+                blended_loss(f_p, sdot, power_scale, 1.0 - e, 1.0 / e - 1.0)
             }
         }
     }
@@ -234,12 +231,8 @@ impl Actuator {
                 power_scale,
             } => {
                 let e = efficiency;
-                let di = self.area_a;
-                let q = di * sdot;
-                let (t, dt_dw) = blend((p_a - p_b) * q, power_scale);
-                let (b, db) = loss_shape(t, 1.0 / e - 1.0, 1.0 - e);
-                // dQ_L/d dp = q db/dt dt/dW dW/d dp, dW/d dp = q.
-                (q * b, (q * q * db * dt_dw).max(0.0))
+                let q = self.area_a * sdot;
+                blended_loss(q, p_a - p_b, power_scale, 1.0 / e - 1.0, 1.0 - e)
             }
         }
     }
@@ -310,6 +303,16 @@ fn blend(w: f64, w_s: f64) -> (f64, f64) {
     };
     let t = (w / w_s).tanh();
     (t, (1.0 - t * t) / w_s)
+}
+
+/// A loss `x b(t)` on the power `W = x y` (W), blended with [`blend`] over
+/// `w_s` and shaped by [`loss_shape`] with `c_m`, `c_p`, and its slope in
+/// `y`, `x db/dt dt/dW dW/dy = x^2 db/dt dt/dW` (clamped at 0): the torque
+/// loss with `(x, y) = (F_p, sdot)`, the leak with `(D i sdot, dp)`.
+fn blended_loss(x: f64, y: f64, w_s: f64, c_m: f64, c_p: f64) -> (f64, f64) {
+    let (t, dt_dw) = blend(x * y, w_s);
+    let (b, db) = loss_shape(t, c_m, c_p);
+    (x * b, (x * x * db * dt_dw).max(0.0))
 }
 
 /// `b(t) = t (sigma c_m + (1 - sigma) c_p)`, `sigma = (1 + t) / 2`, and
