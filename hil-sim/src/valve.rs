@@ -107,20 +107,6 @@ impl Valve {
         }
         out
     }
-
-    /// Supply flow the valve would take at supply pressure `ps` (for the pump's flow sharing).
-    pub fn supply_demand(&self, x: f64, ps: f64, pa: f64, pb: f64) -> f64 {
-        let x = x.clamp(-1.0, 1.0);
-        let p_load = if x > 0.0 {
-            pa
-        } else if x < 0.0 {
-            pb
-        } else {
-            return 0.0;
-        };
-        let (f, _) = ssqrt(ps - p_load, self.transition);
-        self.gain * x.abs() * f.max(0.0)
-    }
 }
 
 #[cfg(test)]
