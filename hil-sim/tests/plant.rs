@@ -3,9 +3,8 @@
 mod common;
 
 use common::*;
-use hil_sim::{Plant, PlantState};
-use planner_core::dynamics::{crba_pass, gravity_torque, potential_energy};
-use planner_core::kinematics::forward_kinematics_unchecked;
+use hil_sim::PlantState;
+use planner_core::dynamics::gravity_torque;
 use planner_core::model::{Data, Model};
 
 /// Started with both chambers of every axis at the same 8 MPa (not the
@@ -144,16 +143,6 @@ fn pressures_never_exceed_the_relief_setting() {
     assert!(max_p <= relief && st.max_pressure <= relief);
 }
 
-/// The arm's kinetic and potential energy at `(q, qd)`, J, from
-/// planner-core's rigid-body model (not from the plant's books).
-fn arm_energy(model: &Model, data: &mut Data, q: &[f64; 4], qd: &[f64; 4]) -> f64 {
-    forward_kinematics_unchecked(model, data, q);
-    let pe = potential_energy(model, data);
-    let m = crba_pass(data);
-    let v = nalgebra::Vector4::from(*qd);
-    0.5 * (v.transpose() * m * v)[0] + pe
-}
-
 /// One checkpoint of [`random_spool_books`], J.
 #[derive(Debug, Clone, Copy)]
 struct Books {
@@ -193,19 +182,11 @@ impl Books {
 /// the ground, at sub-step `dt`, with the books at every command.
 fn random_spool_books(dt: f64) -> Vec<Books> {
     let cfg = config();
-    let sc = scenario(&cfg, "exp3_soft_soil");
     let settings = hil_sim::PlantSettings {
         dt,
         ..Default::default()
     };
-    let mut p = Plant::new(
-        &cfg.machine,
-        cfg.soils["soft"],
-        &sc.params.terrain,
-        MID,
-        settings,
-    )
-    .unwrap();
+    let mut p = plant_with(&cfg, "soft", MID, settings);
     let model = Model::new(&cfg.machine).unwrap();
     let mut data = Data::new(&model);
     let beta = p.bulk_modulus();

@@ -8,19 +8,7 @@ mod common;
 
 use common::*;
 use hil_sim::{Plant, PlantSettings, PlantState};
-use planner_core::dynamics::{crba_pass, potential_energy};
-use planner_core::kinematics::forward_kinematics_unchecked;
 use planner_core::model::{Data, Model};
-
-/// The arm's kinetic plus potential energy at `(q, qd)`, J, from
-/// planner-core's rigid-body model (independent of the plant's books).
-fn arm_energy(model: &Model, data: &mut Data, q: &[f64; 4], qd: &[f64; 4]) -> f64 {
-    forward_kinematics_unchecked(model, data, q);
-    let pe = potential_energy(model, data);
-    let m = crba_pass(data);
-    let v = nalgebra::Vector4::from(*qd);
-    0.5 * (v.transpose() * m * v)[0] + pe
-}
 
 /// Oil compression energy in the swing motor's two ports, J.
 fn swing_oil(p: &Plant) -> f64 {
@@ -40,20 +28,12 @@ fn swing_oil(p: &Plant) -> f64 {
 fn a_coasting_swing_puts_no_more_energy_into_the_oil_than_it_loses() {
     let cfg = config();
     let e = cfg.machine.hydraulics.swing.efficiency;
-    let sc = scenario(&cfg, "exp3_soft_soil");
     let settings = PlantSettings {
         swing_friction_viscous: 0.0,
         swing_friction_coulomb: 0.0,
         ..PlantSettings::default()
     };
-    let mut p = Plant::new(
-        &cfg.machine,
-        cfg.soils["soft"],
-        &sc.params.terrain,
-        MID,
-        settings,
-    )
-    .unwrap();
+    let mut p = plant_with(&cfg, "soft", MID, settings);
     let model = Model::new(&cfg.machine).unwrap();
     let mut data = Data::new(&model);
     let m00 = p.mass_matrix()[(0, 0)];
