@@ -143,6 +143,16 @@ fn pressures_never_exceed_the_relief_setting() {
     assert!(max_p <= relief && st.max_pressure <= relief);
 }
 
+/// Uniform numbers in [-1, 1) from a xorshift64 generator seeded with `seed`.
+fn xorshift(mut seed: u64) -> impl FnMut() -> f64 {
+    move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
 /// One checkpoint of [`random_spool_books`], J.
 #[derive(Debug, Clone, Copy)]
 struct Books {
@@ -194,13 +204,7 @@ fn random_spool_books(dt: f64) -> Vec<Books> {
         p.stored_energy(),
         arm_energy(&model, &mut data, &p.state().q, &p.state().qd),
     );
-    let mut seed = 0x1234_5678_u64;
-    let mut rnd = || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut rnd = xorshift(0x1234_5678_u64);
     let mut volume_term = 0.0;
     let mut exchanged = 0.0;
     let mut out = Vec::new();
@@ -374,13 +378,7 @@ fn pump_energy_balances_mechanical_out_stored_and_losses() {
 fn pump_flow_never_exceeds_its_limit() {
     let cfg = config();
     let q_max = cfg.machine.hydraulics.pump_flow_max;
-    let mut seed = 0x9e37_79b9_u64;
-    let mut rnd = || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    };
+    let mut rnd = xorshift(0x9e37_79b9_u64);
     let random: Vec<[f64; 4]> = (0..40).map(|_| [rnd(), rnd(), rnd(), rnd()]).collect();
     // (name, initial pose, spool commands at step k)
     type Case<'a> = (&'a str, [f64; 4], &'a dyn Fn(usize) -> [f64; 4]);
