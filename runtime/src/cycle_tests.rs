@@ -67,6 +67,11 @@ fn no_plan(cycle: u32) -> PlanFailure {
     }
 }
 
+/// The real planner on the scenario, as a session makes it.
+fn sqp_planner(config: &Config, rt: &RuntimeConfig, scenario: &Scenario) -> SqpPlanner {
+    SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone()).expect("planner")
+}
+
 /// The real planner, except that its first `failures` calls from cycle
 /// `from` on fail.
 struct FailCalls {
@@ -566,7 +571,7 @@ use planner_core::params::NJ;
 
 use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
 use crate::stream::handover::{DigRecord, Event, Handover, StreamEnd};
-use crate::stream::motion::{Motion, SegmentKind};
+use crate::stream::motion::{Motion, Segment, SegmentKind};
 use crate::stream::{Dynamics, Shared};
 use crate::supervisor::{Outcome as SupervisorOutcome, Supervisor};
 
@@ -742,35 +747,99 @@ fn scripted_session(
     (report, streamed, published, shared)
 }
 
-#[test]
-fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_planned_on() {
-    let Some((config, rt, scenario)) = release_setup() else {
-        return;
-    };
-    // Cycle 0 plans and digs; cycle 1 has no plan and runs cycle 0's again,
-    // on the ground cycle 0 has dug.
-    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
-        .expect("planner");
+/// A scripted two-cycle session in which cycle 0 plans and digs and
+/// cycle 1 has no plan and runs cycle 0's again, on the ground cycle 0 has
+/// dug; checked to have ended without a stop, with cycle 1 a fallback to
+/// cycle 0 and two motions streamed.
+struct FallbackRun {
+    config: Config,
+    scenario: Scenario,
+    report: LoopReport,
+    /// Cycle 0's plan.
+    plan: CyclePlan,
+    /// The motions streamed: cycle 0's own, then cycle 1's fallback.
+    own: Motion,
+    fallback: Motion,
+    /// The dig records the streaming end reported.
+    digs: Vec<DigRecord>,
+}
+
+/// Runs [`FallbackRun`]'s session; None (the test skips) in a debug build.
+fn fallback_session() -> Option<FallbackRun> {
+    let (config, rt, scenario) = release_setup()?;
     let mut planner = FailCalls {
-        inner,
+        inner: sqp_planner(&config, &rt, &scenario),
         from: 1,
         failures: u32::MAX,
     };
     let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 2, &mut planner);
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     let plan = report.cycles[0].plan.clone().expect("cycle 0 planned");
-    assert!(plan.valid(), "{plan:?}");
     assert_eq!(report.cycles[1].fallback, Some(0));
-    let [own, fallback] = &streamed.motions[..] else {
-        panic!("{} motions", streamed.motions.len());
+    let [own, fallback] =
+        <[Motion; 2]>::try_from(streamed.motions).unwrap_or_else(|m| panic!("{} motions", m.len()));
+    Some(FallbackRun {
+        config,
+        scenario,
+        report,
+        plan,
+        own,
+        fallback,
+        digs: streamed.digs,
+    })
+}
+
+/// `m`'s dig segment.
+fn dig_segment(m: &Motion) -> Segment {
+    m.segments
+        .iter()
+        .find(|s| s.kind == SegmentKind::Dig)
+        .cloned()
+        .expect("a dig segment")
+}
+
+/// The machine's model and bucket soil, as the session evaluates them.
+fn model_and_soil(
+    config: &Config,
+    scenario: &Scenario,
+) -> (
+    planner_core::model::Model,
+    planner_core::soil::SoilModel,
+    planner_core::soil::DefaultBucketElements,
+) {
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let (soil, elements) = planner_core::soil::bucket_soil(
+        &config.machine,
+        scenario.params.soil,
+        planner_core::params::SoilSmoothing::default(),
+    )
+    .expect("soil");
+    (model, soil, elements)
+}
+
+#[test]
+fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_planned_on() {
+    let Some(FallbackRun {
+        config,
+        scenario,
+        plan,
+        own,
+        fallback,
+        digs,
+        ..
+    }) = fallback_session()
+    else {
+        return;
     };
+    let (own, fallback) = (&own, &fallback);
+    assert!(plan.valid(), "{plan:?}");
     assert_eq!((own.cycle, fallback.cycle), (0, 1));
 
     // The ground cycle 1 digs: cycle 0's, lowered by what cycle 0 dug
     // (as the loop lowers its copy).
     let mut ground = plan.terrain;
     let mut tracker = hil_sim::dig::DigTracker::default();
-    for [r, z] in streamed.digs[0].path() {
+    for [r, z] in digs[0].path() {
         tracker.record(&plan.terrain, r, z);
     }
     let cut = tracker
@@ -788,23 +857,10 @@ fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_
 
     // What the streaming thread sends with each dig setpoint, against a
     // fresh evaluation on either ground.
-    let dig = |m: &Motion| {
-        m.segments
-            .iter()
-            .find(|s| s.kind == SegmentKind::Dig)
-            .cloned()
-            .expect("a dig segment")
-    };
-    let (dig_own, dig_fallback) = (dig(own), dig(fallback));
+    let (dig_own, dig_fallback) = (dig_segment(own), dig_segment(fallback));
     let mut streamer = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
-    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let (model, soil, elements) = model_and_soil(&config, &scenario);
     let mut data = planner_core::model::Data::new(&model);
-    let (soil, elements) = planner_core::soil::bucket_soil(
-        &config.machine,
-        scenario.params.soil,
-        planner_core::params::SoilSmoothing::default(),
-    )
-    .expect("soil");
     let on = |surface| planner_core::soil_dynamics::SoilContext {
         soil: &soil,
         surface,
@@ -850,24 +906,20 @@ fn a_fallback_streams_the_feed_forward_of_the_ground_it_digs_not_the_one_it_was_
 
 #[test]
 fn a_fallbacks_dig_is_judged_and_drawn_on_the_ground_it_ran_over() {
-    let Some((config, rt, scenario)) = release_setup() else {
+    // As above: cycle 1 runs cycle 0's plan again on the ground cycle 0 dug.
+    let Some(FallbackRun {
+        config,
+        scenario,
+        report,
+        plan,
+        own,
+        fallback,
+        ..
+    }) = fallback_session()
+    else {
         return;
     };
-    // As above: cycle 1 runs cycle 0's plan again on the ground cycle 0 dug.
-    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
-        .expect("planner");
-    let mut planner = FailCalls {
-        inner,
-        from: 1,
-        failures: u32::MAX,
-    };
-    let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 2, &mut planner);
-    assert_eq!(report.stopped, None, "{:?}", report.cycles);
-    assert_eq!(report.cycles[1].fallback, Some(0));
-    let plan = report.cycles[0].plan.clone().expect("cycle 0 planned");
-    let [own, fallback] = &streamed.motions[..] else {
-        panic!("{} motions", streamed.motions.len());
-    };
+    let fallback = &fallback;
     // The record keeps the ground each motion carried.
     assert_eq!(report.cycles[0].ground, Some(own.terrain));
     assert_eq!(report.cycles[1].ground, Some(fallback.terrain));
@@ -877,12 +929,7 @@ fn a_fallbacks_dig_is_judged_and_drawn_on_the_ground_it_ran_over() {
     // the feed-forward torque the streaming thread evaluates for it (the
     // soil as dug), sampled at the streaming rate.
     let dig = report.cycles[1].dig.expect("cycle 1 dug");
-    let segment = fallback
-        .segments
-        .iter()
-        .find(|s| s.kind == SegmentKind::Dig)
-        .cloned()
-        .expect("a dig segment");
+    let segment = dig_segment(fallback);
     let mut streamer = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
     let length = segment.duration();
     let samples: Vec<crate::plant_thread::PlantSample> = (0..=(length / SCRIPT_DT) as usize)
@@ -898,13 +945,7 @@ fn a_fallbacks_dig_is_judged_and_drawn_on_the_ground_it_ran_over() {
             }
         })
         .collect();
-    let model = planner_core::model::Model::new(&config.machine).expect("model");
-    let (soil, elements) = planner_core::soil::bucket_soil(
-        &config.machine,
-        scenario.params.soil,
-        planner_core::params::SoilSmoothing::default(),
-    )
-    .expect("soil");
+    let (model, soil, elements) = model_and_soil(&config, &scenario);
     let executed = crate::evaluate::executed_plan(&report.cycles, 1).expect("executed");
     assert_eq!(executed.cycle, 0, "cycle 1 ran cycle 0's plan");
     let tracking =
@@ -1015,8 +1056,7 @@ fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error()
     let Some((config, rt, scenario)) = release_setup() else {
         return;
     };
-    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
-        .expect("planner");
+    let inner = sqp_planner(&config, &rt, &scenario);
     let mut planner = WarmFailsAfter { inner, first: None };
     let (report, _, published, shared) = scripted_session(&config, &rt, &scenario, 3, &mut planner);
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
@@ -1126,8 +1166,7 @@ fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_th
         vec![warm, cold],
         vec![warm, cold, Fail(30_000), Invalid(20_000)],
     ];
-    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
-        .expect("planner");
+    let inner = sqp_planner(&config, &rt, &scenario);
     let mut planner = Steps {
         inner,
         first: None,
@@ -1273,8 +1312,7 @@ fn a_fault_in_the_dump_of_cycle_0_is_filed_under_cycle_0_though_cycle_1_is_plann
         return;
     };
     let env = crate::stream::tests::env();
-    let inner = SqpPlanner::new(&config.machine, scenario.params.clone(), rt.planner.clone())
-        .expect("planner");
+    let inner = sqp_planner(&config, &rt, &scenario);
     let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
     let out = crate::stream::tests::run_loop(&env, |c| {
         let mut planner = FaultInTheDump {
