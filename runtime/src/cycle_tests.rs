@@ -998,58 +998,10 @@ fn a_fallbacks_dig_is_judged_and_drawn_on_the_ground_it_ran_over() {
     assert_eq!(curves.executed.len(), tracking.report.samples.len());
 }
 
-/// How long the scripted warm attempts of [`WarmFailsAfter`] take, us.
+/// How long the scripted warm attempts of the cold-retry test take, us.
 const WARM_US: u64 = 40_000;
 /// How long its cold retries take, us.
 const COLD_US: u64 = 7_000;
-
-/// Cycle 0: `inner`'s plan. After that, every warm attempt ends after
-/// [`WARM_US`] as the failure or the plan says: with an `Err` in odd
-/// cycles, an infeasible plan in even ones; the cold retry is cycle 0's
-/// plan again, on the ground it is asked for, in [`COLD_US`].
-struct WarmFailsAfter {
-    inner: SqpPlanner,
-    first: Option<CyclePlan>,
-}
-
-impl CyclePlanner for WarmFailsAfter {
-    fn plan(
-        &mut self,
-        cycle: u32,
-        terrain: &DefaultTerrain,
-        previous: Option<&CyclePlan>,
-    ) -> Result<CyclePlan, PlanFailure> {
-        let Some(first) = self.first.clone() else {
-            let p = self.inner.plan(cycle, terrain, previous)?;
-            self.first = Some(p.clone());
-            return Ok(p);
-        };
-        let again = CyclePlan {
-            cycle,
-            terrain: *terrain,
-            alternative: None,
-            ..first
-        };
-        match previous {
-            Some(_) if cycle % 2 == 1 => Err(PlanFailure {
-                elapsed_us: WARM_US,
-                ..no_plan(cycle)
-            }),
-            Some(_) => Ok(CyclePlan {
-                warm: true,
-                feasible: false,
-                violated: Some("swept_volume"),
-                plan_time_us: WARM_US,
-                ..again
-            }),
-            None => Ok(CyclePlan {
-                warm: false,
-                plan_time_us: COLD_US,
-                ..again
-            }),
-        }
-    }
-}
 
 #[test]
 fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error() {
@@ -1057,7 +1009,22 @@ fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error()
         return;
     };
     let inner = sqp_planner(&config, &rt, &scenario);
-    let mut planner = WarmFailsAfter { inner, first: None };
+    // Cycle 0: the real plan. After that every warm attempt ends after
+    // WARM_US, with an `Err` in cycle 1 and a plan that is not feasible in
+    // cycle 2; the cold retry is cycle 0's plan again in COLD_US.
+    use Step::*;
+    let mut planner = Steps {
+        inner,
+        first: None,
+        steps: [
+            Real,
+            Fail(WARM_US),
+            Valid(COLD_US),
+            Invalid(WARM_US),
+            Valid(COLD_US),
+        ]
+        .into(),
+    };
     let (report, _, published, shared) = scripted_session(&config, &rt, &scenario, 3, &mut planner);
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     let times: Vec<u64> = report
