@@ -573,7 +573,7 @@ use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
 use crate::stream::handover::{DigRecord, Event, Handover, StreamEnd};
 use crate::stream::motion::{Motion, Segment, SegmentKind};
 use crate::stream::{Dynamics, Shared};
-use crate::supervisor::{Outcome as SupervisorOutcome, Supervisor};
+use crate::supervisor::Supervisor;
 
 /// Sampling step of the scripted dig record (the streaming rate), s.
 const SCRIPT_DT: f64 = 0.01;
@@ -624,16 +624,8 @@ fn scripted_stream(
         while let Some(t) = end.control.dequeue() {
             out.triggers.push(t);
             let cycle = t.cycle();
-            let e = match sup.handle(t, time_s) {
-                SupervisorOutcome::Changed(transition) => Event::Transition { transition, cycle },
-                o => Event::Noted {
-                    time_s,
-                    trigger: t,
-                    refused: o == SupervisorOutcome::Refused,
-                    state: sup.state(),
-                    cycle,
-                },
-            };
+            let outcome = sup.handle(t, time_s);
+            let e = Event::of_outcome(outcome, t, time_s, sup.state(), cycle);
             // The event first: the loop takes a stop's events before it
             // judges the state, as the streaming thread queues them.
             emit(&mut end, e);

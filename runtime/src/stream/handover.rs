@@ -19,7 +19,7 @@ use core::sync::atomic::{AtomicU64, Ordering};
 use heapless::spsc::{Consumer, Producer, Queue};
 
 use crate::stream::motion::{Motion, SegmentKind};
-use crate::supervisor::{State, Transition, Trigger};
+use crate::supervisor::{Outcome, State, Transition, Trigger};
 
 /// Motions in flight (one running is outside the queue): capacity 2.
 pub const MOTION_SLOTS: usize = 3;
@@ -175,6 +175,29 @@ pub enum Event {
 }
 
 impl Event {
+    /// What the streaming thread reports for the supervisor's `outcome` of
+    /// `trigger` at `time_s`: the transition, or the trigger noted or
+    /// refused in `state` (the supervisor's, it did not change); filed
+    /// under dig cycle `cycle` ([`Event::cycle`]).
+    pub fn of_outcome(
+        outcome: Outcome,
+        trigger: Trigger,
+        time_s: f64,
+        state: State,
+        cycle: Option<u32>,
+    ) -> Self {
+        match outcome {
+            Outcome::Changed(transition) => Event::Transition { transition, cycle },
+            Outcome::Noted | Outcome::Refused => Event::Noted {
+                time_s,
+                trigger,
+                refused: outcome == Outcome::Refused,
+                state,
+                cycle,
+            },
+        }
+    }
+
     /// The dig cycle the event belongs to: the one its trigger names (a
     /// plan's), else the one whose motion produced it: the motion streaming
     /// when it came, the one starting (`Start`) or just ended

@@ -522,23 +522,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         {
             self.deferred.clear();
         }
-        let e = match out {
-            Outcome::Changed(transition) => Event::Transition { transition, cycle },
-            Outcome::Noted => Event::Noted {
-                time_s: self.time_s,
-                trigger: t,
-                refused: false,
-                state: self.sup.state(),
-                cycle,
-            },
-            Outcome::Refused => Event::Noted {
-                time_s: self.time_s,
-                trigger: t,
-                refused: true,
-                state: self.sup.state(),
-                cycle,
-            },
-        };
+        let e = Event::of_outcome(out, t, self.time_s, self.sup.state(), cycle);
         if let (Outcome::Changed(tr), Trigger::EmergencyStop { sender: 0xFF }) = (out, t) {
             self.local_estop = tr.to == State::EStop;
         }
