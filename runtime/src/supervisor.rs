@@ -163,9 +163,7 @@ impl Trigger {
             _ => None,
         }
     }
-}
 
-impl Trigger {
     /// The trigger as the supervisor noted it in `state`, for the log and
     /// the cycle's events ([`NotedIn`]).
     pub fn noted_in(self, state: State) -> NotedIn {
