@@ -26,7 +26,10 @@
 //! `OutOfOrder` frames until the timeout expires and the next frame
 //! restarts the sequence: data is withheld, never old data accepted (a safe
 //! failure; the runtime's feedback timeout then faults, as it would for the
-//! same gap in silence). Keep it below 16 periods in any case.
+//! same gap in silence). Keep it at most [`MAX_TIMEOUT_PERIODS`] (14)
+//! periods in any case ([`wrap_safe_timeout_us`]): past 16 the counter
+//! wraps within the timeout, and a loss of 16 frames passes for none (20
+//! for 4).
 
 use crate::crc::e2e_crc;
 use crate::frame::Timestamp;
@@ -39,6 +42,25 @@ pub const COUNTER_MODULUS: u8 = 16;
 /// lost); a jump above it is [`E2eStatus::OutOfOrder`]. Half the counter
 /// range: a frame one step behind (jump 15) must never pass for 14 lost.
 pub const MAX_DELTA_COUNTER: u8 = 7;
+
+/// Longest timeout, in periods of the stream, at which a loss can never
+/// hide a whole wrap of the counter: the wrap takes 16 periods, and the
+/// receive stamps of the two frames around a gap may each be a period off
+/// (a late frame, a cycle's stamp), so 16 - 2.
+pub const MAX_TIMEOUT_PERIODS: u64 = 14;
+
+/// `timeout_us` cut to [`MAX_TIMEOUT_PERIODS`] transmit periods of
+/// `period_us` µs (see the module doc): the receive timeout for a stream
+/// whose sender transmits every `period_us`. A supervisor may wait longer
+/// before it faults, but the E2E receiver must restart its sequence by then.
+pub const fn wrap_safe_timeout_us(timeout_us: u64, period_us: u64) -> u64 {
+    let bound = MAX_TIMEOUT_PERIODS.saturating_mul(period_us);
+    if timeout_us < bound {
+        timeout_us
+    } else {
+        bound
+    }
+}
 
 /// Sender side of one stream: hands out the alive counter.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -2,7 +2,7 @@
 //! data-ID masquerade property.
 
 use can_io::crc::e2e_crc;
-use can_io::e2e::{COUNTER_MODULUS, MAX_DELTA_COUNTER};
+use can_io::e2e::{wrap_safe_timeout_us, COUNTER_MODULUS, MAX_DELTA_COUNTER, MAX_TIMEOUT_PERIODS};
 use can_io::{
     encode, Addresses, Axis, AxisFeedback, AxisStatus, E2eReceiver, E2eSender, E2eStatus, Instance,
     Message, MessageKind, Node, SetpointMode, Timestamp, INSTANCES,
@@ -50,6 +50,54 @@ fn in_sequence_frames_are_ok_across_the_counter_wrap() {
     }
     assert_eq!(rx.counters().ok, 40);
     assert_eq!(rx.counters().total(), 40);
+}
+
+/// A sender at `PERIOD_US` that loses `lost` frames after 3 delivered ones:
+/// the statuses of the frame after the gap and of the one after it.
+fn after_a_loss(timeout_us: u64, lost: u64) -> (E2eStatus, E2eStatus) {
+    let inst = Instance {
+        kind: MessageKind::AxisFeedback,
+        node: Node::Ecu(Axis::Bucket),
+    };
+    let mut rx = E2eReceiver::for_instance(inst, timeout_us, Timestamp(0)).unwrap();
+    let mut tx = E2eSender::new();
+    for i in 1..=3 {
+        assert_eq!(
+            rx.check(Some(&frame(tx.next_counter())), t(i)),
+            E2eStatus::Ok
+        );
+    }
+    for _ in 0..lost {
+        tx.next_counter();
+    }
+    let k = 4 + lost;
+    let first = rx.check(Some(&frame(tx.next_counter())), t(k));
+    let second = rx.check(Some(&frame(tx.next_counter())), t(k + 1));
+    (first, second)
+}
+
+#[test]
+fn a_timeout_past_the_counter_wrap_hides_a_loss_and_the_wrap_safe_one_reports_it() {
+    // 300 ms at 10 ms frames: 16 lost frames come back as one in sequence,
+    // 20 as 4.
+    assert_eq!(after_a_loss(300_000, 16).0, E2eStatus::Ok);
+    assert_eq!(
+        after_a_loss(300_000, 20).0,
+        E2eStatus::WrongSequence { lost: 4 }
+    );
+    let safe = wrap_safe_timeout_us(300_000, PERIOD_US);
+    assert_eq!(safe, MAX_TIMEOUT_PERIODS * PERIOD_US);
+    // The gap restarts the sequence: reported as a timeout, then in order.
+    for lost in [14, 15, 16, 20, 31] {
+        assert_eq!(
+            after_a_loss(safe, lost),
+            (E2eStatus::Timeout, E2eStatus::Ok),
+            "{lost} lost"
+        );
+    }
+    // Within the bound the timeout is the one asked for.
+    assert_eq!(wrap_safe_timeout_us(100_000, PERIOD_US), 100_000);
+    assert_eq!(wrap_safe_timeout_us(u64::MAX, u64::MAX), u64::MAX);
 }
 
 #[test]

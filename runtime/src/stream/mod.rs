@@ -306,8 +306,12 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     ) -> Result<Self, StreamError> {
         let dyn_ = Dynamics::new(&setup.machine, setup.soil)?;
         let now = transport.now();
-        let timeout_us = (setup.supervisor.feedback_timeout * 1e6) as u64;
-        let inbox = Inbox::for_node(Node::Runtime, setup.addresses, timeout_us, now);
+        let inbox = Inbox::for_node(
+            Node::Runtime,
+            setup.addresses,
+            feedback_e2e_timeout_us(&setup.supervisor),
+            now,
+        );
         Ok(Self {
             limits: setup.machine.limits(),
             out: SetpointStreamer::new(transport, setup.actuators, setup.addresses),
@@ -380,8 +384,12 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         // built) are stale: drop them, and start the E2E and watchdog clocks now.
         while let Ok(Some(_)) = self.out.transport_mut().try_recv() {}
         let now = self.out_now();
-        let timeout_us = (self.setup.supervisor.feedback_timeout * 1e6) as u64;
-        self.inbox = Inbox::for_node(Node::Runtime, self.setup.addresses, timeout_us, now);
+        self.inbox = Inbox::for_node(
+            Node::Runtime,
+            self.setup.addresses,
+            feedback_e2e_timeout_us(&self.setup.supervisor),
+            now,
+        );
         self.watchdog.restart(now.0);
         let mut deadline = Deadline::new(self.setup.period_ns);
         self.shared
@@ -1018,6 +1026,24 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
         };
         let _ = p.status.publish(&s);
     }
+}
+
+/// The feedback streams' E2E receive timeout, µs: the supervisor's
+/// feedback timeout, but at most [`can_io::e2e::MAX_TIMEOUT_PERIODS`]
+/// periods of the faster feedback stream (`AxisFeedback`, 10 ms: 140 ms).
+/// Past that the 4-bit alive counter can wrap within the timeout and a loss
+/// of 16 frames pass for none. The fault itself stays the watchdog's, on
+/// the feedback's age against `feedback_timeout`; a shorter receive timeout
+/// only restarts the stream's sequence after the gap and counts it as a
+/// timeout.
+pub fn feedback_e2e_timeout_us(sv: &SupervisorSettings) -> u64 {
+    let period_ms = MessageKind::AxisFeedback
+        .period_ms()
+        .min(MessageKind::ValveFeedback.period_ms());
+    can_io::e2e::wrap_safe_timeout_us(
+        (sv.feedback_timeout * 1e6) as u64,
+        u64::from(period_ms) * 1000,
+    )
 }
 
 const AXES: [can_io::Axis; NJ] = [

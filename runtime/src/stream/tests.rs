@@ -28,6 +28,9 @@ const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
 pub(crate) struct Script {
     /// Axis that sends nothing.
     silent: Option<usize>,
+    /// (axis, n): the axis's next n `AxisFeedback` frames are lost on the
+    /// way (its alive counter still advances); n counts down to 0.
+    lose: Option<(usize, u32)>,
     /// Report this position for every axis instead of echoing the setpoint.
     frozen: bool,
     /// Valve fault bits on the stick.
@@ -109,9 +112,16 @@ impl Fake {
             if sc.silent == Some(j) {
                 continue;
             }
+            let counter = self.counter(j, sc.repeat_counters);
+            if let Some((axis, n @ 1..)) = sc.lose {
+                if axis == j {
+                    self.script.lock().unwrap().lose = Some((axis, n - 1));
+                    continue;
+                }
+            }
             let fb = Message::AxisFeedback(AxisFeedback {
                 axis: AXES[j],
-                counter: self.counter(j, sc.repeat_counters),
+                counter,
                 mode: SetpointMode::Track,
                 position: self.pos[j],
                 velocity: 0.0,
@@ -652,6 +662,45 @@ fn a_stream_of_discarded_frames_is_counted_as_timed_out_in_the_status() {
         );
     });
     assert!(timeouts.get() > 0, "no timeout counted");
+}
+
+#[test]
+fn twenty_lost_feedback_frames_under_a_long_feedback_timeout_count_as_a_timeout() {
+    // The VM's HIL configuration waits 300 ms for feedback before it faults:
+    // 30 periods of AxisFeedback, past the wrap of its 4-bit alive counter.
+    // The E2E receiver must still restart the stream after the gap (at 140
+    // ms), or 20 lost frames pass for 4 and 16 for none.
+    let (mut e, names) = env_with_ipc("stream-long-gap");
+    e.setup.supervisor.feedback_timeout = 0.3;
+    let got = std::cell::Cell::new([0u64; 2]);
+    run_loop(&e, |c| {
+        let ipc = crate::ipc::Ipc::with_names(names.clone()).unwrap();
+        let status = ipc.status_subscriber().unwrap();
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        c.script.lock().unwrap().lose = Some((2, 20));
+        let until = Instant::now() + Duration::from_secs(2);
+        while c.script.lock().unwrap().lose != Some((2, 0)) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(
+            c.script.lock().unwrap().lose,
+            Some((2, 0)),
+            "frames not lost"
+        );
+        // A few status periods (100 ms) after the gap.
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            c.shared.state.load(Ordering::Acquire) == State::Ready.code(),
+            "a 210 ms gap under a 300 ms feedback timeout faulted"
+        );
+        let s = status.receive().unwrap().expect("a status sample");
+        got.set([s.e2e[2][e2e::TIMEOUT], s.e2e[2][e2e::LOST]]);
+    });
+    let [timeouts, lost] = got.get();
+    assert!(
+        timeouts >= 1,
+        "stick AxisFeedback: no timeout counted, {lost} lost"
+    );
 }
 
 #[test]
