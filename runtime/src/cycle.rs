@@ -85,10 +85,14 @@ pub fn stop_time(limits: &[JointLimits; NJ], deceleration: &[f64; NJ]) -> Durati
 pub struct CycleRecord {
     /// Cycle.
     pub cycle: u32,
-    /// The plan the planner returned (None: it failed).
+    /// The plan the planner returned (None: it failed), or the cold plan a
+    /// hold for want of a plan recovered with (then see `rejected`).
     pub plan: Option<CyclePlan>,
     /// The plan executed instead (the last valid one), if `plan` was not usable.
     pub fallback: Option<u32>,
+    /// The plan the cycle's planning returned, when it was not valid and
+    /// the cold replan of the hold that followed took its place in `plan`.
+    pub rejected: Option<CyclePlan>,
     /// Why the planner failed, if it did, and how long that planning took
     /// (`elapsed_us`: a cold retry's includes the failed warm attempt's).
     /// A cycle recovered after it (a hold, a cold replan) keeps it beside
@@ -665,6 +669,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 cycle: k,
                 plan: None,
                 fallback: None,
+                rejected: None,
                 failure: None,
                 retry: None,
                 motion: None,
@@ -988,7 +993,8 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         p.plan_time_us as f64 * 1e-3
                     ),
                 );
-                self.report.cycles[k as usize].plan = Some(p.clone());
+                let record = &mut self.report.cycles[k as usize];
+                record.rejected = record.plan.replace(p.clone());
                 return Some(p);
             }
             return None;

@@ -1213,6 +1213,51 @@ fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_th
     assert_eq!(ms(&r0, "plan_time_ms"), Some(first as f64 * 1e-3));
 }
 
+#[test]
+fn a_hold_after_a_plan_that_was_not_valid_keeps_that_plan_beside_the_recovered_one() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    use Step::*;
+    // Cycle 1 runs cycle 0's plan again; cycle 2's warm plan and its cold
+    // retry are not valid, the supervisor holds and the loop's first cold
+    // replan is valid.
+    let steps = [
+        vec![Real],
+        vec![Fail(40_000), Fail(5_000)],
+        vec![Invalid(40_000), Invalid(5_000), Valid(7_000)],
+    ];
+    let inner = sqp_planner(&config, &rt, &scenario);
+    let mut planner = Steps {
+        inner,
+        first: None,
+        steps: steps.concat().into(),
+    };
+    let (report, _, published, _) = scripted_session(&config, &rt, &scenario, 3, &mut planner);
+    assert!(planner.steps.is_empty(), "{:?} not asked", planner.steps);
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    let c2 = &report.cycles[2];
+    let p = c2.plan.as_ref().expect("recovered");
+    assert!(p.valid() && p.plan_time_us == 7_000, "{p:?}");
+    let r = c2.rejected.as_ref().expect("the plan the hold replaced");
+    assert!(!r.valid() && r.plan_time_us == 45_000, "{r:?}");
+    assert!(report.cycles[..2].iter().all(|c| c.rejected.is_none()));
+    // Both were published, the rejected one first.
+    let got: Vec<(u32, bool, u64)> = published
+        .iter()
+        .skip(1)
+        .map(|p| (p.cycle, p.valid(), p.plan_time_us))
+        .collect();
+    assert_eq!(got, [(2, false, 45_000), (2, true, 7_000)]);
+    let row = crate::cli::run::cycle_row(c2);
+    let rejected = &row["rejected_plan"];
+    assert_eq!(rejected["plan_time_ms"].as_f64(), Some(45.0), "{row}");
+    assert_eq!(rejected["feasible"].as_bool(), Some(false), "{row}");
+    assert_eq!(rejected["violated_family"].as_str(), Some("swept_volume"));
+    assert_eq!(row["plan_time_ms"].as_f64(), Some(7.0), "{row}");
+    assert!(crate::cli::run::cycle_row(&report.cycles[1])["rejected_plan"].is_null());
+}
+
 // ---------------------------------------------------------------------------
 // The loop on the real streaming thread, against the scripted valve
 // controllers of the streaming tests (they echo the setpoints as feedback,
