@@ -95,7 +95,9 @@ impl EcuConfig {
             ki: if axis == Axis::Swing { SWING_KI } else { 4.0 },
             in_position: if axis == Axis::Swing { 0.005 } else { 0.003 },
             min_dp: 5.0e5,
-            // zeta = beta A^2 k_pf / (2 V omega_h) ~ 0.3 at mid-stroke (README).
+            // Damps the hydraulic resonance by zeta ~ beta A k_pf / (V omega_h):
+            // the swing's formula below with the piston area A for D i (the
+            // stroke speed command drops k_pf per Pa of load pressure).
             pressure_feedback: match axis {
                 Axis::Swing => SWING_PRESSURE_FEEDBACK,
                 Axis::Boom => 2.0e-8,
