@@ -1104,6 +1104,27 @@ impl CyclePlanner for Steps {
     }
 }
 
+/// [`scripted_session`] of `cycles` cycles with the real planner answering
+/// in the order of `steps` (see [`Steps`]), each of which must be asked
+/// for: the loop's report, the published plans and the shared figures.
+fn steps_session(
+    config: &Config,
+    rt: &RuntimeConfig,
+    scenario: &Scenario,
+    cycles: u32,
+    steps: &[Step],
+) -> (LoopReport, Vec<CyclePlan>, Shared) {
+    let mut planner = Steps {
+        inner: sqp_planner(config, rt, scenario),
+        first: None,
+        steps: steps.iter().copied().collect(),
+    };
+    let (report, _, published, shared) =
+        scripted_session(config, rt, scenario, cycles, &mut planner);
+    assert!(planner.steps.is_empty(), "{:?} not asked", planner.steps);
+    (report, published, shared)
+}
+
 #[test]
 fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_the_outcome() {
     let Some((config, rt, scenario)) = release_setup() else {
@@ -1125,14 +1146,7 @@ fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_th
         vec![warm, cold],
         vec![warm, cold, Fail(30_000), Invalid(20_000)],
     ];
-    let inner = sqp_planner(&config, &rt, &scenario);
-    let mut planner = Steps {
-        inner,
-        first: None,
-        steps: steps.concat().into(),
-    };
-    let (report, _, published, shared) = scripted_session(&config, &rt, &scenario, 7, &mut planner);
-    assert!(planner.steps.is_empty(), "{:?} not asked", planner.steps);
+    let (report, published, shared) = steps_session(&config, &rt, &scenario, 7, &steps.concat());
     assert_eq!(report.cycles.len(), 7, "{:?}", report.stopped);
     assert!(
         report
@@ -1227,14 +1241,7 @@ fn a_hold_after_a_plan_that_was_not_valid_keeps_that_plan_beside_the_recovered_o
         vec![Fail(40_000), Fail(5_000)],
         vec![Invalid(40_000), Invalid(5_000), Valid(7_000)],
     ];
-    let inner = sqp_planner(&config, &rt, &scenario);
-    let mut planner = Steps {
-        inner,
-        first: None,
-        steps: steps.concat().into(),
-    };
-    let (report, _, published, _) = scripted_session(&config, &rt, &scenario, 3, &mut planner);
-    assert!(planner.steps.is_empty(), "{:?} not asked", planner.steps);
+    let (report, published, _) = steps_session(&config, &rt, &scenario, 3, &steps.concat());
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     let c2 = &report.cycles[2];
     let p = c2.plan.as_ref().expect("recovered");
