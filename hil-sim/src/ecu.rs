@@ -29,14 +29,24 @@
 //!    overrunning one; for the swing motor the flow includes its volumetric
 //!    efficiency `e`, `A v / e` metered in, `e A v` metered out); saturated
 //!    at |x| = 1 with anti-windup. Dynamic
-//!    pressure feedback (`- k_pf HP(p_load)`, high-passed so it leaves no
-//!    static droop) damps the hydraulic resonance, which the pump-fed,
-//!    closed-centre circuit hardly damps by itself.
+//!    pressure feedback (`- k_pf HP(p_load - p_ff)`, high-passed so it
+//!    leaves no static droop) damps the hydraulic resonance, which the
+//!    pump-fed, closed-centre circuit hardly damps by itself.
 //! 4. **Transmit**: `AxisFeedback` every 10 ms, `ValveFeedback` every 20 ms,
 //!    `Heartbeat` every 100 ms (periods of the DBC).
 //!
-//! The setpoint's force feed-forward is received but not used: a
-//! flow-controlled valve sets speed, the force follows from the load.
+//! The setpoint's force (torque) feed-forward does not set the spool: a
+//! flow-controlled valve sets speed and the force follows from the load.
+//! It goes into the pressure feedback instead
+//! ([`EcuConfig::load_feed_forward`]): `p_ff = F_ff / A_A` is the load
+//! pressure the planned motion needs (the runtime sends `F_p`, the
+//! generalised piston force, so `p_ff` and `p_load = F_p / A_A` compare
+//! directly). Without it the feedback cannot tell the planned
+//! acceleration's pressure from the resonance's and brakes every
+//! acceleration by `k_pf p`: the swing, whose high-pass is 5 s, lagged its
+//! setpoint by 30-90 mrad while accelerating. The filter is re-seeded when
+//! the feed-forward comes or goes (tracking starts or stops), so the
+//! predicted gravity load does not step through the high-pass.
 
 use can_io::{
     encode, Addresses, AxisFeedback, AxisStatus, CanTransport, E2eSender, E2eStatus, Heartbeat,
@@ -77,6 +87,11 @@ pub struct EcuConfig {
     pub pressure_feedback: f64,
     /// Time constant of the pressure feedback's high-pass filter, s.
     pub pressure_feedback_tau: f64,
+    /// Feed the setpoint's force (torque) forward into the pressure
+    /// feedback: the load pressure it predicts, `F_ff / A_A`, is taken off
+    /// the measured one before the high-pass, so the feedback damps the
+    /// resonance but no longer brakes the planned acceleration.
+    pub load_feed_forward: bool,
 }
 
 impl EcuConfig {
@@ -109,6 +124,7 @@ impl EcuConfig {
             } else {
                 0.05
             },
+            load_feed_forward: true,
         }
     }
 }
@@ -194,6 +210,8 @@ pub struct EcuStats {
 struct Target {
     position: f64,
     velocity: f64,
+    /// Load pressure the setpoint's force feed-forward predicts, Pa.
+    load_pressure: f64,
     at: Timestamp,
     mode: SetpointMode,
 }
@@ -212,6 +230,7 @@ pub struct ValveEcu<T: CanTransport> {
     target: Option<Target>,
     integral: f64,
     p_load_lp: Option<f64>,
+    p_ff_active: bool,
     estop: bool,
     timed_out: bool,
     e2e_error: bool,
@@ -242,6 +261,7 @@ impl<T: CanTransport> ValveEcu<T> {
             target: None,
             integral: 0.0,
             p_load_lp: None,
+            p_ff_active: false,
             estop: false,
             timed_out: false,
             e2e_error: false,
@@ -272,9 +292,22 @@ impl<T: CanTransport> ValveEcu<T> {
                 self.timed_out = true;
             }
         }
-        // Load pressure and its high-pass part (the resonance's signature).
-        let p_load =
-            (m.p_a * self.actuator.area_a - m.p_b * self.actuator.area_b) / self.actuator.area_a;
+        // Load pressure (less what the feed-forward predicts) and its
+        // high-pass part (the resonance's signature).
+        let p_ff = match self.target {
+            Some(t) if self.cfg.load_feed_forward && !self.in_safe_state() => Some(t.load_pressure),
+            _ => None,
+        };
+        if p_ff.is_some() != self.p_ff_active {
+            // Re-seed on the switch, or the predicted load pressure (up to
+            // the boom's ~100 bar of gravity) would step through the
+            // high-pass into a speed command.
+            self.p_ff_active = p_ff.is_some();
+            self.p_load_lp = None;
+        }
+        let p_load = (m.p_a * self.actuator.area_a - m.p_b * self.actuator.area_b)
+            / self.actuator.area_a
+            - p_ff.unwrap_or(0.0);
         let lp = self.p_load_lp.unwrap_or(p_load);
         let hp = p_load - lp;
         let lp = lp + (dt / self.cfg.pressure_feedback_tau).min(1.0) * hp;
@@ -339,12 +372,18 @@ impl<T: CanTransport> ValveEcu<T> {
                 self.clamped = clamped != p;
                 self.stats.clamped += self.clamped as u64;
                 self.stats.setpoints += 1;
+                let load_pressure = f64::from(sp.feed_forward) / self.actuator.area_a;
                 self.target = Some(Target {
                     position: clamped,
                     velocity: if self.clamped {
                         0.0
                     } else {
                         f64::from(sp.velocity)
+                    },
+                    load_pressure: if load_pressure.is_finite() {
+                        load_pressure
+                    } else {
+                        0.0
                     },
                     at,
                     mode: sp.mode,

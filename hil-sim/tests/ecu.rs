@@ -1,5 +1,6 @@
 //! ECU behaviour on the in-process bus in lock-step: safe state on setpoint
-//! timeout, E2E errors and emergency stop; clamped setpoints are flagged.
+//! timeout, E2E errors and emergency stop; clamped setpoints are flagged;
+//! the force feed-forward does not kick the arm when tracking starts.
 
 mod common;
 
@@ -257,5 +258,46 @@ fn out_of_range_setpoints_are_clamped_and_flagged() {
     assert!(
         q <= hi + 0.01 && q > hi - 0.02,
         "at the end of the range, not beyond"
+    );
+}
+
+/// The first setpoint after a hold carries the boom's whole gravity load as
+/// force feed-forward (about 100 bar of predicted load pressure). The ECU
+/// takes that prediction off the measured pressure before the pressure
+/// feedback's high-pass, so without a re-seed of the filter the step would
+/// pass the high-pass as a 0.2 m/s stroke-speed command for ~50 ms. Streamed
+/// at the held pose, the arm must stay put.
+#[test]
+fn a_gravity_feed_forward_does_not_kick_the_arm_when_tracking_starts() {
+    use planner_core::dynamics::gravity_torque;
+    use planner_core::model::{Data, Model};
+    let (mut ls, mut rt, _) = rig();
+    let cfg = config();
+    let model = Model::new(&cfg.machine).unwrap();
+    let mut data = Data::new(&model);
+    let g = gravity_torque(&model, &mut data, &MID).unwrap();
+    let sps = rt.setpoints(&MID, &[0.0; 4], &g);
+    let p: [f64; 4] =
+        core::array::from_fn(|j| sps[j].feed_forward as f64 / ls.rig.plant.actuators()[j].area_a);
+    println!("predicted load pressures {p:.0?} Pa");
+    assert!(p[1] > 2e6, "the boom's gravity load is {} Pa", p[1]);
+    ls.run(300).unwrap(); // no setpoint yet: held in the safe state
+    let q0 = ls.rig.plant.state().q;
+    let mut drift = 0.0f64;
+    for k in 0..500 {
+        if k % 10 == 0 {
+            rt.send(&MID, &[0.0; 4], &g).unwrap();
+        }
+        ls.step().unwrap();
+        let q = ls.rig.plant.state().q;
+        for j in 0..4 {
+            drift = drift.max((q[j] - q0[j]).abs());
+        }
+    }
+    println!("largest joint drift {:.3} mrad", drift * 1e3);
+    assert!(!ls.rig.ecus[1].in_safe_state());
+    assert!(
+        drift < 1e-3,
+        "the arm moved {drift} rad as tracking started"
     );
 }

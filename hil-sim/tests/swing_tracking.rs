@@ -48,23 +48,23 @@ impl Move {
         self.dist / self.v_max + self.v_max / self.accel
     }
 
-    /// Angle (rad) and rate (rad/s) at `t` (s).
-    fn profile(&self, t: f64) -> (f64, f64) {
+    /// Angle (rad), rate (rad/s) and acceleration (rad/s^2) at `t` (s).
+    fn profile(&self, t: f64) -> (f64, f64, f64) {
         let (d, v, a) = (self.dist, self.v_max, self.accel);
         let ta = v / a;
         let tc = d / v; // cruise ends (accel + decel cover one ta at v)
         let tf = tc + ta;
         if t <= 0.0 {
-            (0.0, 0.0)
+            (0.0, 0.0, 0.0)
         } else if t < ta {
-            (0.5 * a * t * t, a * t)
+            (0.5 * a * t * t, a * t, a)
         } else if t < tc {
-            (0.5 * a * ta * ta + v * (t - ta), v)
+            (0.5 * a * ta * ta + v * (t - ta), v, 0.0)
         } else if t < tf {
             let r = tf - t;
-            (d - 0.5 * a * r * r, a * r)
+            (d - 0.5 * a * r * r, a * r, -a)
         } else {
-            (d, 0.0)
+            (d, 0.0, 0.0)
         }
     }
 }
@@ -82,9 +82,26 @@ struct SwingRun {
     others_drift: f64,
 }
 
-/// Streams the profile (angle + rate) at 100 Hz; `swing_ecu` replaces the
-/// swing ECU's configuration (default: the rig's).
-fn run(mv: &Move, swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> SwingRun {
+/// How the streamed setpoints carry the swing's torque.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Torque {
+    /// No torque (0 N m in every setpoint).
+    None,
+    /// The inertial torque `J qdd` of the profile (`J` at the pose; the
+    /// other axes are held, so no coupling term).
+    Inertial,
+}
+
+/// Streams the profile (angle + rate, and the torque `torque` says) at
+/// 100 Hz; `swing_ecu` replaces the swing ECU's configuration (default:
+/// the rig's).
+fn run(
+    mv: &Move,
+    swing_ecu: Option<EcuConfig>,
+    torque: Torque,
+    trace: bool,
+    pose: [f64; 4],
+) -> SwingRun {
     let cfg = config();
     let plant = plant(&cfg, "soft", pose);
     let acts = *plant.actuators();
@@ -105,17 +122,21 @@ fn run(mv: &Move, swing_ecu: Option<EcuConfig>, trace: bool, pose: [f64; 4]) -> 
     let (mut sum2, mut count, mut max, mut last, mut drift) = (0.0, 0u64, 0.0f64, 0.0f64, 0.0f64);
     for k in 0..n {
         let t = k as f64 * 1e-3;
-        let (q0, qd0) = mv.profile(t);
+        let (q0, qd0, qdd0) = mv.profile(t);
         if k % 10 == 0 {
             let mut q = pose;
             q[0] = q0;
             let mut qd = [0.0; 4];
             qd[0] = qd0;
-            rt.send(&q, &qd, &[0.0; 4]).expect("setpoints sent");
+            let mut tau = [0.0; 4];
+            if torque == Torque::Inertial {
+                tau[0] = j_swing * qdd0;
+            }
+            rt.send(&q, &qd, &tau).expect("setpoints sent");
         }
         ls.step().expect("plant steps");
         let st = ls.rig.plant.state();
-        let (r, _) = mv.profile(st.time);
+        let (r, _, _) = mv.profile(st.time);
         let e = r - st.q[0];
         sum2 += e * e;
         count += 1;
@@ -166,7 +187,7 @@ fn report(mv: &Move, r: &SwingRun) {
 /// the RMS error `< rms`, the last second's error `< last_second` (rad) and
 /// the held axes' drift `< 0.01` rad.
 fn assert_tracks(mv: &Move, rms: f64, last_second: f64) {
-    let r = run(mv, None, false, MID);
+    let r = run(mv, None, Torque::None, false, MID);
     report(mv, &r);
     assert!(r.rms < rms, "swing RMS error {} rad", r.rms);
     assert!(
@@ -198,8 +219,30 @@ fn swing_settles_after_a_brisk_move() {
     assert_tracks(&FAST, 0.05, 0.01);
 }
 
+/// With the profile's inertial torque in the setpoints, the ECU takes the
+/// acceleration pressure it predicts off the pressure feedback, which then
+/// no longer brakes the planned acceleration: both moves track at least
+/// 1.5 x tighter than without the torque (RMS and max), the gentle one
+/// within 10 mrad RMS, the brisk one within 25 mrad RMS and 60 mrad max.
+#[test]
+fn the_torque_fed_forward_removes_most_of_the_acceleration_lag() {
+    for (mv, rms, max) in [(GENTLE, 0.010, 0.025), (FAST, 0.025, 0.060)] {
+        let none = run(&mv, None, Torque::None, false, MID);
+        let fed = run(&mv, None, Torque::Inertial, false, MID);
+        report(&mv, &fed);
+        assert!(
+            fed.rms * 1.5 < none.rms && fed.max * 1.5 < none.max,
+            "feed-forward {fed:?} against none {none:?}"
+        );
+        assert!(fed.rms < rms && fed.max < max, "{fed:?}");
+        assert!(fed.last_second < 0.005, "{fed:?}");
+        assert!(fed.others_drift < 0.01, "{fed:?}");
+    }
+}
+
 /// Exploration hook: `SWING_KP`, `SWING_KI`, `SWING_KPF`, `SWING_TAU` override
-/// the swing ECU's gains, `SWING_POSE=carry` tucks the arm, `SWING_MOVE=fast` runs
+/// the swing ECU's gains, `SWING_FF=off` turns its load feed-forward off,
+/// `SWING_TORQUE=inertial` streams the profile's torque, `SWING_POSE=carry` tucks the arm, `SWING_MOVE=fast` runs
 /// the brisk move, `SWING_TRACE`
 /// prints the run every 50 ms (run with `--ignored --nocapture`).
 #[test]
@@ -230,6 +273,20 @@ fn swing_gain_sweep() {
     } else {
         GENTLE
     };
-    let r = run(&mv, Some(c), std::env::var("SWING_TRACE").is_ok(), pose);
+    if std::env::var("SWING_FF").is_ok_and(|f| f == "off") {
+        c.load_feed_forward = false;
+    }
+    let torque = if std::env::var("SWING_TORQUE").is_ok_and(|t| t == "inertial") {
+        Torque::Inertial
+    } else {
+        Torque::None
+    };
+    let r = run(
+        &mv,
+        Some(c),
+        torque,
+        std::env::var("SWING_TRACE").is_ok(),
+        pose,
+    );
     println!("{c:?}\n{r:?}");
 }
