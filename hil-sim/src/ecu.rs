@@ -21,8 +21,10 @@
 //!    or no setpoint came yet. The closed-centre spool traps the oil: the
 //!    load is held.
 //! 3. **Position loop** otherwise: the target is extrapolated from the last
-//!    setpoint with its velocity, `v = v_ff + kp e + ki ∫e` (stroke m/s or
-//!    swing rad/s), and turned into a spool position by the valve's inverse
+//!    setpoint with its velocity, `v = v_ff + a t_lead + kp e + ki ∫e`
+//!    (stroke m/s or swing rad/s; `a` from the last two setpoints'
+//!    velocities over the nominal 10 ms period, `t_lead` half the spool's
+//!    time constant, which the flow lags the spool command by), and turned into a spool position by the valve's inverse
 //!    flow characteristic at the measured pressures (pressure-compensated
 //!    feed-forward: `x = A v / (Cd A_max sqrt(2 dp / rho))`, with `dp` of the
 //!    meter-in edge for a resistive load and of the meter-out edge for an
@@ -92,6 +94,12 @@ pub struct EcuConfig {
     /// the measured one before the high-pass, so the feedback damps the
     /// resonance but no longer brakes the planned acceleration.
     pub load_feed_forward: bool,
+    /// How far ahead the velocity feed-forward looks, in spool time
+    /// constants: `v_ff + a lead`, with the acceleration `a` from the last
+    /// two setpoints' velocities. The flow follows the spool with its
+    /// first-order lag, so the speed lags the command by about one time
+    /// constant; 0 turns the lead off.
+    pub spool_lead: f64,
 }
 
 impl EcuConfig {
@@ -125,6 +133,10 @@ impl EcuConfig {
                 0.05
             },
             load_feed_forward: true,
+            // Half the spool's lag: a full one cuts the tip's RMS a little
+            // more but raises its max at the plans' acceleration steps
+            // (hil-sim README, "ECU behaviour").
+            spool_lead: 0.5,
         }
     }
 }
@@ -212,6 +224,11 @@ struct Target {
     velocity: f64,
     /// Load pressure the setpoint's force feed-forward predicts, Pa.
     load_pressure: f64,
+    /// Acceleration from this and the previous setpoint's velocity (m/s^2,
+    /// rad/s^2), 0 when there is no recent previous one.
+    accel: f64,
+    /// The setpoint's alive counter.
+    counter: u8,
     at: Timestamp,
     mode: SetpointMode,
 }
@@ -373,7 +390,28 @@ impl<T: CanTransport> ValveEcu<T> {
                 self.stats.clamped += self.clamped as u64;
                 self.stats.setpoints += 1;
                 let load_pressure = f64::from(sp.feed_forward) / self.actuator.area_a;
+                // Over the setpoints' nominal period times the alive
+                // counter's step (up to two lost frames), not the arrival
+                // gap, whose jitter a difference would amplify; only from a
+                // setpoint that came within 50 ms (an older one belongs to
+                // another motion).
+                let accel = match self.target {
+                    Some(prev) if !self.clamped => {
+                        let steps = sp.counter.wrapping_sub(prev.counter) & 0x0f;
+                        let gap_us = at.0.saturating_sub(prev.at.0);
+                        if (1..=3).contains(&steps) && gap_us <= 50_000 {
+                            let period = f64::from(MessageKind::Setpoint.period_ms()) * 1e-3;
+                            (f64::from(sp.velocity) - prev.velocity) / (f64::from(steps) * period)
+                        } else {
+                            0.0
+                        }
+                    }
+                    _ => 0.0,
+                };
+                let accel = if accel.is_finite() { accel } else { 0.0 };
                 self.target = Some(Target {
+                    accel,
+                    counter: sp.counter,
                     position: clamped,
                     velocity: if self.clamped {
                         0.0
@@ -401,7 +439,8 @@ impl<T: CanTransport> ValveEcu<T> {
         let age = now.0.saturating_sub(t.at.0) as f64 * 1e-6;
         let reference = (t.position + t.velocity * age).clamp(self.range.0, self.range.1);
         let e = reference - m.position;
-        let v = t.velocity + self.cfg.kp * e + self.cfg.ki * self.integral
+        let lead = self.cfg.spool_lead * self.actuator.spool_time_constant;
+        let v = t.velocity + t.accel * lead + self.cfg.kp * e + self.cfg.ki * self.integral
             - self.cfg.pressure_feedback * hp;
         let x = self.spool_for(v, m);
         self.saturated = x.abs() >= 1.0;

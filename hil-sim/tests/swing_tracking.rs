@@ -240,8 +240,29 @@ fn the_torque_fed_forward_removes_most_of_the_acceleration_lag() {
     }
 }
 
+/// The velocity feed-forward's lead (`EcuConfig::spool_lead`, half the
+/// spool's time constant) makes up part of the spool's lag: with the
+/// torque fed forward, both moves track at least 10 % tighter (RMS) than
+/// with the lead off.
+#[test]
+fn the_velocity_lead_makes_up_part_of_the_spool_lag() {
+    let mut no_lead = EcuConfig::new(Axis::Swing);
+    no_lead.spool_lead = 0.0;
+    for mv in [GENTLE, FAST] {
+        let lead = run(&mv, None, Torque::Inertial, false, MID);
+        let lag = run(&mv, Some(no_lead), Torque::Inertial, false, MID);
+        report(&mv, &lag);
+        assert!(
+            lead.rms < 0.9 * lag.rms,
+            "with the lead {lead:?}, without {lag:?}"
+        );
+        assert!(lead.last_second < 0.005, "{lead:?}");
+    }
+}
+
 /// Exploration hook: `SWING_KP`, `SWING_KI`, `SWING_KPF`, `SWING_TAU` override
-/// the swing ECU's gains, `SWING_FF=off` turns its load feed-forward off,
+/// the swing ECU's gains, `SWING_LEAD` its velocity lead (spool time
+/// constants), `SWING_FF=off` turns its load feed-forward off,
 /// `SWING_TORQUE=inertial` streams the profile's torque, `SWING_POSE=carry` tucks the arm, `SWING_MOVE=fast` runs
 /// the brisk move, `SWING_TRACE`
 /// prints the run every 50 ms (run with `--ignored --nocapture`).
@@ -273,6 +294,9 @@ fn swing_gain_sweep() {
     } else {
         GENTLE
     };
+    if let Some(lead) = get("SWING_LEAD") {
+        c.spool_lead = lead;
+    }
     if std::env::var("SWING_FF").is_ok_and(|f| f == "off") {
         c.load_feed_forward = false;
     }
