@@ -6,9 +6,10 @@
 //! motion starts at the dump pose with the move to the new entry. Every
 //! move to the entry or to the dump pose is checked against the ground
 //! before the motion is handed over ([`crate::clearance`]); one that would
-//! cut it makes the motion a rejected one, and the supervisor holds.
+//! cut it makes the plan a rejected one (family `motion`).
 //!
-//! Plans the checker rejects and planner failures go to the supervisor; the
+//! Plans the checker rejects, plans whose moves would cut the ground and
+//! planner failures go to the supervisor; the
 //! last valid plan is executed again if there is one, once: when the next
 //! cycle has no valid plan of its own either, the ground has moved on twice
 //! from what that plan was made for (typically a dig zone dug out so deep
@@ -459,7 +460,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let m = match self.ending_at_dump(k, &from, &[], self.report.terrain) {
                 Ok(m) => m,
                 Err(e) => {
-                    self.reject_motion(k, "move to the dump pose", &e);
+                    self.reject_motion(k, "move to the dump pose", &e, false);
                     return Err(Stop::Supervisor(State::Hold));
                 }
             };
@@ -535,7 +536,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let m = match self.retreat_motion(k, &from, plan, dug_s) {
             Ok(m) => m,
             Err(e) => {
-                self.reject_motion(k, "retreat", &e);
+                self.reject_motion(k, "retreat", &e, false);
                 return Err(Stop::InGround(State::Hold, k));
             }
         };
@@ -592,14 +593,15 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         self.ending_at_dump(k, from, &lead, self.report.terrain)
     }
 
-    /// A motion that could not be built: the supervisor holds.
-    fn reject_motion(&mut self, k: u32, what: &str, e: &str) {
+    /// A motion that could not be built: the supervisor holds, unless the
+    /// last valid plan runs instead (`fallback`).
+    fn reject_motion(&mut self, k: u32, what: &str, e: &str, fallback: bool) {
         log::error!(target: "runtime::cycle", "cycle {k}: {what}: {e}");
         self.note(Some(k), format!("{what} rejected: {e}"));
         self.control(Trigger::PlanRejected {
             cycle: k,
             family: "motion",
-            fallback: false,
+            fallback,
         });
     }
 
@@ -721,6 +723,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             // moved on from it twice: a second miss holds (see the module doc).
             let stale = k > 0 && self.report.cycles[k as usize - 1].fallback.is_some();
             let fallback = last_valid.is_some() && !stale;
+            // What a plan of this cycle's own falls back on if its moves
+            // cannot be built (`last_valid` moves on to it first).
+            let prior_valid = last_valid.clone().filter(|_| fallback);
             if !fallback && !matches!(&result, Ok(p) if p.valid()) {
                 if let Some(id) = last_motion {
                     // Holding stops the machine where it is: let the running
@@ -788,7 +793,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     None
                 }
             };
-            let plan = match chosen {
+            let mut plan = match chosen {
                 Some(p) => p,
                 None => match last_valid.as_ref().filter(|_| fallback) {
                     Some(p) => {
@@ -841,7 +846,18 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 let m = match self.build_motion(k, &pose, &plan, &ground) {
                     Ok(m) => m,
                     Err(e) => {
-                        self.reject_motion(k, "motion", &e);
+                        // A valid plan of this cycle's own whose moves would
+                        // cut the ground falls back as a plan that is not
+                        // valid does; the fallback's moves are checked in turn.
+                        let own = self.report.cycles[k as usize].fallback.is_none();
+                        if let Some(p) = prior_valid.clone().filter(|_| own) {
+                            self.reject_motion(k, "motion", &e, true);
+                            self.report.cycles[k as usize].fallback = Some(p.cycle);
+                            last_valid = Some(p.clone());
+                            plan = p;
+                            continue;
+                        }
+                        self.reject_motion(k, "motion", &e, false);
                         let r = self
                             .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
                         self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));

@@ -3,7 +3,8 @@
 //! valid plan run again once, then, after that motion has finished, the
 //! supervisor holds), an operator's stop and resume over iceoryx2, after a
 //! dig and in one, and a transfer move through the ground refused before
-//! anything moves. And the loop against a scripted streaming end (no plant,
+//! anything moves (in cycle 0) or falling back on the last valid plan
+//! (later). And the loop against a scripted streaming end (no plant,
 //! no bus, no real time): what it hands over for a fallback.
 
 use excavator_config::{Config, RuntimeConfig, Scenario};
@@ -382,14 +383,18 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
     assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
 }
 
-/// The real planner, with a narrow spoil heap added to cycle 0's ground
-/// between the dump pose and the entry, as high as the dump pose: the dig
-/// itself stays as planned, the transfer moves to and from it would hit
-/// the heap (the one back to the dump pose does, on the shipped config).
+/// The real planner, with a narrow spoil heap added to the ground of the
+/// plans from cycle `from` on, between the dump pose and the entry, as high
+/// as the dump pose: the dig itself stays as planned, the transfer moves to
+/// and from it would hit the heap (the one back to the dump pose does, on
+/// the shipped config). After cycle 0 the plan is cycle 0's again (its
+/// keypoints, on the heap), so that the geometry does not depend on what
+/// the paced plant dug: cycle 0's plan is the same in every run.
 struct SpoilHeap {
     inner: SqpPlanner,
     model: planner_core::model::Model,
     dump: [f64; 4],
+    from: u32,
 }
 
 impl CyclePlanner for SpoilHeap {
@@ -400,6 +405,16 @@ impl CyclePlanner for SpoilHeap {
         previous: Option<&CyclePlan>,
     ) -> Result<CyclePlan, PlanFailure> {
         let mut plan = self.inner.plan(cycle, terrain, previous)?;
+        if cycle < self.from {
+            return Ok(plan);
+        }
+        if let Some(first) = previous.filter(|p| p.cycle == 0) {
+            plan = CyclePlan {
+                cycle,
+                terrain: plan.terrain,
+                ..first.clone()
+            };
+        }
         let mut data = planner_core::model::Data::new(&self.model);
         let mut tip = |q: &[f64; 4]| {
             planner_core::constraints::keypoint_geometry(&self.model, &mut data, q)
@@ -433,6 +448,7 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
             inner,
             model: model.clone(),
             dump,
+            from: 0,
         })
     };
     let (session, plant) = hooked_session(&config, &rt, &scenario, 2, false, &mut hook);
@@ -461,6 +477,53 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
         report.transitions
     );
     assert!(plant.cycles.is_empty(), "{:?}", plant.cycles);
+}
+
+/// Cycle 1's plan is valid, but its moves would hit a spoil heap: the loop
+/// falls back on cycle 0's plan as for a plan that is not valid, checks
+/// that plan's moves on the ground as it is now, and runs it; the machine
+/// does not hold. Before, a rejected move held the machine whatever the
+/// fallback rule offered (a demo run ended so in cycle 4: the cold plan's
+/// move to its entry would have taken the heel 0.96 m into the pit's rim).
+#[test]
+fn a_valid_plan_whose_moves_would_cut_the_ground_falls_back_on_the_last_valid_plan() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let dump = rt.cycle.dump_pose;
+    let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(SpoilHeap {
+            inner,
+            model: model.clone(),
+            dump,
+            from: 1,
+        })
+    };
+    let (session, plant) = hooked_session(&config, &rt, &scenario, 2, false, &mut hook);
+    let report = &session.cycles;
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    assert_eq!(report.cycles.len(), 2);
+    let c1 = &report.cycles[1];
+    assert!(c1.plan.as_ref().is_some_and(|p| p.valid()), "{c1:?}");
+    assert_eq!(c1.fallback, Some(0));
+    assert!(c1.motion.is_some(), "{c1:?}");
+    assert!(
+        c1.events
+            .iter()
+            .any(|e| e.starts_with("motion rejected: the move to the")
+                && e.contains("into the ground at r = ")),
+        "{:?}",
+        c1.events
+    );
+    assert!(
+        !report.transitions.iter().any(|t| t.to == State::Hold),
+        "{:?}",
+        report.transitions
+    );
+    // The fallback ran over the ground as dug: its dig is recorded.
+    assert!(c1.dig.as_ref().is_some_and(|d| d.complete), "{c1:?}");
+    assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
 }
 
 /// The real planner, except that every call from cycle 1 on fails; before
