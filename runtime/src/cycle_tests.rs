@@ -436,11 +436,10 @@ impl CyclePlanner for SpoilHeap {
     }
 }
 
-#[test]
-fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
-    let Some((config, rt, scenario)) = release_setup() else {
-        return;
-    };
+/// A two-cycle session with the [`SpoilHeap`] planner from cycle `from`;
+/// None (the test skips) in a debug build.
+fn spoil_heap_session(from: u32) -> Option<(SessionResult, PlantRun)> {
+    let (config, rt, scenario) = release_setup()?;
     let model = planner_core::model::Model::new(&config.machine).expect("model");
     let dump = rt.cycle.dump_pose;
     let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
@@ -448,10 +447,17 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
             inner,
             model: model.clone(),
             dump,
-            from: 0,
+            from,
         })
     };
-    let (session, plant) = hooked_session(&config, &rt, &scenario, 2, false, &mut hook);
+    Some(hooked_session(&config, &rt, &scenario, 2, false, &mut hook))
+}
+
+#[test]
+fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
+    let Some((session, plant)) = spoil_heap_session(0) else {
+        return;
+    };
     let report = &session.cycles;
     assert_eq!(report.cycles.len(), 1, "{:?}", report.stopped);
     let c0 = &report.cycles[0];
@@ -487,20 +493,9 @@ fn a_transfer_move_through_the_ground_is_rejected_before_anything_moves() {
 /// move to its entry would have taken the heel 0.96 m into the pit's rim).
 #[test]
 fn a_valid_plan_whose_moves_would_cut_the_ground_falls_back_on_the_last_valid_plan() {
-    let Some((config, rt, scenario)) = release_setup() else {
+    let Some((session, plant)) = spoil_heap_session(1) else {
         return;
     };
-    let model = planner_core::model::Model::new(&config.machine).expect("model");
-    let dump = rt.cycle.dump_pose;
-    let mut hook = |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
-        Box::new(SpoilHeap {
-            inner,
-            model: model.clone(),
-            dump,
-            from: 1,
-        })
-    };
-    let (session, plant) = hooked_session(&config, &rt, &scenario, 2, false, &mut hook);
     let report = &session.cycles;
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     assert_eq!(report.cycles.len(), 2);
