@@ -24,8 +24,9 @@
 //!    setpoint with its velocity, `v = v_ff + a t_lead + kp e + ki ∫e`
 //!    (stroke m/s or swing rad/s; `a` from the last two setpoints'
 //!    velocities over the nominal 10 ms period, `t_lead` half the spool's
-//!    time constant, which the flow lags the spool command by), and turned into a spool position by the valve's inverse
-//!    flow characteristic at the measured pressures (pressure-compensated
+//!    time constant, which the flow lags the spool command by), and turned
+//!    into a spool position by the valve's inverse flow characteristic at
+//!    the measured pressures (pressure-compensated
 //!    feed-forward: `x = A v / (Cd A_max sqrt(2 dp / rho))`, with `dp` of the
 //!    meter-in edge for a resistive load and of the meter-out edge for an
 //!    overrunning one; for the swing motor the flow includes its volumetric
@@ -316,8 +317,8 @@ impl<T: CanTransport> ValveEcu<T> {
             _ => None,
         };
         if p_ff.is_some() != self.p_ff_active {
-            // Re-seed on the switch, or the predicted load pressure (up to
-            // the boom's ~100 bar of gravity) would step through the
+            // Re-seed on the switch, or the predicted load pressure (the
+            // boom's gravity alone is 39 bar at MID) would step through the
             // high-pass into a speed command.
             self.p_ff_active = p_ff.is_some();
             self.p_load_lp = None;
