@@ -18,7 +18,9 @@
 //! finished (the dump and the return), the supervisor holds as it does
 //! without a last valid plan; the loop tries two cold plans and ends if
 //! neither is valid. A supervisor stop (hold, fault, e-stop) or a
-//! termination signal ends the loop too (after a controlled stop).
+//! termination signal ends the loop too (after a controlled stop). A
+//! planner call that panics is a planner failure with reason `panic`, and
+//! the planner is not called again ([`crate::planner_guard`]).
 //!
 //! Unless the operator is waited for (`[cycle] operator_wait_s` above 0):
 //! then a stop outside a dig waits that long for `excavator command resume`
@@ -44,6 +46,7 @@ use planner_core::trajectory::Trajectory;
 
 use crate::clearance::check_transfer;
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure};
+use crate::planner_guard::PanicGuard;
 use crate::stream::handover::{CycleEnd, DigRecord, Event};
 use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
 use crate::stream::Shared;
@@ -148,6 +151,9 @@ enum Stop {
     Unresumed(State),
     Signal,
     Timeout(&'static str),
+    /// The streaming thread has ended (an error or a panic of its own):
+    /// nothing can move the machine or report on it any more.
+    StreamingEnded,
 }
 
 /// The loop (see the module doc).
@@ -323,6 +329,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 }
                 return Err(Stop::Supervisor(s));
             }
+            if self.streaming_ended() {
+                return Err(Stop::StreamingEnded);
+            }
             if Instant::now() > until {
                 return Err(Stop::Timeout(what));
             }
@@ -362,10 +371,21 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         log::error!(target: "runtime::cycle", "control queue full, dropped {t}");
     }
 
+    /// Whether the streaming thread has ended ([`Shared::streaming_ended`]).
+    fn streaming_ended(&self) -> bool {
+        self.shared
+            .streaming_ended
+            .load(core::sync::atomic::Ordering::Acquire)
+    }
+
     /// Ends the loop: a controlled stop if the machine is still moving.
     fn finish(&mut self, why: Stop) {
         match why {
             Stop::Supervisor(_) | Stop::InGround(..) | Stop::Unresumed(_) => {}
+            Stop::StreamingEnded => log::error!(
+                target: "runtime::cycle",
+                "the streaming thread has ended: no setpoints, the valve controllers stop on their timeout"
+            ),
             Stop::Signal => {
                 log::warn!(target: "runtime::cycle", "termination signal: controlled stop");
                 self.control(Trigger::OperatorStop);
@@ -384,7 +404,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             + Duration::from_secs(1);
         let mut last = self.shared.pose();
         let mut still = 0;
-        while Instant::now() < until && still < 10 {
+        while Instant::now() < until && still < 10 && !self.streaming_ended() {
             std::thread::sleep(Duration::from_millis(20));
             self.pump();
             let now = self.shared.pose();
@@ -407,6 +427,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             ),
             Stop::Signal => "termination signal (operator stop)".into(),
             Stop::Timeout(what) => format!("timed out waiting for {what}"),
+            Stop::StreamingEnded => "the streaming thread ended".into(),
         };
         self.report.stopped = Some(text);
     }
@@ -436,6 +457,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         while let Some(m) = slot.take() {
             if let Err(back) = self.end.motions.enqueue(m) {
                 slot = Some(back);
+                if self.streaming_ended() {
+                    return Err(Stop::StreamingEnded);
+                }
                 if !(self.wait)(Duration::from_millis(5)) {
                     return Err(Stop::Signal);
                 }
@@ -510,6 +534,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             self.pump();
             if self.state() == State::Ready && self.shared.pose().is_some() {
                 return Ok(true);
+            }
+            if self.streaming_ended() {
+                return Err(Stop::StreamingEnded);
             }
             if Instant::now() > until {
                 return Ok(false);
@@ -655,6 +682,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
 
     /// Runs `settings.cycles` cycles with `planner`.
     pub fn run(mut self, planner: &mut dyn CyclePlanner) -> LoopReport {
+        let mut planner = PanicGuard::new(planner);
         (self.progress)("waiting for the valve controllers");
         let t = self.settings.ready_timeout;
         if let Err(e) = self.wait_for(t, "the supervisor to become ready", |s| {
@@ -689,7 +717,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let mut result = planner.plan(k, &terrain, last_valid.as_ref());
             // A warm start that ends infeasible (the shifted plan can sit in a
             // bad basin) gets one cold retry from the search on the same ground.
+            // Not after a panic: the planner is not called again.
             let warm_failed = match &result {
+                _ if planner.panicked() => None,
                 Ok(p) if p.warm && !p.valid() => {
                     Some(format!("warm start {} (feasible {})", p.status, p.feasible))
                 }
@@ -800,7 +830,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         self.report.cycles[k as usize].fallback = Some(p.cycle);
                         p.clone()
                     }
-                    None => match self.recover(planner, k, &terrain) {
+                    None => match self.recover(&mut planner, k, &terrain) {
                         // The supervisor held (no fallback); a cold plan resumed it.
                         Some(p) => {
                             pose = self.shared.pose().unwrap_or(pose);

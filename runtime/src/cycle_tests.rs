@@ -654,13 +654,16 @@ struct Streamed {
 /// the motion done; runs until `stop`. The loop's triggers go to a real
 /// [`Supervisor`] (a planner failure without a fallback holds, a resume
 /// leaves the hold at once: the machine is at rest), whose transitions and
-/// noted triggers come back as the streaming thread reports them.
+/// noted triggers come back as the streaming thread reports them. With
+/// `ends_after`, it ends after that many motions, as a streaming thread
+/// that failed would (`Shared::streaming_ended`).
 fn scripted_stream(
     mut end: StreamEnd<'_>,
     shared: &Shared,
     dynamics: &mut Dynamics,
     start: [f64; NJ],
     stop: &AtomicBool,
+    ends_after: Option<usize>,
 ) -> Streamed {
     let mut out = Streamed::default();
     shared.set_pose(&start);
@@ -734,6 +737,10 @@ fn scripted_stream(
         };
         emit(&mut end, done);
         out.motions.push(m);
+        if ends_after == Some(out.motions.len()) {
+            shared.streaming_ended.store(true, Ordering::Release);
+            return out;
+        }
     }
 }
 
@@ -764,6 +771,19 @@ fn scripted_session(
     cycles: u32,
     planner: &mut dyn CyclePlanner,
 ) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
+    scripted_session_ending(config, rt, scenario, cycles, planner, None)
+}
+
+/// [`scripted_session`] with the scripted streaming end ending after
+/// `ends_after` motions (see [`scripted_stream`]).
+fn scripted_session_ending(
+    config: &Config,
+    rt: &RuntimeConfig,
+    scenario: &Scenario,
+    cycles: u32,
+    planner: &mut dyn CyclePlanner,
+    ends_after: Option<usize>,
+) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
     let settings = loop_settings(config, rt, cycles);
     let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
     let start = scenario.params.initial_keypoints[0];
@@ -774,7 +794,9 @@ fn scripted_session(
     let (mut cycle_end, stream_end) = handover.split();
     let mut published = Vec::new();
     let (report, streamed) = std::thread::scope(|s| {
-        let h = s.spawn(|| scripted_stream(stream_end, &shared, &mut dynamics, start, &stop));
+        let h = s.spawn(|| {
+            scripted_stream(stream_end, &shared, &mut dynamics, start, &stop, ends_after)
+        });
         let wait = |d: Duration| {
             std::thread::sleep(d);
             true
@@ -1455,5 +1477,148 @@ fn a_fault_in_the_dump_of_cycle_0_is_filed_under_cycle_0_though_cycle_1_is_plann
     assert!(
         !c1.iter().any(|e| e.ends_with("motion aborted")),
         "cycle 1: {c1:?}"
+    );
+}
+
+/// The real planner, except that it panics in cycle `from` and after;
+/// counts its calls.
+struct PanicsFrom {
+    inner: SqpPlanner,
+    from: u32,
+    calls: u32,
+}
+
+impl CyclePlanner for PanicsFrom {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        self.calls += 1;
+        if cycle >= self.from {
+            panic!("planner defect in cycle {cycle}");
+        }
+        self.inner.plan(cycle, terrain, previous)
+    }
+}
+
+/// Runs `f` on a thread of its own and waits up to `limit` for it: a loop
+/// that hangs fails the test instead of hanging it.
+fn within<T: Send + 'static>(limit: Duration, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (done, ended) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = done.send(f());
+    });
+    ended
+        .recv_timeout(limit)
+        .unwrap_or_else(|e| panic!("not ended within {limit:?}: {e}"))
+}
+
+#[test]
+fn a_planner_that_panics_falls_back_once_then_holds_and_is_not_called_again() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let (report, motions, triggers, calls) = within(Duration::from_secs(300), move || {
+        let mut planner = PanicsFrom {
+            inner: sqp_planner(&config, &rt, &scenario),
+            from: 1,
+            calls: 0,
+        };
+        let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 4, &mut planner);
+        (
+            report,
+            streamed.motions.len(),
+            streamed.triggers,
+            planner.calls,
+        )
+    });
+    // Cycle 0's plan, and cycle 1's warm replan, which panicked: no cold
+    // retry, no cold replans in the hold.
+    assert_eq!(calls, 2);
+    assert_eq!(report.cycles.len(), 3, "{:?}", report.stopped);
+    let c1 = &report.cycles[1];
+    let f1 = c1.failure.as_ref().expect("cycle 1 failed");
+    assert_eq!(f1.reason, "panic");
+    assert_eq!(
+        f1.message,
+        "the planner panicked: planner defect in cycle 1"
+    );
+    assert_eq!(c1.retry, None);
+    // Cycle 0's plan, made and checked before the panic, ran once more.
+    assert_eq!(c1.fallback, Some(0));
+    assert!(c1.dig.as_ref().is_some_and(|d| d.complete));
+    assert!(triggers.contains(&Trigger::PlannerFailure {
+        cycle: 1,
+        reason: "panic",
+        fallback: true
+    }));
+    let c2 = &report.cycles[2];
+    let f2 = c2.failure.as_ref().expect("cycle 2 failed");
+    assert!(
+        f2.message.ends_with("and is not called again"),
+        "{}",
+        f2.message
+    );
+    assert_eq!((c2.fallback, c2.motion), (None, None));
+    assert_eq!(motions, 2);
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: planner failed for cycle 2 (panic), no valid plan to fall back on")
+    );
+}
+
+#[test]
+fn a_panic_in_the_cycle_loop_ends_the_session_instead_of_hanging_it() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // The loop's first progress line comes once the streaming thread and
+    // the plant run: a panic there leaves both to the stop flags' guards.
+    let unwound = within(Duration::from_secs(120), move || {
+        std::panic::catch_unwind(move || {
+            let mut progress = |line: &str| {
+                if line.starts_with("waiting for the valve controllers") {
+                    panic!("cycle loop defect");
+                }
+            };
+            let _ = inproc_session(
+                &config,
+                &rt,
+                &scenario,
+                2,
+                false,
+                Recording::default(),
+                &mut progress,
+                None,
+            );
+        })
+        .is_err()
+    });
+    assert!(unwound, "the panic comes out of the session");
+}
+
+#[test]
+fn a_streaming_thread_that_ends_ends_the_loop_instead_of_a_wait_for_the_dig() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // The dig waits up to 600 s; the test fails after 120.
+    let (report, motions) = within(Duration::from_secs(120), move || {
+        let mut planner = sqp_planner(&config, &rt, &scenario);
+        let (report, streamed, _, _) =
+            scripted_session_ending(&config, &rt, &scenario, 3, &mut planner, Some(1));
+        (report, streamed.motions.len())
+    });
+    assert_eq!(motions, 1);
+    assert_eq!(report.cycles.len(), 2);
+    assert!(report.cycles[0].dig.as_ref().is_some_and(|d| d.complete));
+    // Cycle 1's motion was handed over and never ran.
+    assert!(report.cycles[1].motion.is_some());
+    assert!(report.cycles[1].dig.is_none());
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("the streaming thread ended")
     );
 }

@@ -15,7 +15,9 @@ mod log;
 mod onboard;
 mod plan_payload;
 mod planner;
+mod planner_guard;
 mod plant_thread;
+mod stop_flag;
 mod stream;
 mod supervisor;
 

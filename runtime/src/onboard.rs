@@ -20,6 +20,7 @@ use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
 use crate::ipc::{Ipc, ServiceNames};
 use crate::plan_payload::plan_payload;
 use crate::planner::{CyclePlanner, SqpPlanner};
+use crate::stop_flag::SetOnDrop;
 use crate::stream::handover::Handover;
 use crate::stream::{Shared, StreamReport, StreamSetup, Streamer};
 
@@ -163,6 +164,8 @@ pub fn run_session<T: CanTransport + Send>(
             Ok(h) => h,
             Err(e) => return Err(e),
         };
+        // Ends the streaming thread also when the loop unwinds (a defect).
+        let stop_streaming = SetOnDrop(&shared.stop);
         let lp = CycleLoop::new(
             &mut cycle_end,
             &shared,
@@ -173,9 +176,7 @@ pub fn run_session<T: CanTransport + Send>(
             progress,
         );
         let report = lp.run(planner.as_mut());
-        shared
-            .stop
-            .store(true, core::sync::atomic::Ordering::Release);
+        drop(stop_streaming);
         let stream = h
             .join()
             .map_err(|_| "streaming thread panicked".to_string())?

@@ -24,6 +24,7 @@ use serde_json::json;
 use crate::onboard::actuators;
 use crate::planner::{CyclePlanner, SqpPlanner};
 use crate::plant_thread::run_plant;
+use crate::stop_flag::SetOnDrop;
 use crate::stream::handover::Handover;
 use crate::stream::{Shared, StreamSetup, Streamer};
 
@@ -161,6 +162,8 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
     let (report, plant_run, in_loop) = std::thread::scope(|s| {
         let p = s.spawn(|| run_plant(plant, &bus, &stop_plant, false));
         let h = s.spawn(|| streamer.run());
+        // The plant ends also when the replans unwind (a defect).
+        let stop_plant_guard = SetOnDrop(&stop_plant);
         // Replans while the loop runs (after it reached Ready).
         let mut in_loop = Ok((Vec::new(), Vec::new()));
         if a.replans > 0 {
@@ -173,7 +176,7 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
         let report = h
             .join()
             .map_err(|_| "streaming thread panicked".to_string());
-        stop_plant.store(true, Ordering::Release);
+        drop(stop_plant_guard);
         let plant_run = p.join().map_err(|_| "plant thread panicked".to_string());
         (report, plant_run, in_loop)
     });

@@ -21,6 +21,7 @@ use crate::cycle::CycleRecord;
 use crate::onboard::{run_session, PlannerHook, SessionResult};
 use crate::planner::{Alternative, CyclePlan};
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
+use crate::stop_flag::SetOnDrop;
 
 /// `excavator run` arguments.
 #[derive(Debug, Args)]
@@ -121,6 +122,8 @@ pub fn inproc_session(
             s.spawn(move || record_bus(&bus, f, stop))
         });
         let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant, recording.plant_samples));
+        // Both end also when the session unwinds (a defect).
+        let (stop_plant_guard, _stop_log_guard) = (SetOnDrop(&stop_plant), SetOnDrop(&stop_log));
         let session = run_session(
             config,
             rt,
@@ -131,7 +134,7 @@ pub fn inproc_session(
             progress,
             hook,
         );
-        stop_plant.store(true, Ordering::Release);
+        drop(stop_plant_guard);
         let plant = plant
             .join()
             .map_err(|_| "plant thread panicked".to_string())?;

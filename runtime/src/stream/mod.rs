@@ -42,6 +42,7 @@ use planner_core::soil_dynamics::{rnea_with_soil, SoilContext};
 use crate::ipc::{
     operator, CommandPayload, Ipc, Publisher, ServiceNames, StatePayload, StatusPayload, Subscriber,
 };
+use crate::stop_flag::SetOnDrop;
 use crate::supervisor::{Outcome, State, Supervisor, Trigger};
 
 use deadline::{realtime_setup, Deadline, RealtimeStatus};
@@ -98,6 +99,9 @@ pub struct Shared {
     pub planner: PlannerStats,
     /// Monotonic time (ns) at which the loop's clock (`time_s`) starts.
     pub start_ns: AtomicU64,
+    /// Set when [`Streamer::run`] returns or unwinds: nothing streams
+    /// setpoints any more, and the cycle loop stops waiting for it.
+    pub streaming_ended: AtomicBool,
 }
 
 impl Shared {
@@ -357,6 +361,8 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     /// Runs until the stop flag or `max_periods`; real-time set-up first.
     pub fn run(mut self) -> Result<StreamReport, StreamError> {
+        let shared = Arc::clone(&self.shared);
+        let _ended = SetOnDrop(&shared.streaming_ended);
         let rt = realtime_setup(self.setup.realtime_priority, self.setup.lock_memory);
         let ports = match &self.setup.ipc {
             Some(names) => {
