@@ -9,6 +9,7 @@
 //! over, each such move is sampled and the bucket's tip, heel and pin must
 //! stay above the ground, except within [`GROUND_MARGIN`] of the lower of
 //! its two ends (a move onto the entry ends with the tip on the surface).
+//! A move that fails is tried lifted over the pit ([`crate::transfer`]).
 
 use planner_core::constraints::keypoint_geometry;
 use planner_core::model::{Data, Model};

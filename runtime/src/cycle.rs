@@ -6,7 +6,9 @@
 //! motion starts at the dump pose with the move to the new entry. Every
 //! move to the entry or to the dump pose is checked against the ground
 //! before the motion is handed over ([`crate::clearance`]); one that would
-//! cut it makes the plan a rejected one (family `motion`).
+//! cut it becomes two, lifted over the pit end with the boom raised
+//! ([`crate::transfer`]), and one that cuts it even so makes the plan a
+//! rejected one (family `motion`).
 //!
 //! Plans the checker rejects, plans whose moves would cut the ground and
 //! planner failures go to the supervisor; the
@@ -44,13 +46,13 @@ use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::Trajectory;
 
-use crate::clearance::check_transfer;
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure};
 use crate::planner_guard::PanicGuard;
 use crate::stream::handover::{CycleEnd, DigRecord, Event};
 use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
 use crate::stream::Shared;
 use crate::supervisor::{State, Transition, Trigger};
+use crate::transfer::{plan_transfer, PitEnd, TransferLimits};
 
 /// Settings of the loop.
 #[derive(Debug, Clone)]
@@ -644,40 +646,54 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let e = |e: crate::stream::motion::MotionError| e.to_string();
         let start = lead.last().map_or(*from, Segment::last);
         let dump_pose = self.settings.cycle.dump_pose;
-        let to_dump = self.transfer(&start, &dump_pose, &terrain, "the move to the dump pose")?;
+        let to_dump = self.transfer(
+            k,
+            &start,
+            &dump_pose,
+            &terrain,
+            PitEnd::From,
+            "the move to the dump pose",
+        )?;
         let c = &self.settings.cycle;
-        let tail = [
-            Segment::forward(SegmentKind::ToDump, to_dump),
-            Segment::forward(
-                SegmentKind::Dwell,
-                dwell(&c.dump_pose, c.dump_dwell).map_err(e)?,
-            ),
-        ];
+        let dwell = dwell(&c.dump_pose, c.dump_dwell).map_err(e)?;
+        let tail = to_dump
+            .into_iter()
+            .map(|leg| Segment::forward(SegmentKind::ToDump, leg))
+            .chain([Segment::forward(SegmentKind::Dwell, dwell)]);
         let id = self.next_motion;
         self.next_motion += 1;
         motion(id, k, terrain, lead.iter().cloned().chain(tail)).map_err(e)
     }
 
-    /// A transfer move `from -> to` (called `what` in an error) within the
-    /// cycle's speed fraction, checked against `ground`
-    /// ([`check_transfer`]).
+    /// The transfer moves `from -> to` of cycle `k` (called `what` in an
+    /// error and in the event of a lift) within the cycle's speed fraction,
+    /// clear of `ground`: one, or two lifted over the `pit` end
+    /// ([`plan_transfer`]).
     fn transfer(
         &mut self,
+        k: u32,
         from: &[f64; NJ],
         to: &[f64; NJ],
         ground: &DefaultTerrain,
+        pit: PitEnd,
         what: &str,
-    ) -> Result<Trajectory, String> {
-        let m = joint_move(
-            from,
-            to,
-            &self.settings.limits,
-            &self.settings.linkage,
-            self.settings.cycle.transfer_speed_fraction,
-        )
-        .map_err(|e| e.to_string())?;
-        check_transfer(&self.settings.model, &mut self.data, ground, what, &m)?;
-        Ok(m)
+    ) -> Result<Vec<Trajectory>, String> {
+        let limits = TransferLimits {
+            model: &self.settings.model,
+            limits: &self.settings.limits,
+            linkage: &self.settings.linkage,
+            speed_fraction: self.settings.cycle.transfer_speed_fraction,
+        };
+        let t = plan_transfer(&limits, &mut self.data, ground, from, to, pit, what)?;
+        if let Some(lift) = t.lift {
+            let text = format!(
+                "{what} would cut the ground as one straight move: lifted, as two through the pose it {} with the boom raised by {lift} rad",
+                pit.pose()
+            );
+            log::info!(target: "runtime::cycle", "cycle {k}: {text}");
+            self.note(Some(k), text);
+        }
+        Ok(t.legs)
     }
 
     /// Runs `settings.cycles` cycles with `planner`.
@@ -1068,20 +1084,24 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             return Err("the plan has no keypoints".into());
         };
         let e = |e: crate::stream::motion::MotionError| e.to_string();
-        let to_entry = self.transfer(from, &entry, ground, "the move to the entry")?;
+        let to_entry =
+            self.transfer(k, from, &entry, ground, PitEnd::To, "the move to the entry")?;
         let c = &self.settings.cycle;
-        let lead = [
-            Segment::forward(SegmentKind::ToEntry, to_entry),
-            // Stand at the entry before the dig: the cylinders lag the
-            // transfer move, and a dig that starts with the tip still
-            // catching up trips the tracking limit (seen under load).
-            Segment::forward(SegmentKind::Settle, dwell(&entry, c.settle).map_err(e)?),
-            Segment::forward(
-                SegmentKind::Dig,
-                plan.trajectory().map_err(|e| e.to_string())?,
-            ),
-            Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
-        ];
+        let lead: Vec<Segment> = to_entry
+            .into_iter()
+            .map(|leg| Segment::forward(SegmentKind::ToEntry, leg))
+            .chain([
+                // Stand at the entry before the dig: the cylinders lag the
+                // transfer move, and a dig that starts with the tip still
+                // catching up trips the tracking limit (seen under load).
+                Segment::forward(SegmentKind::Settle, dwell(&entry, c.settle).map_err(e)?),
+                Segment::forward(
+                    SegmentKind::Dig,
+                    plan.trajectory().map_err(|e| e.to_string())?,
+                ),
+                Segment::forward(SegmentKind::Settle, dwell(&end, c.settle).map_err(e)?),
+            ])
+            .collect();
         self.ending_at_dump(k, from, &lead, *ground)
     }
 

@@ -395,6 +395,8 @@ struct SpoilHeap {
     model: planner_core::model::Model,
     dump: [f64; 4],
     from: u32,
+    /// How far the heap's top stands above the dump pose's tip, m.
+    height: f64,
 }
 
 impl CyclePlanner for SpoilHeap {
@@ -427,7 +429,7 @@ impl CyclePlanner for SpoilHeap {
         let heap = [
             [3.0, 0.0],
             [r - 0.05, 0.0],
-            [r, from[1] + 0.5],
+            [r, from[1] + self.height],
             [r + 0.05, 0.0],
             [12.0, 0.0],
         ];
@@ -435,6 +437,10 @@ impl CyclePlanner for SpoilHeap {
         Ok(plan)
     }
 }
+
+/// A heap too tall for the lifted moves ([`crate::transfer`]) to clear,
+/// m above the dump pose's tip.
+const TALL_HEAP: f64 = 6.0;
 
 /// A two-cycle session with the [`SpoilHeap`] planner from cycle `from`;
 /// None (the test skips) in a debug build.
@@ -448,6 +454,7 @@ fn spoil_heap_session(from: u32) -> Option<(SessionResult, PlantRun)> {
             model: model.clone(),
             dump,
             from,
+            height: TALL_HEAP,
         })
     };
     Some(hooked_session(&config, &rt, &scenario, 2, false, &mut hook))
@@ -1620,5 +1627,73 @@ fn a_streaming_thread_that_ends_ends_the_loop_instead_of_a_wait_for_the_dig() {
     assert_eq!(
         report.stopped.as_deref(),
         Some("the streaming thread ended")
+    );
+}
+
+/// Cycle 0's real plan with a [`SpoilHeap`] `height` m above the dump
+/// pose's tip, against the scripted streaming end: the report and the
+/// motions streamed.
+fn scripted_heap(height: f64) -> Option<(Config, Scenario, LoopReport, Streamed)> {
+    let (config, rt, scenario) = release_setup()?;
+    let mut planner = SpoilHeap {
+        inner: sqp_planner(&config, &rt, &scenario),
+        model: planner_core::model::Model::new(&config.machine).expect("model"),
+        dump: rt.cycle.dump_pose,
+        from: 0,
+        height,
+    };
+    let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 1, &mut planner);
+    Some((config, scenario, report, streamed))
+}
+
+#[test]
+fn a_move_that_would_cut_a_low_heap_is_lifted_over_it_and_one_over_a_tall_heap_is_not() {
+    let Some((config, _, report, streamed)) = scripted_heap(0.5) else {
+        return;
+    };
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    let c0 = &report.cycles[0];
+    assert!(c0.dig.as_ref().is_some_and(|d| d.complete), "{c0:?}");
+    let lifted: Vec<&String> = c0
+        .events
+        .iter()
+        .filter(|e| e.contains("would cut the ground as one straight move: lifted, as two"))
+        .collect();
+    assert!(!lifted.is_empty(), "{:?}", c0.events);
+    println!("{lifted:?}");
+    assert!(
+        !c0.events.iter().any(|e| e.contains("rejected")),
+        "{:?}",
+        c0.events
+    );
+    // Every transfer move streamed clears the heap (checked again here,
+    // on the ground the motion carries), and a lifted one is two moves.
+    let [m] = <[Motion; 1]>::try_from(streamed.motions).expect("one motion");
+    let model = planner_core::model::Model::new(&config.machine).expect("model");
+    let mut data = planner_core::model::Data::new(&model);
+    let transfers: Vec<&Segment> = m
+        .segments
+        .iter()
+        .filter(|s| matches!(s.kind, SegmentKind::ToEntry | SegmentKind::ToDump))
+        .collect();
+    assert_eq!(transfers.len(), 2 + lifted.len(), "{:?}", c0.events);
+    for s in transfers {
+        let t = &s.trajectory;
+        crate::clearance::check_transfer(&model, &mut data, &m.terrain, "a streamed move", t)
+            .expect("clear of the heap");
+    }
+    // A heap too tall to lift over is still refused before anything moves.
+    let Some((_, _, tall, streamed)) = scripted_heap(TALL_HEAP) else {
+        return;
+    };
+    assert!(streamed.motions.is_empty());
+    assert!(
+        tall.cycles[0]
+            .events
+            .iter()
+            .any(|e| e.starts_with("motion rejected: the move to the")
+                && e.contains("with the boom raised by up to 0.6 rad, it cuts the ground too")),
+        "{:?}",
+        tall.cycles[0].events
     );
 }

@@ -20,6 +20,7 @@ mod plant_thread;
 mod stop_flag;
 mod stream;
 mod supervisor;
+mod transfer;
 
 use std::process::ExitCode;
 

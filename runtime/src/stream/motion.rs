@@ -14,8 +14,11 @@ use planner_core::params::{JointLimits, NJ};
 use planner_core::terrain::DefaultTerrain;
 use planner_core::trajectory::{InterpolationMode, Sample, Trajectory, TrajectoryError};
 
-/// Most segments per motion.
-pub const MAX_SEGMENTS: usize = 6;
+/// Most segments per motion: a cycle's is the move to the entry, a
+/// settle, the dig, a settle, the move to the dump pose and the dwell, and
+/// each move can be two when it is lifted over the ground
+/// ([`crate::transfer`]).
+pub const MAX_SEGMENTS: usize = 8;
 
 /// What a segment is for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
