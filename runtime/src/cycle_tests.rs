@@ -1697,3 +1697,86 @@ fn a_move_that_would_cut_a_low_heap_is_lifted_over_it_and_one_over_a_tall_heap_i
         tall.cycles[0].events
     );
 }
+
+/// A transport whose `send` panics once it has sent `sends` frames: a
+/// defect on the streaming thread, which is the one that sends.
+struct PanicsAfterSends<T> {
+    inner: T,
+    sends: u32,
+}
+
+impl<T: can_io::transport::CanTransport> can_io::transport::CanTransport for PanicsAfterSends<T> {
+    type Error = T::Error;
+
+    fn send(&mut self, frame: &can_io::Frame) -> Result<(), Self::Error> {
+        if self.sends == 0 {
+            panic!("transport defect");
+        }
+        self.sends -= 1;
+        self.inner.send(frame)
+    }
+
+    fn recv_timeout(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<can_io::transport::Received>, Self::Error> {
+        self.inner.recv_timeout(timeout)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<can_io::transport::Received>, Self::Error> {
+        self.inner.try_recv()
+    }
+
+    fn now(&self) -> can_io::Timestamp {
+        self.inner.now()
+    }
+}
+
+#[test]
+fn a_streaming_thread_that_panics_ends_the_session_with_how_far_the_loop_got() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let error = within(Duration::from_secs(120), move || {
+        use can_io::transport::inproc::{BusConfig, InProcessBus};
+        let bus = InProcessBus::new(BusConfig {
+            bitrate: rt.can.bitrate,
+            ..BusConfig::default()
+        });
+        let plant = hil_sim::Plant::new(
+            &config.machine,
+            scenario.params.soil,
+            &scenario.params.terrain,
+            scenario.params.initial_keypoints[0],
+            hil_sim::PlantSettings::default(),
+        )
+        .expect("plant");
+        let stop = AtomicBool::new(false);
+        let runtime = PanicsAfterSends {
+            inner: bus.connect("runtime"),
+            // About 2 s of setpoints (four per 10 ms period, and the
+            // heartbeats): into cycle 0's move to its entry.
+            sends: 800,
+        };
+        std::thread::scope(|s| {
+            s.spawn(|| crate::plant_thread::run_plant(plant, &bus, &stop, false));
+            let _stop = crate::stop_flag::SetOnDrop(&stop);
+            crate::onboard::run_session(
+                &config,
+                &rt,
+                &scenario,
+                runtime,
+                2,
+                false,
+                &mut |_| {},
+                None,
+            )
+            .err()
+        })
+    });
+    let error = error.expect("the session fails");
+    assert!(
+        error.starts_with("streaming thread panicked; the cycle loop began 1 cycle, 0 of them dug, and ended: the streaming thread ended"),
+        "{error}"
+    );
+}

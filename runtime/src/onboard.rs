@@ -35,6 +35,18 @@ pub struct SessionResult {
     pub start_ns: u64,
 }
 
+/// How far the loop got, for an error that has no session result: the
+/// cycles it began, those that dug, and why it stopped.
+fn loop_summary(report: &LoopReport) -> String {
+    let begun = report.cycles.len();
+    let dug = report.cycles.iter().filter(|c| c.dig.is_some()).count();
+    format!(
+        "the cycle loop began {begun} {}, {dug} of them dug, and ended: {}",
+        if begun == 1 { "cycle" } else { "cycles" },
+        report.stopped.as_deref().unwrap_or("all cycles done")
+    )
+}
+
 /// The service names of `rt`.
 pub fn service_names(rt: &RuntimeConfig) -> ServiceNames {
     ServiceNames {
@@ -177,9 +189,11 @@ pub fn run_session<T: CanTransport + Send>(
         );
         let report = lp.run(planner.as_mut());
         drop(stop_streaming);
+        // Without the streaming thread's figures there is no session result,
+        // but the error says how far the loop got.
         let stream = h
             .join()
-            .map_err(|_| "streaming thread panicked".to_string())?
+            .map_err(|_| format!("streaming thread panicked; {}", loop_summary(&report)))?
             .map_err(|e| e.to_string())?;
         Ok((report, stream))
     })?;
