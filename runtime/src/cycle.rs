@@ -771,7 +771,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             let fallback = last_valid.is_some() && !stale;
             // What a plan of this cycle's own falls back on if its moves
             // cannot be built (`last_valid` moves on to it first).
-            let prior_valid = last_valid.clone().filter(|_| fallback);
+            let mut prior_valid = last_valid.clone().filter(|_| fallback);
             if !fallback && !matches!(&result, Ok(p) if p.valid()) {
                 if let Some(id) = last_motion {
                     // Holding stops the machine where it is: let the running
@@ -896,7 +896,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         // cut the ground falls back as a plan that is not
                         // valid does; the fallback's moves are checked in turn.
                         let own = self.report.cycles[k as usize].fallback.is_none();
-                        if let Some(p) = prior_valid.clone().filter(|_| own) {
+                        if let Some(p) = prior_valid.take().filter(|_| own) {
                             self.reject_motion(k, "motion", &e, true);
                             self.report.cycles[k as usize].fallback = Some(p.cycle);
                             last_valid = Some(p.clone());

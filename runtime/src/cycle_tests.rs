@@ -384,8 +384,9 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
 }
 
 /// The real planner, with a narrow spoil heap added to the ground of the
-/// plans from cycle `from` on, between the dump pose and the entry, as high
-/// as the dump pose: the dig itself stays as planned, the transfer moves to
+/// plans from cycle `from` on, between the dump pose and the entry, `height`
+/// m above the dump pose's tip ([`crate::transfer::spoil_heap`]): the dig
+/// itself stays as planned, the transfer moves to
 /// and from it would hit the heap (the one back to the dump pose does, on
 /// the shipped config). After cycle 0 the plan is cycle 0's again (its
 /// keypoints, on the heap), so that the geometry does not depend on what
@@ -417,23 +418,8 @@ impl CyclePlanner for SpoilHeap {
                 ..first.clone()
             };
         }
-        let mut data = planner_core::model::Data::new(&self.model);
-        let mut tip = |q: &[f64; 4]| {
-            planner_core::constraints::keypoint_geometry(&self.model, &mut data, q)
-                .tip
-                .rz()
-        };
-        let (from, to) = (tip(&self.dump), tip(&plan.keypoints[0]));
-        let r = 0.5 * (from[0] + to[0]);
-        assert!((from[0] - to[0]).abs() > 0.3, "{from:?} {to:?}");
-        let heap = [
-            [3.0, 0.0],
-            [r - 0.05, 0.0],
-            [r, from[1] + self.height],
-            [r + 0.05, 0.0],
-            [12.0, 0.0],
-        ];
-        plan.terrain = DefaultTerrain::new(&heap).expect("heap");
+        plan.terrain =
+            crate::transfer::spoil_heap(&self.model, &self.dump, &plan.keypoints[0], self.height);
         Ok(plan)
     }
 }

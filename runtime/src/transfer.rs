@@ -152,6 +152,35 @@ pub fn plan_transfer(
     ))
 }
 
+/// Flat ground with a narrow heap halfway between the tips at `from` and
+/// `to` (which must lie 0.3 m apart or more), `height` m above the tip at
+/// `from`: the test ground of this module's and the cycle loop's tests.
+#[cfg(test)]
+pub(crate) fn spoil_heap(
+    model: &Model,
+    from: &[f64; NJ],
+    to: &[f64; NJ],
+    height: f64,
+) -> DefaultTerrain {
+    let mut data = Data::new(model);
+    let mut tip = |q: &[f64; NJ]| {
+        planner_core::constraints::keypoint_geometry(model, &mut data, q)
+            .tip
+            .rz()
+    };
+    let (from, to) = (tip(from), tip(to));
+    assert!((from[0] - to[0]).abs() > 0.3, "{from:?} {to:?}");
+    let r = 0.5 * (from[0] + to[0]);
+    DefaultTerrain::new(&[
+        [3.0, 0.0],
+        [r - 0.05, 0.0],
+        [r, from[1] + height],
+        [r + 0.05, 0.0],
+        [12.0, 0.0],
+    ])
+    .expect("heap")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -197,18 +226,7 @@ mod tests {
         /// tip and the entry's, `height` m above the dump pose's tip (the
         /// two tips lie almost above each other, so no lift clears it).
         fn heap(&self, height: f64) -> DefaultTerrain {
-            let mut data = Data::new(&self.model);
-            let mut tip = |q: &[f64; NJ]| keypoint_geometry(&self.model, &mut data, q).tip.rz();
-            let (from, to) = (tip(&self.dump), tip(&self.entry));
-            let r = 0.5 * (from[0] + to[0]);
-            DefaultTerrain::new(&[
-                [3.0, 0.0],
-                [r - 0.05, 0.0],
-                [r, from[1] + height],
-                [r + 0.05, 0.0],
-                [12.0, 0.0],
-            ])
-            .expect("heap")
+            spoil_heap(&self.model, &self.dump, &self.entry, height)
         }
     }
 

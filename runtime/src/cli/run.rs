@@ -8,7 +8,7 @@
 //! (`excavator command stop|resume|reset`); Ctrl-C makes a controlled stop
 //! and ends.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use can_io::transport::inproc::{BusConfig, InProcessBus};
 use clap::Args;
@@ -123,7 +123,7 @@ pub fn inproc_session(
         });
         let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant, recording.plant_samples));
         // Both end also when the session unwinds (a defect).
-        let (stop_plant_guard, _stop_log_guard) = (SetOnDrop(&stop_plant), SetOnDrop(&stop_log));
+        let (stop_plant_guard, stop_log_guard) = (SetOnDrop(&stop_plant), SetOnDrop(&stop_log));
         let session = run_session(
             config,
             rt,
@@ -138,7 +138,7 @@ pub fn inproc_session(
         let plant = plant
             .join()
             .map_err(|_| "plant thread panicked".to_string())?;
-        stop_log.store(true, Ordering::Release);
+        drop(stop_log_guard);
         let lines = match recorder {
             Some(h) => Some(
                 h.join()
