@@ -19,7 +19,9 @@
 //! swing the bucket through the air. Then, once the running motion has
 //! finished (the dump and the return), the supervisor holds as it does
 //! without a last valid plan; the loop tries two cold plans and ends if
-//! neither is valid. A supervisor stop (hold, fault, e-stop) or a
+//! neither is valid, or if the valid one's moves would cut the ground too.
+//! A valid plan whose moves cannot be built, with nothing to fall back on,
+//! holds the same way (after the running motion). A supervisor stop (hold, fault, e-stop) or a
 //! termination signal ends the loop too (after a controlled stop). A
 //! planner call that panics is a planner failure with reason `panic`, and
 //! the planner is not called again ([`crate::planner_guard`]).
@@ -355,6 +357,40 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             Ok(())
         } else {
             Err(Stop::Supervisor(self.last_stop(State::Hold)))
+        }
+    }
+
+    /// Before a hold for want of a plan (`what`) in cycle `k`: holding
+    /// stops the machine where it is, so the running motion (the last
+    /// cycle's dump and return) runs to its end first. When the operator
+    /// resumes that motion from a stop, the machine is at the dump pose
+    /// and `last_motion` is behind it.
+    fn finish_running(
+        &mut self,
+        k: u32,
+        what: &str,
+        last_motion: &mut Option<u64>,
+        pose: &mut [f64; NJ],
+    ) -> Result<(), Stop> {
+        let Some(id) = *last_motion else {
+            return Ok(());
+        };
+        (self.progress)(&format!("cycle {k}: {what}, finishing the running motion"));
+        if let Err(e) = self.wait_for_motion(id) {
+            self.await_operator(e, k)?;
+            *last_motion = None;
+            *pose = self.settings.cycle.dump_pose;
+        }
+        Ok(())
+    }
+
+    /// How the loop ends in a hold it asked for: once the supervisor has
+    /// stopped (it may be a fault or an e-stop that came first, which the
+    /// report then names).
+    fn held(&mut self) -> Stop {
+        match self.wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping()) {
+            Ok(()) => Stop::Supervisor(self.last_stop(self.state())),
+            Err(e) => e,
         }
     }
 
@@ -773,23 +809,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             // cannot be built (`last_valid` moves on to it first).
             let mut prior_valid = last_valid.clone().filter(|_| fallback);
             if !fallback && !matches!(&result, Ok(p) if p.valid()) {
-                if let Some(id) = last_motion {
-                    // Holding stops the machine where it is: let the running
-                    // cycle dump its bucket and return first.
-                    (self.progress)(&format!("cycle {k}: no plan, finishing the running motion"));
-                    if let Err(e) = self.wait_for_motion(id) {
-                        match self.await_operator(e, k) {
-                            Ok(()) => {
-                                // Recovered: the aborted motion is behind us.
-                                last_motion = None;
-                                pose = self.settings.cycle.dump_pose;
-                            }
-                            Err(e) => {
-                                self.finish(e);
-                                return self.report;
-                            }
-                        }
-                    }
+                if let Err(e) = self.finish_running(k, "no plan", &mut last_motion, &mut pose) {
+                    self.finish(e);
+                    return self.report;
                 }
             }
             let chosen = match result {
@@ -839,6 +861,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     None
                 }
             };
+            // The loop's cold replans in a hold run once a cycle: when the
+            // moves of the plan they give cannot be built either, the loop ends.
+            let mut recovered = false;
             let mut plan = match chosen {
                 Some(p) => p,
                 None => match last_valid.as_ref().filter(|_| fallback) {
@@ -848,16 +873,19 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     }
                     None => match self.recover(&mut planner, k, &terrain) {
                         // The supervisor held (no fallback); a cold plan resumed it.
-                        Some(p) => {
+                        Ok(Some(p)) => {
+                            recovered = true;
                             pose = self.shared.pose().unwrap_or(pose);
                             last_valid = Some(p.clone());
                             p
                         }
-                        None => {
-                            let r = self.wait_for(Duration::from_secs(1), "the hold", |s| {
-                                s.state().stopping()
-                            });
-                            self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                        Ok(None) => {
+                            let e = self.held();
+                            self.finish(e);
+                            return self.report;
+                        }
+                        Err(e) => {
+                            self.finish(e);
                             return self.report;
                         }
                     },
@@ -903,10 +931,36 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                             plan = p;
                             continue;
                         }
+                        // No plan to fall back on: hold as without a valid
+                        // plan, once the running motion has dumped and returned.
+                        if let Err(stop) =
+                            self.finish_running(k, "no motion", &mut last_motion, &mut pose)
+                        {
+                            self.finish(stop);
+                            return self.report;
+                        }
                         self.reject_motion(k, "motion", &e, false);
-                        let r = self
-                            .wait_for(Duration::from_secs(1), "the hold", |s| s.state().stopping());
-                        self.finish(r.err().unwrap_or(Stop::Supervisor(State::Hold)));
+                        let cold = if recovered {
+                            Ok(None)
+                        } else {
+                            recovered = true;
+                            self.recover(&mut planner, k, &terrain)
+                        };
+                        match cold {
+                            Ok(Some(p)) => {
+                                // The cold plan is this cycle's own.
+                                self.report.cycles[k as usize].fallback = None;
+                                pose = self.shared.pose().unwrap_or(pose);
+                                last_valid = Some(p.clone());
+                                plan = p;
+                                continue;
+                            }
+                            Ok(None) => {
+                                let stop = self.held();
+                                self.finish(stop);
+                            }
+                            Err(stop) => self.finish(stop),
+                        }
                         return self.report;
                     }
                 };
@@ -987,20 +1041,30 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// error publishes nothing, as a failed cold retry does not). The
     /// planning before the hold is a plan of its own (published and counted
     /// when it returned one): the hold came between, and the cycle's record
-    /// keeps its failure.
+    /// keeps its failure, and a valid cold plan takes the record's `plan`
+    /// (what was there moves to `rejected`), resumed or not.
+    ///
+    /// `Ok(None)`: no valid plan, or the supervisor did not hold or did
+    /// not resume; `Err`: a termination signal or the streaming thread's
+    /// end came first.
     fn recover(
         &mut self,
         planner: &mut dyn CyclePlanner,
         k: u32,
         terrain: &DefaultTerrain,
-    ) -> Option<CyclePlan> {
+    ) -> Result<Option<CyclePlan>, Stop> {
         let until = Instant::now() + Duration::from_secs(2);
         while self.state() != State::Hold && Instant::now() < until {
             self.pump();
-            std::thread::sleep(Duration::from_millis(5));
+            if self.streaming_ended() {
+                return Err(Stop::StreamingEnded);
+            }
+            if !(self.wait)(Duration::from_millis(5)) {
+                return Err(Stop::Signal);
+            }
         }
         if self.state() != State::Hold {
-            return None;
+            return Ok(None);
         }
         // Time the attempts so far took, us.
         let mut spent: u64 = 0;
@@ -1042,31 +1106,35 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
             self.shared.planner.record(false, p.plan_time_us);
             (self.publish)(&p);
+            let record = &mut self.report.cycles[k as usize];
+            record.rejected = record.plan.replace(p.clone());
             // The streaming thread holds the resume until the stop ramp
             // ends. (`wait_for` would give up at once: the state is Hold.)
             self.control(Trigger::Resume);
-            let ready = self.wait_ready(Duration::from_secs(10));
+            let ready = self.wait_ready(Duration::from_secs(10))?;
             self.pump();
-            if matches!(ready, Ok(true)) {
+            if !ready {
                 self.note(
                     Some(k),
-                    format!(
-                        "recovered with a cold plan (attempt {attempt}), {:.1} ms of planning",
-                        p.plan_time_us as f64 * 1e-3
-                    ),
+                    format!("cold replan {attempt} valid, but the supervisor did not resume within 10 s"),
                 );
-                let record = &mut self.report.cycles[k as usize];
-                record.rejected = record.plan.replace(p.clone());
-                return Some(p);
+                return Ok(None);
             }
-            return None;
+            self.note(
+                Some(k),
+                format!(
+                    "recovered with a cold plan (attempt {attempt}), {:.1} ms of planning",
+                    p.plan_time_us as f64 * 1e-3
+                ),
+            );
+            return Ok(Some(p));
         }
         // No valid plan: what the planning came to, if it was a plan.
         if let Some(p) = rejected {
             self.shared.planner.record(false, p.plan_time_us);
             (self.publish)(&p);
         }
-        None
+        Ok(None)
     }
 
     /// Cycle `k`'s motion from `from`: to `plan`'s entry, the dig, to the

@@ -390,7 +390,9 @@ fn an_operator_stop_in_a_dig_and_a_resume_retreat_along_the_cut_and_the_next_cyc
 /// and from it would hit the heap (the one back to the dump pose does, on
 /// the shipped config). After cycle 0 the plan is cycle 0's again (its
 /// keypoints, on the heap), so that the geometry does not depend on what
-/// the paced plant dug: cycle 0's plan is the same in every run.
+/// the paced plant dug: cycle 0's plan is the same in every run (and a
+/// cold plan of a later cycle is cycle 0's too). Every call for cycle
+/// `fails_at` fails.
 struct SpoilHeap {
     inner: SqpPlanner,
     model: planner_core::model::Model,
@@ -398,6 +400,9 @@ struct SpoilHeap {
     from: u32,
     /// How far the heap's top stands above the dump pose's tip, m.
     height: f64,
+    fails_at: Option<u32>,
+    /// Cycle 0's plan.
+    first: Option<CyclePlan>,
 }
 
 impl CyclePlanner for SpoilHeap {
@@ -407,11 +412,17 @@ impl CyclePlanner for SpoilHeap {
         terrain: &DefaultTerrain,
         previous: Option<&CyclePlan>,
     ) -> Result<CyclePlan, PlanFailure> {
+        if self.fails_at == Some(cycle) {
+            return Err(no_plan(cycle));
+        }
         let mut plan = self.inner.plan(cycle, terrain, previous)?;
+        if cycle == 0 && self.first.is_none() {
+            self.first = Some(plan.clone());
+        }
         if cycle < self.from {
             return Ok(plan);
         }
-        if let Some(first) = previous.filter(|p| p.cycle == 0) {
+        if let Some(first) = self.first.as_ref().filter(|_| cycle > 0) {
             plan = CyclePlan {
                 cycle,
                 terrain: plan.terrain,
@@ -431,6 +442,16 @@ const TALL_HEAP: f64 = 6.0;
 /// A two-cycle session with the [`SpoilHeap`] planner from cycle `from`;
 /// None (the test skips) in a debug build.
 fn spoil_heap_session(from: u32) -> Option<(SessionResult, PlantRun)> {
+    spoil_heap_session_of(2, from, None)
+}
+
+/// [`spoil_heap_session`] of `cycles` cycles, whose planner fails every
+/// call for cycle `fails_at`.
+fn spoil_heap_session_of(
+    cycles: u32,
+    from: u32,
+    fails_at: Option<u32>,
+) -> Option<(SessionResult, PlantRun)> {
     let (config, rt, scenario) = release_setup()?;
     let model = planner_core::model::Model::new(&config.machine).expect("model");
     let dump = rt.cycle.dump_pose;
@@ -441,9 +462,13 @@ fn spoil_heap_session(from: u32) -> Option<(SessionResult, PlantRun)> {
             dump,
             from,
             height: TALL_HEAP,
+            fails_at,
+            first: None,
         })
     };
-    Some(hooked_session(&config, &rt, &scenario, 2, false, &mut hook))
+    Some(hooked_session(
+        &config, &rt, &scenario, cycles, false, &mut hook,
+    ))
 }
 
 #[test]
@@ -511,6 +536,63 @@ fn a_valid_plan_whose_moves_would_cut_the_ground_falls_back_on_the_last_valid_pl
     );
     // The fallback ran over the ground as dug: its dig is recorded.
     assert!(c1.dig.as_ref().is_some_and(|d| d.complete), "{c1:?}");
+    assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
+}
+
+/// Cycle 1 has no plan and runs cycle 0's again; cycle 2's plan is valid,
+/// but its moves would hit a spoil heap, and there is nothing to fall back
+/// on (cycle 1 was the fallback). The hold waits for cycle 1's motion to
+/// dump and return, as a hold for want of a plan does, and the loop's cold
+/// replans run; theirs hit the heap too, and the loop ends in the hold.
+/// Before, the hold came at once and stopped cycle 1's motion on its way
+/// to the dump pose with the bucket full, and no cold replan was tried.
+#[test]
+fn a_valid_plan_whose_moves_cut_the_ground_with_no_fallback_holds_after_the_running_dump() {
+    let Some((session, plant)) = spoil_heap_session_of(3, 2, Some(1)) else {
+        return;
+    };
+    let report = &session.cycles;
+    assert_eq!(report.cycles.len(), 3, "{:?}", report.stopped);
+    let c1 = &report.cycles[1];
+    assert_eq!(c1.fallback, Some(0), "{c1:?}");
+    assert!(c1.dig.as_ref().is_some_and(|d| d.complete), "{c1:?}");
+    let c2 = &report.cycles[2];
+    assert!(c2.motion.is_none(), "{c2:?}");
+    assert_eq!(c2.fallback, None);
+    // The cold replan's plan is the record's, the cycle's first plan it
+    // replaced is kept beside it; both were valid, both had their moves
+    // rejected.
+    assert!(c2.plan.as_ref().is_some_and(|p| p.valid()), "{c2:?}");
+    assert!(c2.rejected.as_ref().is_some_and(|p| p.valid()), "{c2:?}");
+    let rejected = c2
+        .events
+        .iter()
+        .filter(|e| e.starts_with("motion rejected: the move to the"))
+        .count();
+    assert_eq!(rejected, 2, "{:?}", c2.events);
+    assert!(
+        c2.events
+            .iter()
+            .any(|e| e.starts_with("recovered with a cold plan (attempt 1)")),
+        "{:?}",
+        c2.events
+    );
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: plan for cycle 2 rejected by the checker (motion), no valid plan to fall back on")
+    );
+    // Every hold came with the machine at rest (Ready), none stopped a motion.
+    let holds: Vec<_> = report
+        .transitions
+        .iter()
+        .filter(|t| t.to == State::Hold)
+        .collect();
+    assert_eq!(holds.len(), 2, "{:?}", report.transitions);
+    assert!(
+        holds.iter().all(|t| t.from == State::Ready),
+        "{:?}",
+        report.transitions
+    );
     assert_eq!(plant.cycles.len(), 2, "{:?}", plant.cycles);
 }
 
@@ -1627,6 +1709,8 @@ fn scripted_heap(height: f64) -> Option<(Config, Scenario, LoopReport, Streamed)
         dump: rt.cycle.dump_pose,
         from: 0,
         height,
+        fails_at: None,
+        first: None,
     };
     let (report, streamed, _, _) = scripted_session(&config, &rt, &scenario, 1, &mut planner);
     Some((config, scenario, report, streamed))

@@ -194,7 +194,7 @@ pub fn run_session<T: CanTransport + Send>(
         let stream = h
             .join()
             .map_err(|_| format!("streaming thread panicked; {}", loop_summary(&report)))?
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| format!("{e}; {}", loop_summary(&report)))?;
         Ok((report, stream))
     })?;
     Ok(SessionResult {

@@ -128,13 +128,22 @@ pub fn plan_transfer(
         PitEnd::From => from,
         PitEnd::To => to,
     };
+    // The error says what was tried: the largest lift checked against the
+    // ground, else why none was.
+    let mut checked = None;
+    let mut unplanned = None;
     for lift in BOOM_LIFTS {
         let Some(via) = raised(limits.model, data, limits.limits, over, lift) else {
             break;
         };
-        let (Ok(a), Ok(b)) = (limits.straight(from, &via), limits.straight(&via, to)) else {
-            continue;
+        let (a, b) = match (limits.straight(from, &via), limits.straight(&via, to)) {
+            (Ok(a), Ok(b)) => (a, b),
+            (Err(e), _) | (_, Err(e)) => {
+                unplanned = Some(e);
+                continue;
+            }
         };
+        checked = Some(lift);
         let clear = |data: &mut Data, leg: &Trajectory| {
             check_transfer(limits.model, data, ground, what, leg).is_ok()
         };
@@ -145,11 +154,17 @@ pub fn plan_transfer(
             });
         }
     }
-    Err(format!(
-        "{cut}; lifted over the pose it {} with the boom raised by up to {} rad, it cuts the ground too",
-        pit.pose(),
-        BOOM_LIFTS[BOOM_LIFTS.len() - 1]
-    ))
+    let pose = pit.pose();
+    Err(match (checked, unplanned) {
+        (Some(lift), _) => format!(
+            "{cut}; lifted over the pose it {pose} with the boom raised by up to {lift} rad, it cuts the ground too"
+        ),
+        (None, Some(e)) => format!("{cut}; no lifted move over the pose it {pose} could be planned: {e}"),
+        (None, None) => format!(
+            "{cut}; the boom has no room at the pose it {pose} to lift it over (its range ends within {} rad)",
+            BOOM_LIFTS[0]
+        ),
+    })
 }
 
 /// Flat ground with a narrow heap halfway between the tips at `from` and
@@ -223,8 +238,8 @@ mod tests {
         }
 
         /// Flat ground with a narrow heap halfway between the dump pose's
-        /// tip and the entry's, `height` m above the dump pose's tip (the
-        /// two tips lie almost above each other, so no lift clears it).
+        /// tip and the entry's, `height` m above the dump pose's tip (6 m
+        /// is more than any lift clears).
         fn heap(&self, height: f64) -> DefaultTerrain {
             spoil_heap(&self.model, &self.dump, &self.entry, height)
         }
@@ -317,6 +332,29 @@ mod tests {
         );
         assert!(
             e.ends_with("; lifted over the pose it ends at with the boom raised by up to 0.6 rad, it cuts the ground too"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_cut_with_no_room_to_lift_the_boom_says_so_not_that_a_lift_was_tried() {
+        let s = setup();
+        let mut data = Data::new(&s.model);
+        let tall = s.heap(6.0);
+        let mut entry = s.entry;
+        entry[BOOM] = s.limits[BOOM].q_max - 0.01;
+        let e = plan_transfer(
+            &s.limits(),
+            &mut data,
+            &tall,
+            &s.dump,
+            &entry,
+            PitEnd::To,
+            "the move to the entry",
+        )
+        .expect_err("cuts the heap, and the boom is at its top");
+        assert!(
+            e.ends_with("; the boom has no room at the pose it ends at to lift it over (its range ends within 0.15 rad)"),
             "{e}"
         );
     }
