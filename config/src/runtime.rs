@@ -335,10 +335,14 @@ pub fn parse_runtime(
 
     let sv = &raw.supervisor;
     let period_ms = 1e3 / rate_hz;
+    // At least 1.5 periods of the slower feedback stream (ValveFeedback,
+    // 20 ms; AxisFeedback is 10 ms, can-io's table): below that the
+    // stream's E2E receiver would time out between two of its frames and
+    // discard every one.
     let feedback_timeout_ms = c.within(
         "supervisor.feedback_timeout_ms",
         sv.feedback_timeout_ms,
-        5.0,
+        30.0,
         1000.0,
     )?;
     let startup_timeout_ms = c.within(

@@ -116,7 +116,7 @@ fn out_of_range_values_name_key_value_and_range() {
             "feedback_timeout_ms",
             "1.0",
             "supervisor.feedback_timeout_ms",
-            "[5, 1000]",
+            "[30, 1000]",
         ),
         (
             "supervisor",

@@ -90,11 +90,14 @@ pub enum Trigger {
     Start,
     /// The motion queue ran empty.
     MotionFinished,
-    /// No usable feedback of `axis` for `age_s`.
+    /// No usable feedback (`stream`: AxisFeedback or ValveFeedback) of
+    /// `axis` for `age_s`.
     FeedbackTimeout {
         /// Axis.
         axis: Axis,
-        /// Age of its newest usable feedback, s.
+        /// The feedback message that stopped coming.
+        stream: can_io::MessageKind,
+        /// Age of its newest usable frame, s.
         age_s: f64,
     },
     /// Too many E2E errors in the window.
@@ -231,10 +234,15 @@ impl fmt::Display for Trigger {
             }
             Trigger::Start => write!(f, "start: motion queued"),
             Trigger::MotionFinished => write!(f, "motion finished"),
-            Trigger::FeedbackTimeout { axis, age_s } => {
+            Trigger::FeedbackTimeout {
+                axis,
+                stream,
+                age_s,
+            } => {
                 write!(
                     f,
-                    "feedback timeout: {axis:?} silent for {:.1} ms",
+                    "feedback timeout: {axis:?} {} silent for {:.1} ms",
+                    stream.name(),
                     age_s * 1e3
                 )
             }
@@ -495,6 +503,7 @@ mod tests {
         [
             Trigger::FeedbackTimeout {
                 axis: AX,
+                stream: can_io::MessageKind::AxisFeedback,
                 age_s: 0.06,
             },
             Trigger::E2eErrors { count: 6, limit: 5 },

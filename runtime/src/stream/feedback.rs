@@ -1,7 +1,8 @@
 //! The runtime's view of the machine from the CAN feedback: per axis the
 //! newest usable `AxisFeedback` turned back into joint angle and rate
 //! (inverse of the setpoint conversion through the linkage), its age, the
-//! fault bits of `ValveFeedback`, and the E2E status counts per stream.
+//! fault bits of `ValveFeedback` and theirs, and the E2E status counts per
+//! stream.
 
 use can_io::{AxisFeedback, AxisStatus, E2eStatus, StreamStatus, Timestamp, ValveFeedback};
 use hil_sim::actuator::Actuator;
@@ -45,6 +46,9 @@ pub struct AxisView {
     pub at: Option<Timestamp>,
     /// Valve fault bits of the newest ValveFeedback.
     pub valve_faults: u8,
+    /// When the newest usable ValveFeedback arrived (None: never). Its
+    /// fault bits are only as fresh as this.
+    pub valve_at: Option<Timestamp>,
 }
 
 /// The machine as the feedback shows it.
@@ -71,6 +75,7 @@ impl FeedbackView {
                 status: AxisStatus::EMPTY,
                 at: None,
                 valve_faults: 0,
+                valve_at: None,
             }; NJ],
             e2e: [[0; E2E_COUNTERS]; E2E_STREAMS],
         }
@@ -101,11 +106,12 @@ impl FeedbackView {
         self.axes[j].at = Some(at);
     }
 
-    /// A usable ValveFeedback.
-    pub fn valve_feedback(&mut self, vf: &ValveFeedback) {
+    /// A usable ValveFeedback received at `at`.
+    pub fn valve_feedback(&mut self, vf: &ValveFeedback, at: Timestamp) {
         let j = vf.axis as usize;
         if j < NJ {
             self.axes[j].valve_faults = vf.faults.bits();
+            self.axes[j].valve_at = Some(at);
         }
     }
 
@@ -152,23 +158,36 @@ impl FeedbackView {
         core::array::from_fn(|j| self.axes[j].qd)
     }
 
-    /// Age of the oldest axis' newest feedback at `now`, us (u64::MAX: an
-    /// axis never reported), and that axis.
+    /// Age of the oldest axis' newest AxisFeedback at `now`, us (u64::MAX:
+    /// an axis never reported), and that axis.
     pub fn oldest(&self, now: Timestamp) -> (usize, u64) {
-        let mut worst = (0, 0u64);
-        for (j, a) in self.axes.iter().enumerate() {
-            let age = a.at.map_or(u64::MAX, |t| now.0.saturating_sub(t.0));
-            if age > worst.1 {
-                worst = (j, age);
-            }
-        }
-        worst
+        oldest_of(now, self.axes.iter().map(|a| a.at))
     }
 
-    /// Every axis has reported at least once.
-    pub fn all_reported(&self) -> bool {
-        self.axes.iter().all(|a| a.at.is_some())
+    /// The same for the ValveFeedback.
+    pub fn oldest_valve(&self, now: Timestamp) -> (usize, u64) {
+        oldest_of(now, self.axes.iter().map(|a| a.valve_at))
     }
+
+    /// Every axis has sent both its feedbacks at least once.
+    pub fn all_reported(&self) -> bool {
+        self.axes
+            .iter()
+            .all(|a| a.at.is_some() && a.valve_at.is_some())
+    }
+}
+
+/// The oldest of the axes' arrival times `at` (joint order) at `now`: the
+/// axis and the age, us (u64::MAX: never).
+fn oldest_of(now: Timestamp, at: impl Iterator<Item = Option<Timestamp>>) -> (usize, u64) {
+    let mut worst = (0, 0u64);
+    for (j, t) in at.enumerate() {
+        let age = t.map_or(u64::MAX, |t| now.0.saturating_sub(t.0));
+        if age > worst.1 {
+            worst = (j, age);
+        }
+    }
+    worst
 }
 
 #[cfg(test)]

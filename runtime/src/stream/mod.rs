@@ -591,7 +591,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                     }
                     match message {
                         Message::AxisFeedback(fb) => self.fb.axis_feedback(&fb, r.at),
-                        Message::ValveFeedback(vf) => self.fb.valve_feedback(&vf),
+                        Message::ValveFeedback(vf) => self.fb.valve_feedback(&vf, r.at),
                         Message::EmergencyStop(EmergencyStop { sender, active, .. })
                             if sender != Node::Runtime =>
                         {

@@ -28,6 +28,8 @@ const AXES: [Axis; NJ] = [Axis::Swing, Axis::Boom, Axis::Stick, Axis::Bucket];
 pub(crate) struct Script {
     /// Axis that sends nothing.
     silent: Option<usize>,
+    /// Axis that sends no ValveFeedback (its AxisFeedback keeps coming).
+    valve_silent: Option<usize>,
     /// (axis, n): the axis's next n `AxisFeedback` frames are lost on the
     /// way (its alive counter still advances); n counts down to 0.
     lose: Option<(usize, u32)>,
@@ -128,7 +130,7 @@ impl Fake {
                 status: AxisStatus::EMPTY,
             });
             let _ = self.node.send(&encode(&fb, &self.addrs).unwrap());
-            if k.is_multiple_of(2) {
+            if k.is_multiple_of(2) && sc.valve_silent != Some(j) {
                 let vf = Message::ValveFeedback(ValveFeedback {
                     axis: AXES[j],
                     counter: self.counter(NJ + j, sc.repeat_counters),
@@ -599,6 +601,25 @@ fn feedback_timeout_faults_with_a_controlled_stop() {
             ..
         }
     ));
+    assert_controlled_stop(&out, 1.0);
+}
+
+/// An ECU whose ValveFeedback stops while its AxisFeedback keeps coming
+/// faults the machine: its fault bits would otherwise be the last ones it
+/// sent, for good.
+#[test]
+fn a_valve_feedback_that_stops_faults_with_a_controlled_stop() {
+    let out = fault_during_motion(State::Fault, |c| {
+        c.script.lock().unwrap().valve_silent = Some(3);
+    });
+    match reason_of(&out, State::Fault) {
+        Trigger::FeedbackTimeout {
+            axis: Axis::Bucket,
+            stream: can_io::MessageKind::ValveFeedback,
+            age_s,
+        } => assert!((0.2..0.25).contains(&age_s), "{age_s} s"),
+        t => panic!("{t}"),
+    }
     assert_controlled_stop(&out, 1.0);
 }
 

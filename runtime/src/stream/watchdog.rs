@@ -3,6 +3,14 @@
 //! tracking error that persists, valve fault bits, and the start-up check.
 //! Fixed storage; no allocation.
 //!
+//! Both feedback streams are watched. `feedback_timeout` is the limit on
+//! an axis' AxisFeedback; its ValveFeedback, sent at half that rate, may
+//! be as many of its own periods old (twice the time, 200 ms on the
+//! shipped 100 ms). Without that, an ECU whose ValveFeedback stopped (or
+//! failed every check) while its AxisFeedback kept coming would leave its
+//! last fault bits standing for good: a spool or pressure-sensor fault
+//! after that would never be seen.
+//!
 //! Times are the transport's clock, which is monotonic (SocketCAN's and the
 //! in-process bus's). Should a time still come earlier than one recorded
 //! (a clock that steps back), no difference underflows: the start-up and
@@ -10,7 +18,7 @@
 //! moves back with it (errors already counted age out one window later), so
 //! nothing fires without its full time.
 
-use can_io::{Axis, AxisStatus};
+use can_io::{Axis, AxisStatus, MessageKind};
 use excavator_config::SupervisorSettings;
 use planner_core::params::NJ;
 
@@ -97,20 +105,36 @@ impl Watchdog {
         let mut out = Triggers::new();
         let mut fault = false;
         let timeout_us = (self.cfg.feedback_timeout * 1e6) as u64;
-        let (axis, age) = fb.oldest(can_io::Timestamp(now_us));
+        let valve_timeout_us = timeout_us * u64::from(MessageKind::ValveFeedback.period_ms())
+            / u64::from(MessageKind::AxisFeedback.period_ms());
+        let now = can_io::Timestamp(now_us);
+        // A stream past its limit: (message, axis, age in us), the
+        // AxisFeedback first (u64::MAX: never received).
+        let (axis, age) = fb.oldest(now);
+        let (valve_axis, valve_age) = fb.oldest_valve(now);
+        let late = if age > timeout_us {
+            Some((MessageKind::AxisFeedback, axis, age))
+        } else if valve_age > valve_timeout_us {
+            Some((MessageKind::ValveFeedback, valve_axis, valve_age))
+        } else {
+            None
+        };
+        let fresh = late.is_none();
         if state == State::Init {
             self.started_us = self.started_us.min(now_us);
             let elapsed = now_us.saturating_sub(self.started_us);
-            if fb.all_reported() && age <= timeout_us {
+            if fb.all_reported() && fresh {
                 // Self test below, after the fault bits.
             } else if elapsed > (self.cfg.startup_timeout * 1e6) as u64 {
                 fault = true;
-                let _ = out.push(Trigger::StartupTimeout { axis: AXES[axis] });
+                let j = late.map_or(axis, |(_, j, _)| j);
+                let _ = out.push(Trigger::StartupTimeout { axis: AXES[j] });
             }
-        } else if age > timeout_us {
+        } else if let Some((stream, j, age)) = late {
             fault = true;
             let _ = out.push(Trigger::FeedbackTimeout {
-                axis: AXES[axis],
+                axis: AXES[j],
+                stream,
                 age_s: if age == u64::MAX {
                     f64::INFINITY
                 } else {
@@ -141,7 +165,7 @@ impl Watchdog {
                 break;
             }
         }
-        if state == State::Init && !fault && fb.all_reported() && age <= timeout_us {
+        if state == State::Init && !fault && fb.all_reported() && fresh {
             let _ = out.push(Trigger::SelfTestPassed);
         }
         match tracking_error {
@@ -192,7 +216,16 @@ mod tests {
         FeedbackView::new(*p.actuators(), *p.ranges())
     }
 
+    /// Both feedbacks of every axis at `at_us`.
     fn report(v: &mut FeedbackView, at_us: u64, status: AxisStatus) {
+        report_axes(v, at_us, status);
+        for axis in AXES {
+            v.valve_feedback(&valve(axis, ValveFaults::EMPTY), Timestamp(at_us));
+        }
+    }
+
+    /// Only the AxisFeedback of every axis at `at_us`.
+    fn report_axes(v: &mut FeedbackView, at_us: u64, status: AxisStatus) {
         for axis in AXES {
             let fb = AxisFeedback {
                 axis,
@@ -203,6 +236,17 @@ mod tests {
                 status,
             };
             v.axis_feedback(&fb, Timestamp(at_us));
+        }
+    }
+
+    fn valve(axis: Axis, faults: ValveFaults) -> ValveFeedback {
+        ValveFeedback {
+            axis,
+            counter: 0,
+            pressure_a: 1e5,
+            pressure_b: 1e5,
+            spool: 0.0,
+            faults,
         }
     }
 
@@ -243,6 +287,72 @@ mod tests {
             |t| matches!(t, Trigger::FeedbackTimeout { age_s, .. } if (*age_s - want).abs() < 1e-9),
         );
         assert!(fired, "{t:?}");
+    }
+
+    #[test]
+    fn a_valve_feedback_that_stops_faults_after_as_many_of_its_periods() {
+        let s = settings();
+        let limit_us = (s.feedback_timeout * 1e6) as u64;
+        // ValveFeedback comes every 20 ms, AxisFeedback every 10 ms.
+        let valve_limit_us = 2 * limit_us;
+        let mut w = Watchdog::new(s, 0);
+        let mut v = view();
+        report(&mut v, 1_000_000, AxisStatus::EMPTY);
+        // The boom's ValveFeedback comes on; the others' stop, while every
+        // AxisFeedback keeps coming.
+        let mut now = 1_000_000;
+        let mut check = |v: &mut FeedbackView, until: u64| {
+            let mut last = (Triggers::new(), false);
+            while now < until {
+                now += 10_000;
+                report_axes(v, now, AxisStatus::EMPTY);
+                v.valve_feedback(&valve(Axis::Boom, ValveFaults::EMPTY), Timestamp(now));
+                last = w.check(State::Active, v, now, None);
+                if last.1 {
+                    break;
+                }
+            }
+            (now, last)
+        };
+        let (at, (t, f)) = check(&mut v, 1_000_000 + valve_limit_us);
+        assert!(!f && t.is_empty(), "at {at} us: {t:?}");
+        let (at, (t, f)) = check(&mut v, 1_000_000 + valve_limit_us + 10_000);
+        assert!(f, "at {at} us: {t:?}");
+        assert_eq!(
+            t.as_slice(),
+            &[Trigger::FeedbackTimeout {
+                axis: Axis::Swing,
+                stream: MessageKind::ValveFeedback,
+                age_s: (valve_limit_us + 10_000) as f64 * 1e-6,
+            }]
+        );
+    }
+
+    #[test]
+    fn the_self_test_waits_for_the_valve_feedback_too() {
+        let s = settings();
+        let startup_us = (s.startup_timeout * 1e6) as u64;
+        let mut w = Watchdog::new(s, 0);
+        let mut v = view();
+        report_axes(&mut v, 10_000, AxisStatus::EMPTY);
+        let (t, f) = w.check(State::Init, &v, 10_000, None);
+        assert!(!f && t.is_empty(), "{t:?}");
+        for axis in [Axis::Swing, Axis::Boom, Axis::Bucket] {
+            v.valve_feedback(&valve(axis, ValveFaults::EMPTY), Timestamp(20_000));
+        }
+        report_axes(&mut v, startup_us + 10_000, AxisStatus::EMPTY);
+        let (t, f) = w.check(State::Init, &v, startup_us + 10_000, None);
+        assert!(f, "{t:?}");
+        assert_eq!(
+            t.as_slice(),
+            &[Trigger::StartupTimeout { axis: Axis::Stick }]
+        );
+        // Once it comes, the self test passes.
+        report(&mut v, startup_us + 20_000, AxisStatus::EMPTY);
+        w.restart(startup_us + 20_000);
+        let (t, f) = w.check(State::Init, &v, startup_us + 20_000, None);
+        assert!(!f);
+        assert_eq!(t.as_slice(), &[Trigger::SelfTestPassed]);
     }
 
     #[test]
@@ -290,14 +400,7 @@ mod tests {
         let mut w = Watchdog::new(settings(), 0);
         let mut v = view();
         report(&mut v, 0, AxisStatus::EMPTY);
-        v.valve_feedback(&ValveFeedback {
-            axis: Axis::Stick,
-            counter: 0,
-            pressure_a: 1e5,
-            pressure_b: 1e5,
-            spool: 0.0,
-            faults: ValveFaults::SPOOL,
-        });
+        v.valve_feedback(&valve(Axis::Stick, ValveFaults::SPOOL), Timestamp(0));
         let (t, f) = w.check(State::Active, &v, 1_000, None);
         assert!(f);
         assert!(
