@@ -76,6 +76,30 @@ pub struct LoopSettings {
     /// The longest a controlled stop can take: from each joint's speed
     /// limit at its `supervisor.stop_deceleration` ([`stop_time`]).
     pub stop_time: Duration,
+    /// Cycle records the report keeps, the latest ([`KEPT_CYCLES`] in a
+    /// session); older ones are summed in [`LoopReport::earlier`].
+    pub kept_cycles: usize,
+}
+
+/// Cycle records a session's report keeps. A run until stopped digs a
+/// cycle every 15-20 s, and each record (plans, their ground, the dig)
+/// takes a few kB: kept whole, a week's run would hold 30 000 of them.
+/// The transitions are kept to [`KEPT_TRANSITIONS`].
+pub const KEPT_CYCLES: usize = 500;
+
+/// Supervisor transitions the report keeps, the latest.
+pub const KEPT_TRANSITIONS: usize = 4096;
+
+/// Motion ids the loop remembers as done or aborted (it only ever asks
+/// about the last few).
+const KEPT_MOTION_IDS: usize = 64;
+
+/// Adds motion `id` to `ids`, forgetting the oldest beyond [`KEPT_MOTION_IDS`].
+fn remember(ids: &mut Vec<u64>, id: u64) {
+    if ids.len() >= KEPT_MOTION_IDS {
+        ids.remove(0);
+    }
+    ids.push(id);
 }
 
 /// The longest controlled stop: `max_j velocity_max_j / deceleration_j`, s.
@@ -98,8 +122,9 @@ pub struct CycleRecord {
     pub plan: Option<CyclePlan>,
     /// The plan executed instead (the last valid one), if `plan` was not usable.
     pub fallback: Option<u32>,
-    /// The plan the cycle's planning returned, when it was not valid and
-    /// the cold replan of the hold that followed took its place in `plan`.
+    /// The plan the cycle's planning returned, when it was not valid (or
+    /// its moves could not be built) and the cold replan of the hold that
+    /// followed took its place in `plan`.
     pub rejected: Option<CyclePlan>,
     /// Why the planner failed, if it did, and how long that planning took
     /// (`elapsed_us`: a cold retry's includes the failed warm attempt's).
@@ -130,12 +155,27 @@ pub struct CycleRecord {
     pub events: Vec<String>,
 }
 
+/// What the cycle records the report no longer keeps came to.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EarlierCycles {
+    /// Records dropped (the oldest first).
+    pub count: u64,
+    /// Of those, cycles with a dig.
+    pub dug: u64,
+    /// Area the terrain copy lost in them, m^2.
+    pub area_dug: f64,
+    /// Supervisor transitions dropped.
+    pub transitions: u64,
+}
+
 /// The loop's result.
 #[derive(Debug, Clone)]
 pub struct LoopReport {
-    /// Per cycle.
+    /// Per cycle, the latest [`LoopSettings::kept_cycles`].
     pub cycles: Vec<CycleRecord>,
-    /// Every supervisor transition.
+    /// The cycles before those.
+    pub earlier: EarlierCycles,
+    /// Supervisor transitions, the latest [`KEPT_TRANSITIONS`].
     pub transitions: Vec<Transition>,
     /// Why the loop ended early (None: all cycles done).
     pub stopped: Option<String>,
@@ -207,6 +247,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             progress,
             report: LoopReport {
                 cycles: Vec::new(),
+                earlier: EarlierCycles::default(),
                 transitions: Vec::new(),
                 stopped: None,
                 terrain,
@@ -216,6 +257,18 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             done: Vec::new(),
             aborted: Vec::new(),
         }
+    }
+
+    /// Cycle `k`'s record: the latest (the loop pushes one per cycle, and
+    /// keeps at least two).
+    fn current(&mut self, k: u32) -> &mut CycleRecord {
+        let c = self
+            .report
+            .cycles
+            .last_mut()
+            .expect("the loop pushes cycle k's record before it is used");
+        debug_assert_eq!(c.cycle, k);
+        c
     }
 
     /// Keeps `text` in the events of cycle `cycle` ([`Event::cycle`]): the
@@ -243,6 +296,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         log::warn!(target: "runtime::supervisor", "{t}");
                     } else {
                         log::info!(target: "runtime::supervisor", "{t}");
+                    }
+                    if self.report.transitions.len() >= KEPT_TRANSITIONS {
+                        self.report.transitions.remove(0);
+                        self.report.earlier.transitions += 1;
                     }
                     self.report.transitions.push(t);
                     self.note(cycle, format!("{:.2} s {t}", t.time_s));
@@ -280,7 +337,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     );
                     self.digs.push(d);
                 }
-                Event::MotionDone { motion, .. } => self.done.push(motion),
+                Event::MotionDone { motion, .. } => remember(&mut self.done, motion),
                 Event::MotionAborted {
                     motion,
                     cycle,
@@ -288,7 +345,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 } => {
                     log::warn!(target: "runtime::cycle", "cycle {cycle}: motion {motion} aborted at {time_s:.2} s");
                     self.note(Some(cycle), format!("{time_s:.2} s motion aborted"));
-                    self.aborted.push(motion);
+                    remember(&mut self.aborted, motion);
                 }
             }
         }
@@ -747,6 +804,13 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         let mut last_valid: Option<CyclePlan> = None;
         let mut last_motion = None;
         for k in 0..self.settings.cycles {
+            if self.report.cycles.len() >= self.settings.kept_cycles.max(2) {
+                let old = self.report.cycles.remove(0);
+                let e = &mut self.report.earlier;
+                e.count += 1;
+                e.dug += u64::from(old.dig.is_some());
+                e.area_dug += old.area_dug;
+            }
             self.report.cycles.push(CycleRecord {
                 cycle: k,
                 plan: None,
@@ -798,12 +862,19 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         ..f
                     }),
                 };
-                self.report.cycles[k as usize].retry = warm_failed.clone();
+                self.current(k).retry = warm_failed.clone();
             }
             self.pump();
             // After a cycle that ran the last valid plan again, the ground has
             // moved on from it twice: a second miss holds (see the module doc).
-            let stale = k > 0 && self.report.cycles[k as usize - 1].fallback.is_some();
+            let stale = k > 0
+                && self
+                    .report
+                    .cycles
+                    .iter()
+                    .rev()
+                    .nth(1)
+                    .is_some_and(|c| c.fallback.is_some());
             let fallback = last_valid.is_some() && !stale;
             // What a plan of this cycle's own falls back on if its moves
             // cannot be built (`last_valid` moves on to it first).
@@ -837,7 +908,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                             fallback,
                         });
                     }
-                    self.report.cycles[k as usize].plan = Some(p.clone());
+                    self.current(k).plan = Some(p.clone());
                     if valid {
                         last_valid = Some(p.clone());
                         Some(p)
@@ -852,7 +923,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         f.message,
                         f.elapsed_us as f64 * 1e-3
                     );
-                    self.report.cycles[k as usize].failure = Some(f.clone());
+                    self.current(k).failure = Some(f.clone());
                     self.control(Trigger::PlannerFailure {
                         cycle: k,
                         reason: f.reason,
@@ -868,7 +939,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 Some(p) => p,
                 None => match last_valid.as_ref().filter(|_| fallback) {
                     Some(p) => {
-                        self.report.cycles[k as usize].fallback = Some(p.cycle);
+                        self.current(k).fallback = Some(p.cycle);
                         p.clone()
                     }
                     None => match self.recover(&mut planner, k, &terrain) {
@@ -912,7 +983,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 // holds the soil that dig removed. Its transfer moves are
                 // checked against, and its feed-forward torque (soil force
                 // included) evaluated on, the ground as it is now.
-                let ground = if self.report.cycles[k as usize].fallback.is_some() {
+                let ground = if self.current(k).fallback.is_some() {
                     self.report.terrain
                 } else {
                     plan.terrain
@@ -923,10 +994,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         // A valid plan of this cycle's own whose moves would
                         // cut the ground falls back as a plan that is not
                         // valid does; the fallback's moves are checked in turn.
-                        let own = self.report.cycles[k as usize].fallback.is_none();
+                        let own = self.current(k).fallback.is_none();
                         if let Some(p) = prior_valid.take().filter(|_| own) {
                             self.reject_motion(k, "motion", &e, true);
-                            self.report.cycles[k as usize].fallback = Some(p.cycle);
+                            self.current(k).fallback = Some(p.cycle);
                             last_valid = Some(p.clone());
                             plan = p;
                             continue;
@@ -949,7 +1020,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                         match cold {
                             Ok(Some(p)) => {
                                 // The cold plan is this cycle's own.
-                                self.report.cycles[k as usize].fallback = None;
+                                self.current(k).fallback = None;
                                 pose = self.shared.pose().unwrap_or(pose);
                                 last_valid = Some(p.clone());
                                 plan = p;
@@ -970,8 +1041,8 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     self.finish(e);
                     return self.report;
                 }
-                self.report.cycles[k as usize].motion = Some(id);
-                self.report.cycles[k as usize].ground = Some(ground);
+                self.current(k).motion = Some(id);
+                self.current(k).ground = Some(ground);
                 last_motion = Some(id);
                 let r = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
                     s.digs.iter().any(|d| d.motion == id)
@@ -979,10 +1050,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 let pos = self.digs.iter().position(|d| d.motion == id);
                 let dig = pos.map(|i| self.digs.remove(i));
                 if let Some(d) = &dig {
-                    self.report.cycles[k as usize].area_dug = self.lower_terrain(d);
+                    self.current(k).area_dug = self.lower_terrain(d);
                 }
                 let cut_short = dig.filter(|d| !d.complete).map(|d| d.end_s - d.start_s);
-                self.report.cycles[k as usize].dig = dig;
+                self.current(k).dig = dig;
                 if let Some(dug_s) = cut_short {
                     let held = self.last_stop(self.state());
                     match self.retreat(k, &plan, dug_s, held) {
@@ -1019,7 +1090,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             if let Err(e) = self.wait_for_motion(id) {
                 // Resuming empties the bucket at the dump pose, and that is all
                 // that was left to do.
-                let k = self.report.cycles.len().saturating_sub(1) as u32;
+                let k = self.report.cycles.last().map_or(0, |c| c.cycle);
                 if let Err(e) = self.await_operator(e, k) {
                     self.finish(e);
                     return self.report;
@@ -1106,7 +1177,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
             self.shared.planner.record(false, p.plan_time_us);
             (self.publish)(&p);
-            let record = &mut self.report.cycles[k as usize];
+            let record = self.current(k);
             record.rejected = record.plan.replace(p.clone());
             // The streaming thread holds the resume until the stop ramp
             // ends. (`wait_for` would give up at once: the state is Hold.)

@@ -833,6 +833,7 @@ fn loop_settings(config: &Config, rt: &RuntimeConfig, cycles: u32) -> LoopSettin
             &config.machine.limits(),
             &rt.supervisor.stop_deceleration,
         ),
+        kept_cycles: crate::cycle::KEPT_CYCLES,
     }
 }
 
@@ -860,6 +861,17 @@ fn scripted_session_ending(
     ends_after: Option<usize>,
 ) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
     let settings = loop_settings(config, rt, cycles);
+    scripted_session_with(config, scenario, settings, planner, ends_after)
+}
+
+/// [`scripted_session_ending`] with the loop's `settings`.
+fn scripted_session_with(
+    config: &Config,
+    scenario: &Scenario,
+    settings: LoopSettings,
+    planner: &mut dyn CyclePlanner,
+    ends_after: Option<usize>,
+) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
     let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
     let start = scenario.params.initial_keypoints[0];
     let mut dynamics = Dynamics::new(&config.machine, scenario.params.soil).expect("dynamics");
@@ -892,6 +904,64 @@ fn scripted_session_ending(
         (report, h.join().expect("scripted stream"))
     });
     (report, streamed, published, shared)
+}
+
+/// The real planner's first plan, returned again for every later cycle
+/// (on that cycle's ground): a loop that never holds.
+struct Replay {
+    inner: SqpPlanner,
+    first: Option<CyclePlan>,
+}
+
+impl CyclePlanner for Replay {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        match &self.first {
+            Some(p) => Ok(CyclePlan {
+                cycle,
+                terrain: *terrain,
+                ..p.clone()
+            }),
+            None => {
+                let p = self.inner.plan(cycle, terrain, previous)?;
+                self.first = Some(p.clone());
+                Ok(p)
+            }
+        }
+    }
+}
+
+/// A run until stopped must not hold every cycle's record (plans, ground,
+/// dig) for good: the report keeps the latest, and sums up the rest.
+#[test]
+fn the_report_keeps_the_latest_cycles_and_sums_up_the_earlier_ones() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    let mut planner = Replay {
+        inner: sqp_planner(&config, &rt, &scenario),
+        first: None,
+    };
+    let settings = LoopSettings {
+        kept_cycles: 2,
+        ..loop_settings(&config, &rt, 5)
+    };
+    let (report, streamed, published, _) =
+        scripted_session_with(&config, &scenario, settings, &mut planner, None);
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    assert_eq!(published.len(), 5);
+    let kept: Vec<u32> = report.cycles.iter().map(|c| c.cycle).collect();
+    assert_eq!(kept, [3, 4]);
+    assert!(report.cycles.iter().all(|c| c.dig.is_some()));
+    let e = report.earlier;
+    assert_eq!((e.count, e.dug, e.transitions), (3, 3, 0), "{e:?}");
+    assert_eq!(streamed.digs.len(), 5);
+    // Cycle 0 dug the ground the later ones dig again through the air.
+    assert!(e.area_dug > 0.1, "{e:?}");
 }
 
 /// A scripted two-cycle session in which cycle 0 plans and digs and

@@ -38,8 +38,8 @@ pub struct SessionResult {
 /// How far the loop got, for an error that has no session result: the
 /// cycles it began, those that dug, and why it stopped.
 fn loop_summary(report: &LoopReport) -> String {
-    let begun = report.cycles.len();
-    let dug = report.cycles.iter().filter(|c| c.dig.is_some()).count();
+    let begun = report.earlier.count + report.cycles.len() as u64;
+    let dug = report.earlier.dug + report.cycles.iter().filter(|c| c.dig.is_some()).count() as u64;
     format!(
         "the cycle loop began {begun} {}, {dug} of them dug, and ended: {}",
         if begun == 1 { "cycle" } else { "cycles" },
@@ -149,6 +149,7 @@ pub fn run_session<T: CanTransport + Send>(
             &config.machine.limits(),
             &rt.supervisor.stop_deceleration,
         ),
+        kept_cycles: crate::cycle::KEPT_CYCLES,
     };
     let mut seq = 0u64;
     let mut publish_plan = |p: &crate::planner::CyclePlan| {

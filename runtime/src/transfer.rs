@@ -168,7 +168,7 @@ pub fn plan_transfer(
 }
 
 /// Flat ground with a narrow heap halfway between the tips at `from` and
-/// `to` (which must lie 0.3 m apart or more), `height` m above the tip at
+/// `to` (which must lie more than 0.3 m apart in r), `height` m above the tip at
 /// `from`: the test ground of this module's and the cycle loop's tests.
 #[cfg(test)]
 pub(crate) fn spoil_heap(

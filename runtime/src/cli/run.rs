@@ -150,6 +150,16 @@ pub fn inproc_session(
     })
 }
 
+/// What the cycle records a long run no longer keeps came to.
+pub fn earlier_json(e: &crate::cycle::EarlierCycles) -> Value {
+    json!({
+        "cycles": e.count,
+        "dug": e.dug,
+        "area_dug_m2": e.area_dug,
+        "transitions": e.transitions,
+    })
+}
+
 /// The loop's per-cycle summary as JSON rows (shared with `demo`).
 pub fn cycle_rows(r: &SessionResult) -> Vec<Value> {
     r.cycles.cycles.iter().map(cycle_row).collect()
@@ -310,6 +320,8 @@ pub fn run(config: &Config, a: RunArgs) -> Result<(), String> {
         "rate_hz": rt.stream.rate_hz,
         "scenario": scenario.name,
         "cycles": rows,
+        // A run until stopped keeps the latest cycle records only.
+        "earlier_cycles": earlier_json(&session.cycles.earlier),
         "stream": stream_json(&session),
         "stopped": session.cycles.stopped,
         "plant_volumes_dug_m3": plant.as_ref().map(|p| p.cycles.iter().map(|c| c.volume).collect::<Vec<_>>()),
