@@ -434,7 +434,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         };
         (self.progress)(&format!("cycle {k}: {what}, finishing the running motion"));
         if let Err(e) = self.wait_for_motion(id) {
-            self.await_operator(e, k)?;
+            self.await_operator(e, k, Some(k))?;
             *last_motion = None;
             *pose = self.settings.cycle.dump_pose;
         }
@@ -568,7 +568,10 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
     /// moves from the stop to the dump pose and dwells there. `Ok`: the
     /// machine is Ready at the dump pose. A stop during that move waits
     /// for the operator again.
-    fn await_operator(&mut self, why: Stop, k: u32) -> Result<(), Stop> {
+    ///
+    /// `next`: the cycle that runs from the dump pose then (None: the run
+    /// is over, the move only empties the last bucket).
+    fn await_operator(&mut self, why: Stop, k: u32, next: Option<u32>) -> Result<(), Stop> {
         let mut why = why;
         loop {
             let Stop::Supervisor(held) = why else {
@@ -583,8 +586,12 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                     return Err(Stop::Supervisor(State::Hold));
                 }
             };
+            let then = match next {
+                Some(k) => format!(", then cycle {k} again"),
+                None => String::new(),
+            };
             let text = format!(
-                "resumed after {}: to the dump pose in {:.1} s, then cycle {k} again",
+                "resumed after {}: to the dump pose in {:.1} s{then}",
                 held.name(),
                 m.duration()
             );
@@ -969,7 +976,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 // (and perhaps resumed already): first to the dump pose.
                 if last_motion.is_some_and(|id| self.aborted.contains(&id)) {
                     let held = self.last_stop(State::Hold);
-                    match self.await_operator(Stop::Supervisor(held), k) {
+                    match self.await_operator(Stop::Supervisor(held), k, Some(k)) {
                         Ok(()) => pose = self.settings.cycle.dump_pose,
                         Err(e) => {
                             self.finish(e);
@@ -1070,7 +1077,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 }
                 match r {
                     Ok(()) => break,
-                    Err(e) => match self.await_operator(e, k) {
+                    Err(e) => match self.await_operator(e, k, Some(k)) {
                         Ok(()) => {
                             // Recovered: the aborted motion is behind us.
                             last_motion = None;
@@ -1091,7 +1098,7 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 // Resuming empties the bucket at the dump pose, and that is all
                 // that was left to do.
                 let k = self.report.cycles.last().map_or(0, |c| c.cycle);
-                if let Err(e) = self.await_operator(e, k) {
+                if let Err(e) = self.await_operator(e, k, None) {
                     self.finish(e);
                     return self.report;
                 }
