@@ -12,8 +12,8 @@
 //! 3. [`encode`] / [`decode`] / [`classify`]: frames <-> messages, with
 //!    range checks and typed errors; `#![no_std]`, no heap.
 //! 4. [`e2e`]: alive counter + CRC-8 protection, and the per-stream
-//!    receiver state machine (Ok, Repeated, WrongSequence, CrcError, Timeout,
-//!    NoNewData).
+//!    receiver state machine (Ok, Repeated, OutOfOrder, WrongSequence,
+//!    CrcError, Timeout, NoNewData).
 //! 5. [`Inbox`]: the receive path of one node (classify, E2E, decode,
 //!    rejection counters, per-cycle stream status) built from 3 and 4.
 //! 6. [`CanTransport`] and its implementations (feature `std`): the

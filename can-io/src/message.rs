@@ -302,7 +302,8 @@ pub struct CycleMarker {
     pub event: CycleEvent,
     /// `CycleNumber`, wraps.
     pub cycle: u32,
-    /// `Elapsed` (s) since the cycle started, 0..16777 s at 1 ms. Saturates.
+    /// `Elapsed` (s) since the cycle started, 0..4000 s at 1 ms (the
+    /// signal's range, where an f32 still holds 1 ms). Saturates.
     pub elapsed: f32,
 }
 

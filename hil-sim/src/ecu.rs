@@ -607,7 +607,8 @@ impl<T: CanTransport> ValveEcu<T> {
     }
 }
 
-/// Wraps an angle to [-pi, pi), rad.
+/// Wraps an angle to [-pi, pi], rad (+pi only where the f32 rounding of
+/// the wrap lands on it; the signal's range holds it).
 pub fn wrap_angle(a: f32) -> f32 {
     use core::f32::consts::PI;
     ((a + PI).rem_euclid(2.0 * PI) - PI).clamp(-PI, PI)
