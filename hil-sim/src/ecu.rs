@@ -23,7 +23,8 @@
 //! 3. **Position loop** otherwise: the target is extrapolated from the last
 //!    setpoint with its velocity, `v = v_ff + a t_lead + kp e + ki ∫e`
 //!    (stroke m/s or swing rad/s; `a` from the last two setpoints'
-//!    velocities over the nominal 10 ms period, `t_lead` half the spool's
+//!    velocities over the stream's nominal period, the DBC's 10 ms unless
+//!    [`EcuConfig::with_setpoint_period`] says otherwise, `t_lead` half the spool's
 //!    time constant, which the flow lags the spool command by), and turned
 //!    into a spool position by the valve's inverse flow characteristic at
 //!    the measured pressures (pressure-compensated
@@ -69,7 +70,12 @@ pub struct EcuConfig {
     pub axis: Axis,
     /// Bus addresses.
     pub addrs: Addresses,
-    /// Setpoint stream timeout, µs (5 setpoint periods).
+    /// Nominal period of the setpoint stream, µs: the DBC's 10 ms unless
+    /// the runtime streams at another `stream.rate_hz` (set both with
+    /// [`EcuConfig::with_setpoint_period`]). The acceleration lead
+    /// differentiates the setpoints' velocities over it.
+    pub setpoint_period_us: u64,
+    /// Setpoint stream timeout, µs ([`setpoint_timeout_us`] of the period).
     pub setpoint_timeout_us: u64,
     /// AxisFeedback period, µs.
     pub feedback_period_us: u64,
@@ -109,7 +115,8 @@ impl EcuConfig {
         Self {
             axis,
             addrs: Addresses::DEFAULT,
-            setpoint_timeout_us: 50_000,
+            setpoint_period_us: DBC_SETPOINT_PERIOD_US,
+            setpoint_timeout_us: setpoint_timeout_us(DBC_SETPOINT_PERIOD_US),
             feedback_period_us: 10_000,
             valve_period_us: 20_000,
             heartbeat_period_us: 100_000,
@@ -139,6 +146,36 @@ impl EcuConfig {
             // (hil-sim README, "ECU behaviour").
             spool_lead: 0.5,
         }
+    }
+
+    /// The same ECU commissioned for a setpoint stream of `period_us` µs:
+    /// the period and the timeout that follows from it.
+    pub fn with_setpoint_period(self, period_us: u64) -> Self {
+        Self {
+            setpoint_period_us: period_us,
+            setpoint_timeout_us: setpoint_timeout_us(period_us),
+            ..self
+        }
+    }
+}
+
+/// The setpoint period of the DBC (`Setpoint`'s cycle time), µs.
+pub const DBC_SETPOINT_PERIOD_US: u64 = MessageKind::Setpoint.period_ms() as u64 * 1000;
+
+/// The setpoint timeout for a stream of `period_us` µs: 50 ms (5 of the
+/// DBC's periods), but at least 5 periods, so a slow stream does not time
+/// out between two of its own frames, and at most 14, so that a silence
+/// the 4-bit alive counter could wrap across (16 periods) always times out
+/// first and the next frame re-synchronises the receiver instead of
+/// passing as the next in sequence. 14 periods is 50 ms at 280 Hz.
+pub const fn setpoint_timeout_us(period_us: u64) -> u64 {
+    let (lo, hi) = (5 * period_us, 14 * period_us);
+    if 50_000 < lo {
+        lo
+    } else if 50_000 > hi {
+        hi
+    } else {
+        50_000
     }
 }
 
@@ -344,6 +381,14 @@ impl<T: CanTransport> ValveEcu<T> {
         spool
     }
 
+    /// The acceleration the ECU reads from its last two setpoints' velocities
+    /// over its commissioned period (m/s^2, rad/s^2 for the swing), which
+    /// its velocity lead multiplies; 0 before a second setpoint, after a
+    /// clamped one or after a gap longer than the timeout.
+    pub fn setpoint_acceleration(&self) -> f64 {
+        self.target.map_or(0.0, |t| t.accel)
+    }
+
     /// True while the spool is held centred.
     pub fn in_safe_state(&self) -> bool {
         self.estop
@@ -394,14 +439,14 @@ impl<T: CanTransport> ValveEcu<T> {
                 // Over the setpoints' nominal period times the alive
                 // counter's step (up to two lost frames), not the arrival
                 // gap, whose jitter a difference would amplify; only from a
-                // setpoint that came within 50 ms (an older one belongs to
-                // another motion).
+                // setpoint that came within the timeout (an older one
+                // belongs to another motion).
                 let accel = match self.target {
                     Some(prev) if !self.clamped => {
                         let steps = sp.counter.wrapping_sub(prev.counter) & 0x0f;
                         let gap_us = at.0.saturating_sub(prev.at.0);
-                        if (1..=3).contains(&steps) && gap_us <= 50_000 {
-                            let period = f64::from(MessageKind::Setpoint.period_ms()) * 1e-3;
+                        if (1..=3).contains(&steps) && gap_us <= self.cfg.setpoint_timeout_us {
+                            let period = self.cfg.setpoint_period_us as f64 * 1e-6;
                             (f64::from(sp.velocity) - prev.velocity) / (f64::from(steps) * period)
                         } else {
                             0.0

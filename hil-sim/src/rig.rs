@@ -55,13 +55,20 @@ pub fn position_ranges(plant: &Plant) -> [(f64, f64); NJ] {
 impl<T: CanTransport> Rig<T> {
     /// Wires `plant` to four ECUs with the default [`EcuConfig`], on `transports` (joint order).
     pub fn new(plant: Plant, transports: [T; NJ]) -> Self {
+        Self::with_setpoint_period(plant, transports, crate::ecu::DBC_SETPOINT_PERIOD_US)
+    }
+
+    /// As [`Rig::new`], the ECUs commissioned for a setpoint stream of
+    /// `period_us` µs ([`EcuConfig::with_setpoint_period`]).
+    pub fn with_setpoint_period(plant: Plant, transports: [T; NJ], period_us: u64) -> Self {
         let ranges = position_ranges(&plant);
         let acts = *plant.actuators();
         let mut it = transports.into_iter();
         let ecus = core::array::from_fn(|j| {
             // from_fn calls in order 0..NJ, and `it` has exactly NJ items
             let t = it.next().unwrap_or_else(|| unreachable!());
-            ValveEcu::new(EcuConfig::new(AXES[j]), acts[j], ranges[j], t)
+            let cfg = EcuConfig::new(AXES[j]).with_setpoint_period(period_us);
+            ValveEcu::new(cfg, acts[j], ranges[j], t)
         });
         Self {
             plant,
@@ -163,10 +170,16 @@ pub struct LockStep {
 impl LockStep {
     /// Connects four ECU nodes to a new simulated bus.
     pub fn new(plant: Plant) -> Self {
+        Self::with_setpoint_period(plant, crate::ecu::DBC_SETPOINT_PERIOD_US)
+    }
+
+    /// As [`LockStep::new`], the ECUs commissioned for a setpoint stream
+    /// of `period_us` µs ([`Rig::with_setpoint_period`]).
+    pub fn with_setpoint_period(plant: Plant, period_us: u64) -> Self {
         let bus = InProcessBus::new(BusConfig::simulated());
         let nodes = AXES.map(|a| bus.connect(&format!("ecu-{a:?}").to_lowercase()));
         Self {
-            rig: Rig::new(plant, nodes),
+            rig: Rig::with_setpoint_period(plant, nodes, period_us),
             bus,
         }
     }

@@ -301,3 +301,34 @@ fn a_gravity_feed_forward_does_not_kick_the_arm_when_tracking_starts() {
         "the arm moved {drift} rad as tracking started"
     );
 }
+
+/// The setpoint timeout follows the commissioned period: the DBC's 50 ms
+/// at 100 Hz, five periods for slower streams (at 10 Hz a 50 ms timeout
+/// would fire between every two frames) and at most 14 for faster ones,
+/// so that a silence the 4-bit alive counter wraps across times out.
+#[test]
+fn the_setpoint_timeout_follows_the_commissioned_period() {
+    use hil_sim::ecu::{setpoint_timeout_us, EcuConfig, DBC_SETPOINT_PERIOD_US};
+    assert_eq!(DBC_SETPOINT_PERIOD_US, 10_000);
+    assert_eq!(setpoint_timeout_us(10_000), 50_000);
+    assert_eq!(setpoint_timeout_us(100_000), 500_000);
+    assert_eq!(setpoint_timeout_us(20_000), 100_000);
+    assert_eq!(setpoint_timeout_us(1_000), 14_000);
+    assert_eq!(setpoint_timeout_us(2_000), 28_000);
+    for period_us in [1_000, 2_000, 3_571, 5_000, 10_000, 40_000, 100_000] {
+        let t = setpoint_timeout_us(period_us);
+        assert!(
+            t >= 5 * period_us && t < 16 * period_us,
+            "{period_us} us: {t}"
+        );
+    }
+    let c = EcuConfig::new(can_io::Axis::Boom).with_setpoint_period(40_000);
+    assert_eq!(
+        (c.setpoint_period_us, c.setpoint_timeout_us),
+        (40_000, 200_000)
+    );
+    assert_eq!(
+        EcuConfig::new(can_io::Axis::Boom).setpoint_timeout_us,
+        50_000
+    );
+}

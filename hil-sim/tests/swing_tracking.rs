@@ -9,7 +9,7 @@ mod common;
 
 use can_io::Addresses;
 use common::*;
-use hil_sim::ecu::{Axis, EcuConfig, ValveEcu};
+use hil_sim::ecu::{Axis, EcuConfig, ValveEcu, DBC_SETPOINT_PERIOD_US};
 use hil_sim::rig::{position_ranges, LockStep};
 use hil_sim::stream::SetpointStreamer;
 
@@ -80,6 +80,11 @@ struct SwingRun {
     last_second: f64,
     /// Other axes' largest drift from MID, rad.
     others_drift: f64,
+    /// Control ticks each ECU spent in its safe state (joint order).
+    safe_ticks: [u64; 4],
+    /// The swing ECU's [`ValveEcu::setpoint_acceleration`] halfway up the
+    /// move's acceleration ramp, rad/s^2.
+    accel_read: f64,
 }
 
 /// How the streamed setpoints carry the swing's torque.
@@ -102,6 +107,31 @@ fn run(
     trace: bool,
     pose: [f64; 4],
 ) -> SwingRun {
+    let dbc = Stream {
+        period_ms: 10,
+        ecu_period_us: DBC_SETPOINT_PERIOD_US,
+    };
+    run_streamed(mv, swing_ecu, torque, trace, pose, dbc)
+}
+
+/// The setpoint stream's period and the one the ECUs are commissioned for.
+#[derive(Debug, Clone, Copy)]
+struct Stream {
+    /// Setpoint period, ms.
+    period_ms: u64,
+    /// [`EcuConfig::setpoint_period_us`] of every ECU, µs.
+    ecu_period_us: u64,
+}
+
+/// [`run`] with the setpoints every `stream.period_ms`.
+fn run_streamed(
+    mv: &Move,
+    swing_ecu: Option<EcuConfig>,
+    torque: Torque,
+    trace: bool,
+    pose: [f64; 4],
+    stream: Stream,
+) -> SwingRun {
     let cfg = config();
     let plant = plant(&cfg, "soft", pose);
     let acts = *plant.actuators();
@@ -112,7 +142,7 @@ fn run(
     if trace {
         println!("swing hydraulic natural frequency {wn:.2} rad/s, inertia {j_swing:.0} kg m^2 (all axes: {:.1?} rad/s)", plant.natural_frequencies());
     }
-    let mut ls = LockStep::new(plant);
+    let mut ls = LockStep::with_setpoint_period(plant, stream.ecu_period_us);
     if let Some(c) = swing_ecu {
         ls.rig.ecus[0] = ValveEcu::new(c, acts[0], ranges[0], ls.connect("ecu-swing-alt"));
     }
@@ -120,10 +150,12 @@ fn run(
     let duration = mv.duration() + HOLD;
     let n = (duration * 1000.0).round() as u64;
     let (mut sum2, mut count, mut max, mut last, mut drift) = (0.0, 0u64, 0.0f64, 0.0f64, 0.0f64);
+    let mid_ramp = (0.5 * mv.v_max / mv.accel * 1000.0).round() as u64;
+    let mut accel_read = 0.0;
     for k in 0..n {
         let t = k as f64 * 1e-3;
         let (q0, qd0, qdd0) = mv.profile(t);
-        if k % 10 == 0 {
+        if k % stream.period_ms == 0 {
             let mut q = pose;
             q[0] = q0;
             let mut qd = [0.0; 4];
@@ -135,6 +167,9 @@ fn run(
             rt.send(&q, &qd, &tau).expect("setpoints sent");
         }
         ls.step().expect("plant steps");
+        if k == mid_ramp {
+            accel_read = ls.rig.ecus[0].setpoint_acceleration();
+        }
         let st = ls.rig.plant.state();
         let (r, _, _) = mv.profile(st.time);
         let e = r - st.q[0];
@@ -166,6 +201,8 @@ fn run(
         max,
         last_second: last,
         others_drift: drift,
+        safe_ticks: ls.rig.ecus.each_ref().map(|e| e.stats().safe_ticks),
+        accel_read,
     }
 }
 
@@ -313,4 +350,71 @@ fn swing_gain_sweep() {
         pose,
     );
     println!("{c:?}\n{r:?}");
+}
+
+/// A setpoint stream slower than the DBC's 100 Hz (`stream.rate_hz` is
+/// 10-1000 Hz) needs ECUs commissioned for its period: at one setpoint
+/// every 60 ms, ECUs left at the DBC's 10 ms time out (50 ms) before every
+/// frame and drop into their safe state, and take no acceleration from
+/// the setpoints (the previous one is older than their timeout); ECUs
+/// set to 60 ms never time out once tracking started and follow the move
+/// about as well as at 100 Hz.
+#[test]
+fn a_slower_setpoint_stream_needs_ecus_commissioned_for_its_period() {
+    let at = |period_ms, ecu_period_us| Stream {
+        period_ms,
+        ecu_period_us,
+    };
+    let fast = run(&GENTLE, None, Torque::Inertial, false, MID);
+    let set = run_streamed(&GENTLE, None, Torque::Inertial, false, MID, at(60, 60_000));
+    let unset = run_streamed(
+        &GENTLE,
+        None,
+        Torque::Inertial,
+        false,
+        MID,
+        at(60, DBC_SETPOINT_PERIOD_US),
+    );
+    println!("100 Hz: {fast:?}\n60 ms, commissioned: {set:?}\n60 ms, DBC's period: {unset:?}");
+    // Safe only for the tick or two before the first setpoints reach them.
+    assert!(set.safe_ticks.iter().all(|&t| t <= 2), "{set:?}");
+    assert!(unset.safe_ticks.iter().all(|&t| t > 500), "{unset:?}");
+    assert!(
+        set.rms < 1.5 * fast.rms + 1e-3,
+        "{set:?} vs 100 Hz {fast:?}"
+    );
+    assert!(set.last_second < 0.005, "{set:?}");
+    assert!(set.others_drift < 0.01, "{set:?}");
+}
+
+/// The acceleration lead differentiates the setpoints' velocities over the
+/// period the ECU is commissioned for: halfway up the brisk move's ramp
+/// (0.6 rad/s^2) an ECU set to the 50 Hz stream's 20 ms reads the ramp's
+/// acceleration, one left at the DBC's 10 ms twice it, as at 100 Hz
+/// the DBC's ECU reads it right.
+#[test]
+fn the_acceleration_lead_uses_the_commissioned_period() {
+    let stream = |ecu_period_us| Stream {
+        period_ms: 20,
+        ecu_period_us,
+    };
+    let at_100_hz = run(&FAST, None, Torque::Inertial, false, MID);
+    let set = run_streamed(&FAST, None, Torque::Inertial, false, MID, stream(20_000));
+    let unset = run_streamed(
+        &FAST,
+        None,
+        Torque::Inertial,
+        false,
+        MID,
+        stream(DBC_SETPOINT_PERIOD_US),
+    );
+    println!("100 Hz: {at_100_hz:?}\n50 Hz, commissioned: {set:?}\n50 Hz, DBC's period: {unset:?}");
+    let a = FAST.accel;
+    assert!((at_100_hz.accel_read - a).abs() < 0.02 * a, "{at_100_hz:?}");
+    assert!((set.accel_read - a).abs() < 0.02 * a, "{set:?}");
+    assert!((unset.accel_read - 2.0 * a).abs() < 0.04 * a, "{unset:?}");
+    for r in [&set, &unset] {
+        assert!(r.safe_ticks.iter().all(|&t| t <= 2), "{r:?}");
+        assert!(r.last_second < 0.005, "{r:?}");
+    }
 }

@@ -1899,7 +1899,10 @@ fn a_streaming_thread_that_panics_ends_the_session_with_how_far_the_loop_got() {
             sends: 800,
         };
         std::thread::scope(|s| {
-            s.spawn(|| crate::plant_thread::run_plant(plant, &bus, &stop, false));
+            s.spawn(|| {
+                let period_ns = rt.stream.period_ns();
+                crate::plant_thread::run_plant(plant, &bus, &stop, false, period_ns)
+            });
             let _stop = crate::stop_flag::SetOnDrop(&stop);
             crate::onboard::run_session(
                 &config,

@@ -49,15 +49,19 @@ pub struct PlantRun {
 }
 
 /// Runs `plant` and four ECU nodes on `bus` until `stop`, keeping a
-/// [`PlantSample`] every 10 ms if `keep_samples`.
+/// [`PlantSample`] every 10 ms if `keep_samples`. The ECUs are
+/// commissioned for the runtime's setpoint period, `setpoint_period_ns`
+/// (`stream.rate_hz`), as a machine's valve controllers are set to the
+/// stream they are given: their timeout and acceleration lead follow it.
 pub fn run_plant(
     plant: Plant,
     bus: &InProcessBus,
     stop: &AtomicBool,
     keep_samples: bool,
+    setpoint_period_ns: u64,
 ) -> Result<PlantRun, String> {
     let nodes = ["swing", "boom", "stick", "bucket"].map(|n| bus.connect(&format!("ecu-{n}")));
-    let mut rig = Rig::new(plant, nodes);
+    let mut rig = Rig::with_setpoint_period(plant, nodes, setpoint_period_ns / 1000);
     let mut samples = Vec::with_capacity(if keep_samples { 1 << 16 } else { 0 });
     let mut ticks = 0u64;
     rig.run_paced(Duration::MAX, |r| {
@@ -137,7 +141,7 @@ mod tests {
         let bus = InProcessBus::new(BusConfig::default());
         let stop = AtomicBool::new(false);
         std::thread::scope(|s| {
-            let h = s.spawn(|| run_plant(plant, &bus, &stop, keep_samples));
+            let h = s.spawn(|| run_plant(plant, &bus, &stop, keep_samples, 10_000_000));
             std::thread::sleep(Duration::from_millis(ms));
             stop.store(true, Ordering::Release);
             h.join().expect("plant thread")

@@ -160,7 +160,7 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
         }
     );
     let (report, plant_run, in_loop) = std::thread::scope(|s| {
-        let p = s.spawn(|| run_plant(plant, &bus, &stop_plant, false));
+        let p = s.spawn(|| run_plant(plant, &bus, &stop_plant, false, rt.stream.period_ns()));
         let h = s.spawn(|| streamer.run());
         // The plant ends also when the replans unwind (a defect).
         let stop_plant_guard = SetOnDrop(&stop_plant);

@@ -121,7 +121,10 @@ pub fn inproc_session(
             let stop = &stop_log;
             s.spawn(move || record_bus(&bus, f, stop))
         });
-        let plant = s.spawn(|| run_plant(plant, &bus, &stop_plant, recording.plant_samples));
+        let plant = s.spawn(|| {
+            let period_ns = rt.stream.period_ns();
+            run_plant(plant, &bus, &stop_plant, recording.plant_samples, period_ns)
+        });
         // Both end also when the session unwinds (a defect).
         let (stop_plant_guard, stop_log_guard) = (SetOnDrop(&stop_plant), SetOnDrop(&stop_log));
         let session = run_session(

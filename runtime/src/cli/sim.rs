@@ -4,7 +4,7 @@
 //! `--can vcan0` (or any SocketCAN interface) opens one socket per ECU, so a
 //! runtime process on the same interface drives the simulated machine.
 //! `--can inproc` runs on an in-process bus on which nobody sends
-//! setpoints: the ECUs time out after 50 ms and stay in their safe state
+//! setpoints: the ECUs time out (after 50 ms at 100 Hz) and stay in their safe state
 //! (spools centred, load held by the trapped oil), so the arm holds its pose;
 //! this demonstrates the safe state and the plant's static balance.
 
@@ -41,6 +41,12 @@ pub struct SimArgs {
     /// emulated CPUs (the QEMU VM of tools/hil-vm) at some loss of fidelity.
     #[arg(long)]
     substep_ms: Option<f64>,
+    /// Setpoint rate the ECUs are commissioned for, Hz (default:
+    /// runtime.toml's `stream.rate_hz`, the rate a runtime on the same
+    /// config streams at): their setpoint timeout and acceleration lead
+    /// follow its period.
+    #[arg(long)]
+    setpoint_rate_hz: Option<f64>,
 }
 
 /// Runs `sim`.
@@ -65,6 +71,12 @@ pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
         }
         None => Duration::MAX,
     };
+    let rate_hz = match a.setpoint_rate_hz {
+        Some(r) if (10.0..=1000.0).contains(&r) => r,
+        Some(r) => return Err(format!("--setpoint-rate-hz {r}: allowed [10, 1000]")),
+        None => config.runtime().map_err(|e| e.to_string())?.stream.rate_hz,
+    };
+    let setpoint_period_us = (1e6 / rate_hz).round() as u64;
     let mut settings = PlantSettings::default();
     match a.substep_ms {
         Some(ms) if ms.is_finite() && ms > 0.0 && ms <= 1.0 => settings.dt = ms * 1e-3,
@@ -84,15 +96,18 @@ pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
         let bus = InProcessBus::new(BusConfig::default());
         let nodes = ["swing", "boom", "stick", "bucket"].map(|n| bus.connect(&format!("ecu-{n}")));
         drive(
-            Rig::new(plant, nodes),
+            Rig::with_setpoint_period(plant, nodes, setpoint_period_us),
             duration,
             log.as_mut(),
             &a,
             &soil_name,
+            rate_hz,
         )
     } else {
-        open_socketcan(&a.can)
-            .and_then(|t| drive(Rig::new(plant, t), duration, log.as_mut(), &a, &soil_name))
+        open_socketcan(&a.can).and_then(|t| {
+            let rig = Rig::with_setpoint_period(plant, t, setpoint_period_us);
+            drive(rig, duration, log.as_mut(), &a, &soil_name, rate_hz)
+        })
     }
 }
 
@@ -144,6 +159,7 @@ fn drive<T: CanTransport>(
     mut log: Option<&mut std::io::BufWriter<std::fs::File>>,
     a: &SimArgs,
     soil: &str,
+    setpoint_rate_hz: f64,
 ) -> Result<(), String> {
     use std::io::Write;
     let mut io_error = None;
@@ -182,6 +198,7 @@ fn drive<T: CanTransport>(
         "can": a.can,
         "soil": soil,
         "scenario": a.scenario,
+        "setpoint_rate_hz": setpoint_rate_hz,
         "simulated_time_s": st.time,
         "ticks": ticks,
         "late_ticks": rig.overruns,
@@ -228,5 +245,27 @@ mod tests {
             let e = sim(&["--can", "inproc", &format!("--duration={d}")]).unwrap_err();
             assert!(e.contains("not a positive number"), "{d}: {e}");
         }
+    }
+
+    #[test]
+    fn a_setpoint_rate_outside_the_runtimes_range_is_an_error() {
+        for r in ["nan", "inf", "5", "1001", "-100"] {
+            let e = sim(&[
+                "--can",
+                "inproc",
+                "--duration=0.05",
+                &format!("--setpoint-rate-hz={r}"),
+            ])
+            .unwrap_err();
+            let shown = r.parse::<f64>().expect("a number");
+            assert_eq!(e, format!("--setpoint-rate-hz {shown}: allowed [10, 1000]"));
+        }
+        sim(&[
+            "--can",
+            "inproc",
+            "--duration=0.05",
+            "--setpoint-rate-hz=25",
+        ])
+        .expect("25 Hz runs");
     }
 }
