@@ -169,7 +169,7 @@ pub const DBC_SETPOINT_PERIOD_US: u64 = MessageKind::Setpoint.period_ms() as u64
 /// first and the next frame re-synchronises the receiver instead of
 /// passing as the next in sequence. 14 periods is 50 ms at 280 Hz.
 pub const fn setpoint_timeout_us(period_us: u64) -> u64 {
-    let (lo, hi) = (5 * period_us, 14 * period_us);
+    let (lo, hi) = (period_us.saturating_mul(5), period_us.saturating_mul(14));
     if 50_000 < lo {
         lo
     } else if 50_000 > hi {

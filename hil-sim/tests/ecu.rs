@@ -315,6 +315,7 @@ fn the_setpoint_timeout_follows_the_commissioned_period() {
     assert_eq!(setpoint_timeout_us(20_000), 100_000);
     assert_eq!(setpoint_timeout_us(1_000), 14_000);
     assert_eq!(setpoint_timeout_us(2_000), 28_000);
+    assert_eq!(setpoint_timeout_us(u64::MAX), u64::MAX);
     for period_us in [1_000, 2_000, 3_571, 5_000, 10_000, 40_000, 100_000] {
         let t = setpoint_timeout_us(period_us);
         assert!(
