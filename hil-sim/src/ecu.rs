@@ -164,19 +164,16 @@ pub const DBC_SETPOINT_PERIOD_US: u64 = MessageKind::Setpoint.period_ms() as u64
 
 /// The setpoint timeout for a stream of `period_us` µs: 50 ms (5 of the
 /// DBC's periods), but at least 5 periods, so a slow stream does not time
-/// out between two of its own frames, and at most 14, so that a silence
-/// the 4-bit alive counter could wrap across (16 periods) always times out
-/// first and the next frame re-synchronises the receiver instead of
-/// passing as the next in sequence. 14 periods is 50 ms at 280 Hz.
+/// out between two of its own frames, and at most
+/// [`can_io::e2e::MAX_TIMEOUT_PERIODS`] (14), so that a silence the 4-bit
+/// alive counter could wrap across always times out first and the next
+/// frame re-synchronises the receiver instead of passing as the next in
+/// sequence ([`can_io::e2e::wrap_safe_timeout_us`]). 14 periods is 50 ms at
+/// 280 Hz.
 pub const fn setpoint_timeout_us(period_us: u64) -> u64 {
-    let (lo, hi) = (period_us.saturating_mul(5), period_us.saturating_mul(14));
-    if 50_000 < lo {
-        lo
-    } else if 50_000 > hi {
-        hi
-    } else {
-        50_000
-    }
+    let floor = period_us.saturating_mul(5);
+    let timeout = if floor > 50_000 { floor } else { 50_000 };
+    can_io::e2e::wrap_safe_timeout_us(timeout, period_us)
 }
 
 // Swing ECU tuning, from the swing's hydraulic resonance (README, "Swing
