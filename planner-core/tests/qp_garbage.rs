@@ -403,3 +403,67 @@ fn breakdown_does_not_poison_the_workspace() {
     assert_eq!(ws.x(), fresh.x());
     assert_eq!(clean.map(|s| s.status), Ok(QpStatus::Solved));
 }
+
+/// A case `extreme_valid_data_never_panics` found (2026-12-25): one
+/// variable pinned by its bounds, no curvature, a satisfied row and a zero
+/// row that asks for `0 <= -2.3e-8`. The interior point could not keep
+/// that row's slack positive: its multiplier grew to 1e177 over the 100
+/// iterations (IterationLimit), and the warm solve from there to inf. A
+/// hard row with no free variable in it is settled before the interior
+/// point: infeasible beyond the tolerance, dropped as met within it.
+#[test]
+fn a_hard_row_without_free_variables_is_settled_before_the_interior_point() {
+    let pinned = |violation: f64| {
+        let mut p = Problem::zeroed();
+        p.reset(1, 2);
+        p.rows[0][0] = -8.374054097045834;
+        p.row_lower[0] = -6.044074722223118;
+        p.row_upper[0] = f64::INFINITY;
+        p.row_lower[1] = f64::NEG_INFINITY;
+        p.row_upper[1] = -violation;
+        p.x_lower[0] = -0.9539543148349858;
+        p.x_upper[0] = -0.9539543148349858;
+        p
+    };
+    let mut ws = Box::new(QpWorkspace::<N, M>::new());
+    let p = pinned(2.3091586693442484e-8);
+    for start in [WarmStart::Cold, WarmStart::FromWorkspace] {
+        let r = solve(&p, &mut ws, &QpSettings::default(), start);
+        check_outcome(&p, &ws, &r);
+        let s = r.expect("a verdict");
+        assert_eq!(
+            (s.status, s.iterations),
+            (QpStatus::PrimalInfeasible, 0),
+            "{s:?}"
+        );
+    }
+    // Within the tolerance (1e-9 relative to the row's value): met.
+    let p = pinned(1e-12);
+    for start in [WarmStart::Cold, WarmStart::FromWorkspace] {
+        let r = solve(&p, &mut ws, &QpSettings::default(), start);
+        check_outcome(&p, &ws, &r);
+        let s = r.expect("a verdict");
+        assert_eq!(s.status, QpStatus::Solved, "{s:?}");
+        assert_eq!(ws.x(), &[-0.9539543148349858]);
+        // The dropped row's multiplier is 0; the satisfied one, kept, is
+        // inactive.
+        assert_eq!(ws.row_multipliers()[1], 0.0);
+        assert!(
+            ws.row_multipliers()[0].abs() < 1e-9,
+            "{:?}",
+            ws.row_multipliers()
+        );
+        assert!(s.max_violation <= 1e-12, "{s:?}");
+    }
+    // The same rows on a free variable whose box holds it still: the zero
+    // row is as infeasible, the row on x no longer a constant.
+    let mut p = pinned(2.3e-8);
+    p.x_lower[0] = -1.0;
+    p.x_upper[0] = 1.0;
+    let s = solve(&p, &mut ws, &QpSettings::default(), WarmStart::Cold).expect("a verdict");
+    assert_eq!(
+        (s.status, s.iterations),
+        (QpStatus::PrimalInfeasible, 0),
+        "{s:?}"
+    );
+}

@@ -119,7 +119,9 @@ pub enum QpStatus {
     AlmostSolved,
     /// Iteration cap reached; `ws.x()` is the last iterate.
     IterationLimit,
-    /// The hard rows and bounds admit no point (certificate found).
+    /// The hard rows and bounds admit no point (certificate found, or a
+    /// hard row with no free variable in it lies outside its bounds; then
+    /// after 0 iterations).
     PrimalInfeasible,
     /// The objective is unbounded below on the feasible set.
     DualInfeasible,
@@ -230,19 +232,22 @@ pub fn solve<const N: usize, const M: usize>(
         && ws.warm_m == p.m;
     settings.validate()?;
     ws.reset_scratch();
-    prep::load(p, ws, settings)?;
+    let presolve = prep::load(p, ws, settings)?;
     kkt::check_convex(ws)?;
-    if warm {
-        ipm::init_warm(ws, settings.warm_start_margin);
+    let (status, iterations) = if presolve == prep::Presolve::Infeasible {
+        (QpStatus::PrimalInfeasible, 0)
     } else {
-        ipm::init_cold(ws);
-    }
-    let result = ipm::run(ws, settings);
-    let (status, iterations) = match result {
-        Ok(v) => v,
-        Err(e) => {
-            ws.x_out.fill(0.0);
-            return Err(e);
+        if warm {
+            ipm::init_warm(ws, settings.warm_start_margin);
+        } else {
+            ipm::init_cold(ws);
+        }
+        match ipm::run(ws, settings) {
+            Ok(v) => v,
+            Err(e) => {
+                ws.x_out.fill(0.0);
+                return Err(e);
+            }
         }
     };
     let infeasible = matches!(
@@ -264,7 +269,11 @@ pub fn solve<const N: usize, const M: usize>(
     unscale(p, ws);
     let objective = p.objective(&ws.x_out[..p.n]);
     let max_violation = p.max_violation(&ws.x_out[..p.n]);
-    if !objective.is_finite() || !max_violation.is_finite() {
+    // An iterate stopped by the cap while tau shrank can hold multipliers
+    // beyond f64; they are no answer and no warm start.
+    let multipliers_finite = ws.y_out[..p.m].iter().all(|v| v.is_finite())
+        && ws.zb_out[..p.n].iter().all(|v| v.is_finite());
+    if !objective.is_finite() || !max_violation.is_finite() || !multipliers_finite {
         ws.warm_valid = false;
         return Err(QpError::NumericalFailure);
     }

@@ -6,7 +6,7 @@
 //! read again until the objective is evaluated in original units.
 
 use super::kkt::max_abs;
-use super::problem::{QpProblem, INFINITY_BOUND};
+use super::problem::{dist, QpProblem, INFINITY_BOUND};
 use super::workspace::{QpWorkspace, EQ, HAS_L, HAS_U, SOFT};
 use super::{QpError, QpSettings};
 
@@ -106,12 +106,31 @@ fn check_interval(
     Ok(())
 }
 
+/// What [`load`] found before any iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Presolve {
+    /// The reduced, scaled problem is in the workspace.
+    Ready,
+    /// A hard row with no free variable in it (every coefficient zero, or
+    /// on pinned variables only) lies outside its bounds by more than
+    /// [`QpSettings::feasibility_tolerance`] relative to its value: no
+    /// point satisfies it.
+    Infeasible,
+}
+
 /// Validates `p` and writes the reduced, scaled problem into `ws.p`.
+///
+/// A hard row with no free variable in it is a constant: satisfied or not
+/// whatever the interior point does. One that is violated has no slack
+/// the interior point could keep positive (its multiplier grows without
+/// bound while `tau` shrinks), so it is settled here: beyond the
+/// tolerance the problem is infeasible, within it the row is dropped as
+/// met. A satisfied one is kept as it is.
 pub(crate) fn load<const N: usize, const M: usize>(
     p: &QpProblem<N, M>,
     ws: &mut QpWorkspace<N, M>,
     st: &QpSettings,
-) -> Result<(), QpError> {
+) -> Result<Presolve, QpError> {
     validate(p)?;
     let (n, m) = (p.n, p.m);
     let sp = &mut ws.p;
@@ -126,6 +145,7 @@ pub(crate) fn load<const N: usize, const M: usize>(
         }
     }
     sp.nf = nf;
+    let mut verdict = Presolve::Ready;
     for (fi, &oi) in sp.free[..nf].iter().enumerate() {
         let mut qi = p.gradient[oi];
         for j in 0..n {
@@ -183,6 +203,20 @@ pub(crate) fn load<const N: usize, const M: usize>(
                 fl |= SOFT;
             }
         }
+        if w == 0.0 && sp.a[i][..nf].iter().all(|&a| a == 0.0) {
+            let off = if fl == EQ {
+                libm::fabs(shift - hi)
+            } else {
+                dist(shift, lo, hi)
+            };
+            if off > st.feasibility_tolerance * (1.0 + libm::fabs(shift)) {
+                verdict = Presolve::Infeasible;
+            } else if off > 0.0 {
+                fl = 0;
+                sp.b.u[i] = 0.0;
+                sp.b.l[i] = 0.0;
+            }
+        }
         sp.rflag[i] = fl;
         sp.w[i] = if fl & SOFT != 0 { w } else { 0.0 };
         sp.erow[i] = 1.0;
@@ -199,7 +233,7 @@ pub(crate) fn load<const N: usize, const M: usize>(
         ncone += usize::from(sp.xflag[j] & HAS_U != 0) + usize::from(sp.xflag[j] & HAS_L != 0);
     }
     sp.ncone = ncone;
-    Ok(())
+    Ok(verdict)
 }
 
 /// Ruiz equilibration of `[H A'; A 0]` on the free variables, then a cost
