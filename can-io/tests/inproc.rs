@@ -237,6 +237,34 @@ fn delay_and_jitter_postpone_delivery() {
 }
 
 #[test]
+fn an_absurd_delay_holds_the_frame_back_instead_of_overflowing() {
+    let (bus, mut a, mut b, _c) = sim();
+    for faults in [
+        Faults {
+            delay_us: u64::MAX,
+            ..Faults::default()
+        },
+        Faults {
+            jitter_us: u64::MAX,
+            delay_us: u64::MAX / 2,
+            ..Faults::default()
+        },
+    ] {
+        bus.set_faults(a.id(), faults);
+        a.send(&ext(0x100)).unwrap();
+        assert_eq!(b.recv_timeout(Duration::from_millis(50)).unwrap(), None);
+    }
+    // The held-back frames lose nothing else: a fault-free sender still
+    // gets through, and the bus clock keeps running.
+    bus.set_faults(a.id(), Faults::default());
+    let t0 = bus.now();
+    a.send(&ext(0x200)).unwrap();
+    let r = b.recv_timeout(Duration::from_millis(10)).unwrap().unwrap();
+    assert_eq!(r.rx, Rx::Frame(ext(0x200)));
+    assert_eq!(r.at.micros_since(t0), FRAME_US);
+}
+
+#[test]
 fn babbling_node_starves_lower_priority_traffic_until_it_stops() {
     let (bus, mut a, mut b, c) = sim();
     let mut tx = E2eSender::new();

@@ -86,7 +86,9 @@ pub struct Faults {
     pub drop_rate: f64,
     /// Probability 0..=1 that one random data bit is flipped.
     pub corrupt_rate: f64,
-    /// Fixed delay before the frame enters arbitration, µs.
+    /// Fixed delay before the frame enters arbitration, µs. Delay plus
+    /// jitter saturate at the end of bus time: `u64::MAX` holds the frame
+    /// back for good (it keeps its place in the sender's queue).
     pub delay_us: u64,
     /// Additional uniformly random delay 0..=jitter_us, µs.
     pub jitter_us: u64,
@@ -293,7 +295,7 @@ impl State {
                 (None, Some((b, bf))) => (bf, b, true),
                 (None, None) => return,
             };
-            let done = start + self.frame_time_us(&frame);
+            let done = start.saturating_add(self.frame_time_us(&frame));
             self.bus_free_at = done;
             self.in_flight = Some((frame, sender, done, is_babble));
         }
@@ -542,14 +544,17 @@ impl CanTransport for BusNode {
             frame = Frame::new(frame.id(), &data[..frame.dlc()]).unwrap_or(frame);
             st.stats.corrupted += 1;
         }
-        let jitter = if faults.jitter_us > 0 {
-            st.next_random() % (faults.jitter_us + 1)
-        } else {
-            0
+        // `jitter_us == u64::MAX` covers the whole range: no modulo at all.
+        let jitter = match faults.jitter_us.checked_add(1) {
+            Some(span) if faults.jitter_us > 0 => st.next_random() % span,
+            Some(_) => 0,
+            None => st.next_random(),
         };
         st.seq += 1;
         let p = Pending {
-            ready_at: now + faults.delay_us + jitter,
+            // Saturating: an absurd delay holds the frame back for ever (it
+            // still occupies the sender's queue) instead of wrapping to "now".
+            ready_at: now.saturating_add(faults.delay_us).saturating_add(jitter),
             seq: st.seq,
             frame,
             sender: self.id,
@@ -578,7 +583,7 @@ impl CanTransport for BusNode {
             let wake = st
                 .next_event()
                 .map_or(deadline, |t| t.min(deadline))
-                .max(now + 1);
+                .max(now.saturating_add(1));
             if self.shared.wall.is_some() {
                 st = self
                     .shared
