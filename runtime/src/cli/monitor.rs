@@ -113,6 +113,16 @@ fn fmt4(v: &[f64; 4], scale: f64, prec: usize) -> String {
         .join(" ")
 }
 
+/// `feedback_age_us` as the screen shows it, ms; `never` before every
+/// axis has reported (the payload's `u64::MAX`), not an 18-digit age.
+fn fmt_age_ms(age_us: u64) -> String {
+    if age_us == u64::MAX {
+        format!("{:>6}", "never")
+    } else {
+        format!("{:>6.1}", age_us as f64 * 1e-3)
+    }
+}
+
 fn screen(
     plan: &Track<PlanPayload>,
     state: &Track<StatePayload>,
@@ -129,11 +139,11 @@ fn screen(
             .copied()
             .unwrap_or("?");
         o.push_str(&format!(
-            "  seq {:>8}  t {:>9.3} s  supervisor {:<6}  feedback age {:>6.1} ms  tracking {:>7.1} mm\n",
+            "  seq {:>8}  t {:>9.3} s  supervisor {:<6}  feedback age {} ms  tracking {:>7.1} mm\n",
             s.sequence,
             s.time_s,
             sup.to_uppercase(),
-            s.feedback_age_us as f64 * 1e-3,
+            fmt_age_ms(s.feedback_age_us),
             s.tracking_error * 1e3
         ));
         o.push_str("                      swing      boom     stick    bucket\n");
@@ -284,5 +294,12 @@ mod tests {
         let parse = |count: &str| Cli::try_parse_from(["monitor", "--count", count]);
         assert!(parse("0").is_err());
         assert_eq!(parse("1").expect("1 refresh").monitor.count, Some(1));
+    }
+
+    #[test]
+    fn a_feedback_age_of_never_reads_never() {
+        assert_eq!(super::fmt_age_ms(u64::MAX), " never");
+        assert_eq!(super::fmt_age_ms(12_345), "  12.3");
+        assert_eq!(super::fmt_age_ms(0), "   0.0");
     }
 }

@@ -44,7 +44,9 @@ pub struct StatePayload {
     pub feedback_q: [f64; 4],
     /// @152 [f64; 4]: measured joint velocity, rad/s.
     pub feedback_qd: [f64; 4],
-    /// @184 u64: age of the newest feedback frame, us.
+    /// @184 u64: age of the stalest axis' latest AxisFeedback frame, us
+    /// (`u64::MAX` while an axis has never reported): the figure the
+    /// feedback timeout acts on, not the newest frame's age.
     pub feedback_age_us: u64,
     /// @192 f64: bucket-tip distance between plan and feedback, m.
     pub tracking_error: f64,
