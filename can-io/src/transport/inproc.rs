@@ -544,11 +544,11 @@ impl CanTransport for BusNode {
             frame = Frame::new(frame.id(), &data[..frame.dlc()]).unwrap_or(frame);
             st.stats.corrupted += 1;
         }
-        // `jitter_us == u64::MAX` covers the whole range: no modulo at all.
-        let jitter = match faults.jitter_us.checked_add(1) {
-            Some(span) if faults.jitter_us > 0 => st.next_random() % span,
-            Some(_) => 0,
-            None => st.next_random(),
+        let jitter = match faults.jitter_us {
+            0 => 0,
+            // The whole range: `jitter_us + 1` would overflow.
+            u64::MAX => st.next_random(),
+            j => st.next_random() % (j + 1),
         };
         st.seq += 1;
         let p = Pending {
