@@ -74,6 +74,11 @@ pub struct StreamSettings {
 }
 
 impl StreamSettings {
+    /// Lowest `rate_hz` a configuration may ask for, Hz.
+    pub const MIN_RATE_HZ: f64 = 10.0;
+    /// Highest `rate_hz` a configuration may ask for, Hz.
+    pub const MAX_RATE_HZ: f64 = 1000.0;
+
     /// The streaming period, ns.
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.rate_hz).round() as u64
@@ -329,7 +334,12 @@ pub fn parse_runtime(
     }
 
     let s = &raw.stream;
-    let rate_hz = c.within("stream.rate_hz", s.rate_hz, 10.0, 1000.0)?;
+    let rate_hz = c.within(
+        "stream.rate_hz",
+        s.rate_hz,
+        StreamSettings::MIN_RATE_HZ,
+        StreamSettings::MAX_RATE_HZ,
+    )?;
     let realtime_priority = c.int_within("stream.realtime_priority", s.realtime_priority, 0, 99)?;
     let status_every = c.int_within("stream.status_every", s.status_every, 1, 10_000)?;
 

@@ -88,10 +88,7 @@ fn replan_times(
 pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
     let mut rt = config.runtime().map_err(|e| e.to_string())?;
     if let Some(r) = a.rate_hz {
-        if !(10.0..=1000.0).contains(&r) {
-            return Err(format!("--rate-hz {r}: allowed [10, 1000]"));
-        }
-        rt.stream.rate_hz = r;
+        rt.stream.rate_hz = super::stream_rate_hz("--rate-hz", r)?;
     }
     if !(a.duration.is_finite() && a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(format!("--duration {}: allowed (0, 3600] s", a.duration));

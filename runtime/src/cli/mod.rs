@@ -87,6 +87,19 @@ pub fn run(cli: Cli) -> Result<(), String> {
     }
 }
 
+/// A setpoint rate given as `flag` on the command line, Hz, checked
+/// against the range runtime.toml's `stream.rate_hz` allows (NaN is
+/// outside it).
+pub fn stream_rate_hz(flag: &str, r: f64) -> Result<f64, String> {
+    use excavator_config::StreamSettings;
+    let (lo, hi) = (StreamSettings::MIN_RATE_HZ, StreamSettings::MAX_RATE_HZ);
+    if (lo..=hi).contains(&r) {
+        Ok(r)
+    } else {
+        Err(format!("{flag} {r}: allowed [{lo}, {hi}]"))
+    }
+}
+
 /// Parses `"a,b,c"` into exactly `N` finite numbers; the message names what
 /// was expected so clap can prefix it with the argument's name.
 pub fn parse_vector<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
@@ -158,5 +171,21 @@ pub fn print_json(v: &serde_json::Value) -> Result<(), String> {
     match writeln!(out, "{text}") {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => other.map_err(|e| format!("stdout: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_command_line_stream_rate_is_held_to_runtime_tomls_range() {
+        for r in [10.0, 100.0, 1000.0] {
+            assert_eq!(super::stream_rate_hz("--rate-hz", r), Ok(r));
+        }
+        for r in [f64::NAN, f64::INFINITY, 9.99, 1000.5, -100.0] {
+            assert_eq!(
+                super::stream_rate_hz("--rate-hz", r),
+                Err(format!("--rate-hz {r}: allowed [10, 1000]"))
+            );
+        }
     }
 }

@@ -71,9 +71,10 @@ pub fn run(config: &Config, a: SimArgs) -> Result<(), String> {
         }
         None => Duration::MAX,
     };
+    // The runtime's own range: ECUs commissioned for a rate no runtime
+    // streams at would test nothing.
     let rate_hz = match a.setpoint_rate_hz {
-        Some(r) if (10.0..=1000.0).contains(&r) => r,
-        Some(r) => return Err(format!("--setpoint-rate-hz {r}: allowed [10, 1000]")),
+        Some(r) => super::stream_rate_hz("--setpoint-rate-hz", r)?,
         None => config.runtime().map_err(|e| e.to_string())?.stream.rate_hz,
     };
     let setpoint_period_us = (1e6 / rate_hz).round() as u64;
