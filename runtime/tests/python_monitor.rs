@@ -131,3 +131,29 @@ fn python_monitor_writes_non_finite_numbers_as_null() {
         serde_json::json!({"swept_volume": null, "tip": [[1.5, null]], "n": 3})
     );
 }
+
+#[test]
+fn python_monitor_writes_a_never_feedback_age_as_null() {
+    if !peer_available(&["iceoryx2"]) {
+        return;
+    }
+    // u64::MAX is the payload's "an axis has never reported".
+    let out = Command::new(python())
+        .current_dir(repo_root().join("tools/monitor"))
+        .args([
+            "-c",
+            "import json, monitor; \
+             never = monitor.state_dict(monitor.StatePayload(feedback_age_us=2**64 - 1)); \
+             aged = monitor.state_dict(monitor.StatePayload(feedback_age_us=12345)); \
+             print(json.dumps([never['feedback_age_us'], aged['feedback_age_us']]))",
+        ])
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(got, serde_json::json!([null, 12345]));
+}

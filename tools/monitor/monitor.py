@@ -34,6 +34,8 @@ MAX_INTERVALS = 9
 MAX_PATH_SAMPLES = 640
 SUPERVISOR_STATES = ["init", "ready", "active", "hold", "fault", "estop"]
 PLAN_MODES = ["paper", "smooth"]
+# StatePayload.feedback_age_us while an axis has never reported.
+FEEDBACK_AGE_NEVER = 2**64 - 1
 
 
 class PlanPayload(ctypes.Structure):
@@ -144,7 +146,9 @@ def state_dict(s: StatePayload) -> dict:
         "supervisor_state": SUPERVISOR_STATES[v] if v < len(SUPERVISOR_STATES) else v,
         "setpoint_q": list(s.setpoint_q),
         "feedback_q": list(s.feedback_q),
-        "feedback_age_us": s.feedback_age_us,
+        # null, not an 18-digit count: "never" is no age, and a JSON reader
+        # in doubles would not even keep u64::MAX exact.
+        "feedback_age_us": None if s.feedback_age_us == FEEDBACK_AGE_NEVER else s.feedback_age_us,
         "tracking_error": s.tracking_error,
     }
 
