@@ -1919,7 +1919,7 @@ fn a_streaming_thread_that_panics_ends_the_session_with_how_far_the_loop_got() {
     });
     let error = error.expect("the session fails");
     assert!(
-        error.starts_with("streaming thread panicked; the cycle loop began 1 cycle, 0 of them dug, and ended: the streaming thread ended"),
+        error.starts_with("streaming thread panicked: transport defect; the cycle loop began 1 cycle, 0 of them dug, and ended: the streaming thread ended"),
         "{error}"
     );
 }

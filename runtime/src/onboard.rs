@@ -194,7 +194,10 @@ pub fn run_session<T: CanTransport + Send>(
         // but the error says how far the loop got.
         let stream = h
             .join()
-            .map_err(|_| format!("streaming thread panicked; {}", loop_summary(&report)))?
+            .map_err(|p| {
+                let why = crate::planner_guard::thread_panicked("streaming")(p);
+                format!("{why}; {}", loop_summary(&report))
+            })?
             .map_err(|e| format!("{e}; {}", loop_summary(&report)))?;
         Ok((report, stream))
     })?;

@@ -45,6 +45,12 @@ impl<'p> PanicGuard<'p> {
     }
 }
 
+/// What a joined thread's error says of a `thread` that panicked, with the
+/// panic's message: `plant thread panicked: index out of bounds ...`.
+pub(crate) fn thread_panicked(thread: &str) -> impl FnOnce(Box<dyn Any + Send>) -> String + '_ {
+    move |payload| format!("{thread} thread panicked: {}", message(payload.as_ref()))
+}
+
 /// A panic's message: the `&str` or `String` that `panic!` carries.
 fn message(payload: &(dyn Any + Send)) -> &str {
     if let Some(s) = payload.downcast_ref::<&str>() {
@@ -173,5 +179,19 @@ mod tests {
         let mut guard = PanicGuard::new(&mut inner);
         let f = guard.plan(0, &terrain(), None).expect_err("panic");
         assert_eq!(f.message, "the planner panicked: cycle 0 went wrong");
+    }
+
+    #[test]
+    fn a_thread_panic_reads_with_the_thread_and_its_message() {
+        let formatted: Box<dyn Any + Send> = Box::new(String::from("index 7 of 4"));
+        assert_eq!(
+            thread_panicked("plant")(formatted),
+            "plant thread panicked: index 7 of 4"
+        );
+        let silent: Box<dyn Any + Send> = Box::new(());
+        assert_eq!(
+            thread_panicked("candump")(silent),
+            "candump thread panicked: (no message)"
+        );
     }
 }

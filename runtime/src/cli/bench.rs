@@ -23,6 +23,7 @@ use serde_json::json;
 
 use crate::onboard::actuators;
 use crate::planner::{CyclePlanner, SqpPlanner};
+use crate::planner_guard::thread_panicked;
 use crate::plant_thread::run_plant;
 use crate::stop_flag::SetOnDrop;
 use crate::stream::handover::Handover;
@@ -170,11 +171,9 @@ pub fn run(config: &Config, a: BenchArgs) -> Result<(), String> {
             }
             in_loop = replan_times(&mut planner, &terrain, a.replans, config);
         }
-        let report = h
-            .join()
-            .map_err(|_| "streaming thread panicked".to_string());
+        let report = h.join().map_err(thread_panicked("streaming"));
         drop(stop_plant_guard);
-        let plant_run = p.join().map_err(|_| "plant thread panicked".to_string());
+        let plant_run = p.join().map_err(thread_panicked("plant"));
         (report, plant_run, in_loop)
     });
     let report = report?.map_err(|e| e.to_string())?;

@@ -27,6 +27,7 @@ use serde_json::{json, Map, Value};
 use super::check::{Mode, Switch};
 use super::plot_plan;
 use super::JsonReport;
+use crate::planner_guard::thread_panicked;
 use plan_threads::{PlanThreads, PLAN_STACK};
 
 /// Where the solver starts.
@@ -740,7 +741,7 @@ pub fn run(config: &Config, a: PlanArgs) -> Result<(), String> {
             .spawn_scoped(s, || run_on_thread(config, a))
             .map_err(|e| format!("cannot start the planning thread: {e}"))?
             .join()
-            .map_err(|_| "the planning thread panicked".to_string())?
+            .map_err(thread_panicked("the planning"))?
     })
 }
 

@@ -20,6 +20,7 @@ use super::plan::status_detail;
 use crate::cycle::CycleRecord;
 use crate::onboard::{run_session, PlannerHook, SessionResult};
 use crate::planner::{Alternative, CyclePlan};
+use crate::planner_guard::thread_panicked;
 use crate::plant_thread::{record_bus, run_plant, PlantRun};
 use crate::stop_flag::SetOnDrop;
 
@@ -138,15 +139,10 @@ pub fn inproc_session(
             hook,
         );
         drop(stop_plant_guard);
-        let plant = plant
-            .join()
-            .map_err(|_| "plant thread panicked".to_string())?;
+        let plant = plant.join().map_err(thread_panicked("plant"))?;
         drop(stop_log_guard);
         let lines = match recorder {
-            Some(h) => Some(
-                h.join()
-                    .map_err(|_| "candump thread panicked".to_string())??,
-            ),
+            Some(h) => Some(h.join().map_err(thread_panicked("candump"))??),
             None => None,
         };
         Ok((session?, plant?, lines))
