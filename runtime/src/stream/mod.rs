@@ -250,7 +250,9 @@ pub struct Streamer<'q, T: CanTransport> {
     out: SetpointStreamer<T>,
     inbox: Inbox,
     fb: FeedbackView,
-    seen: [bool; 8],
+    /// Each feedback stream's last frame status this period (rows of
+    /// [`instance_row`]); `None` before its first frame of the period.
+    frame_status: [Option<can_io::E2eStatus>; 8],
     sup: Supervisor,
     watchdog: Watchdog,
     dyn_: Dynamics,
@@ -321,7 +323,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             out: SetpointStreamer::new(transport, setup.actuators, setup.addresses),
             inbox,
             fb: FeedbackView::new(setup.actuators, setup.ranges),
-            seen: [false; 8],
+            frame_status: [None; 8],
             sup: Supervisor::new(),
             watchdog: Watchdog::new(setup.supervisor.clone(), now.0),
             dyn_,
@@ -569,7 +571,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
     }
 
     fn receive(&mut self) {
-        self.seen = [false; 8];
+        self.frame_status = [None; 8];
         loop {
             let r = match self.out.transport_mut().try_recv() {
                 Ok(Some(r)) => r,
@@ -613,9 +615,17 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
         }
         let now = self.out_now();
+        // A stream's frames were counted as they came; its cycle status is
+        // news only without a frame, or as the timeout that a period of
+        // unusable frames (CRC errors, old counters) ran into.
         for s in self.inbox.end_cycle(now).into_iter().flatten() {
             let row = instance_row(s.instance.kind, s.instance.node);
-            if row.is_some_and(|r| !self.seen[r]) {
+            let Some(r) = row else { continue };
+            let news = match self.frame_status[r] {
+                None => true,
+                Some(last) => s.status == can_io::E2eStatus::Timeout && last != s.status,
+            };
+            if news {
                 self.count_stream(row, s.status);
             }
         }
@@ -623,7 +633,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     fn count_stream(&mut self, row: Option<usize>, st: can_io::E2eStatus) {
         let Some(r) = row else { return };
-        self.seen[r] = true;
+        self.frame_status[r] = Some(st);
         let s = can_io::StreamStatus {
             instance: can_io::Instance {
                 kind: if r < 4 {

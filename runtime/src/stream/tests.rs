@@ -686,6 +686,50 @@ fn a_stream_of_discarded_frames_is_counted_as_timed_out_in_the_status() {
 }
 
 #[test]
+fn a_stream_of_corrupt_frames_is_counted_as_timed_out_in_the_status() {
+    // Every ECU frame arrives with a flipped bit, so every check is a CRC
+    // error and no frame is ever accepted. Past the feedback timeout each
+    // cycle's end judges the streams `Timeout`: the published TIMEOUT
+    // column must say so, although a frame came in every cycle (the
+    // cycle's CRC error is counted, and the timeout must be too).
+    let (e, names) = env_with_ipc("stream-crc-timeouts");
+    let got = std::cell::Cell::new([0u64; 2]);
+    run_loop(&e, |c| {
+        let ipc = crate::ipc::Ipc::with_names(names.clone()).unwrap();
+        let status = ipc.status_subscriber().unwrap();
+        assert!(wait_state(c.shared, State::Ready, Duration::from_secs(2)));
+        c.bus.set_faults(
+            c.ecus,
+            Faults {
+                corrupt_rate: 1.0,
+                ..Faults::default()
+            },
+        );
+        assert!(wait_state(c.shared, State::Fault, Duration::from_secs(2)));
+        // Well past the feedback timeout, and several status periods.
+        std::thread::sleep(Duration::from_millis(500));
+        let s = status.receive().unwrap().expect("a status sample");
+        let p = &*s;
+        got.set([
+            (0..E2E_STREAMS).map(|r| p.e2e[r][e2e::TIMEOUT]).sum(),
+            (0..E2E_STREAMS).map(|r| p.e2e[r][e2e::CRC_ERROR]).sum(),
+        ]);
+    });
+    let [timeouts, crc] = got.get();
+    assert!(crc > 0, "no CRC error counted");
+    // Past its timeout every period of a stream is a Timeout, whether a
+    // corrupt frame came in it or none did. Only the CRC errors before the
+    // timeouts come without one: 10 per AxisFeedback stream (100 ms at 100
+    // Hz) and 10 per ValveFeedback stream (200 ms at 50 Hz), 80 in all,
+    // and 8 x 15 leaves slack. Counting only the frameless periods (the
+    // defect) gave 80 timeouts for 288 CRC errors.
+    assert!(
+        timeouts + 8 * 15 >= crc,
+        "{timeouts} timeouts counted for {crc} CRC errors"
+    );
+}
+
+#[test]
 fn twenty_lost_feedback_frames_under_a_long_feedback_timeout_count_as_a_timeout() {
     // The VM's HIL configuration waits 300 ms for feedback before it faults:
     // 30 periods of AxisFeedback, past the wrap of its 4-bit alive counter.
