@@ -104,20 +104,12 @@ fn python_monitor_reads_plan_and_state_published_by_excavator() {
     }
 }
 
-#[test]
-fn python_monitor_writes_non_finite_numbers_as_null() {
-    if !peer_available(&["iceoryx2"]) {
-        return;
-    }
-    // A plan that could not be evaluated carries NaN; strict JSON has none.
+/// Runs `code` in tools/monitor with `import json, monitor` done, and
+/// reads what it prints as JSON.
+fn monitor_snippet(code: &str) -> Value {
     let out = Command::new(python())
         .current_dir(repo_root().join("tools/monitor"))
-        .args([
-            "-c",
-            "import json, monitor; \
-             v = {'swept_volume': float('nan'), 'tip': [[1.5, float('inf')]], 'n': 3}; \
-             print(json.dumps(monitor.json_safe(v), allow_nan=False))",
-        ])
+        .args(["-c", &format!("import json, monitor; {code}")])
         .output()
         .expect("run python");
     assert!(
@@ -125,7 +117,19 @@ fn python_monitor_writes_non_finite_numbers_as_null() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let got: Value = serde_json::from_slice(&out.stdout).expect("strict JSON");
+    serde_json::from_slice(&out.stdout).expect("strict JSON")
+}
+
+#[test]
+fn python_monitor_writes_non_finite_numbers_as_null() {
+    if !peer_available(&["iceoryx2"]) {
+        return;
+    }
+    // A plan that could not be evaluated carries NaN; strict JSON has none.
+    let got = monitor_snippet(
+        "v = {'swept_volume': float('nan'), 'tip': [[1.5, float('inf')]], 'n': 3}; \
+         print(json.dumps(monitor.json_safe(v), allow_nan=False))",
+    );
     assert_eq!(
         got,
         serde_json::json!({"swept_volume": null, "tip": [[1.5, null]], "n": 3})
@@ -138,22 +142,10 @@ fn python_monitor_writes_a_never_feedback_age_as_null() {
         return;
     }
     // u64::MAX is the payload's "an axis has never reported".
-    let out = Command::new(python())
-        .current_dir(repo_root().join("tools/monitor"))
-        .args([
-            "-c",
-            "import json, monitor; \
-             never = monitor.state_dict(monitor.StatePayload(feedback_age_us=2**64 - 1)); \
-             aged = monitor.state_dict(monitor.StatePayload(feedback_age_us=12345)); \
-             print(json.dumps([never['feedback_age_us'], aged['feedback_age_us']]))",
-        ])
-        .output()
-        .expect("run python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let got = monitor_snippet(
+        "never = monitor.state_dict(monitor.StatePayload(feedback_age_us=2**64 - 1)); \
+         aged = monitor.state_dict(monitor.StatePayload(feedback_age_us=12345)); \
+         print(json.dumps([never['feedback_age_us'], aged['feedback_age_us']], allow_nan=False))",
     );
-    let got: Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(got, serde_json::json!([null, 12345]));
 }
