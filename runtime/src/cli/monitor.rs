@@ -116,7 +116,7 @@ fn fmt4(v: &[f64; 4], scale: f64, prec: usize) -> String {
 /// `feedback_age_us` as the screen shows it, ms; `never` before every
 /// axis has reported (the payload's `u64::MAX`), not an 18-digit age.
 fn fmt_age_ms(age_us: u64) -> String {
-    if age_us == u64::MAX {
+    if age_us == StatePayload::FEEDBACK_AGE_NEVER {
         format!("{:>6}", "never")
     } else {
         format!("{:>6.1}", age_us as f64 * 1e-3)

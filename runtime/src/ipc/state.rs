@@ -45,11 +45,16 @@ pub struct StatePayload {
     /// @152 [f64; 4]: measured joint velocity, rad/s.
     pub feedback_qd: [f64; 4],
     /// @184 u64: age of the stalest axis' latest AxisFeedback frame, us
-    /// (`u64::MAX` while an axis has never reported): the figure the
-    /// feedback timeout acts on, not the newest frame's age.
+    /// ([`Self::FEEDBACK_AGE_NEVER`] while an axis has never reported):
+    /// the figure the feedback timeout acts on, not the newest frame's age.
     pub feedback_age_us: u64,
     /// @192 f64: bucket-tip distance between plan and feedback, m.
     pub tracking_error: f64,
+}
+
+impl StatePayload {
+    /// `feedback_age_us` while an axis has never reported.
+    pub const FEEDBACK_AGE_NEVER: u64 = u64::MAX;
 }
 
 impl super::Topic for StatePayload {

@@ -615,17 +615,13 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
         }
         let now = self.out_now();
-        // A stream's frames were counted as they came; its cycle status is
-        // news only without a frame, or as the timeout that a period of
-        // unusable frames (CRC errors, old counters) ran into.
+        // A stream's frames were counted as they came. The cycle's status is
+        // the last frame's unless there was none, or unless a period of
+        // unusable frames (CRC errors, old counters) ran into the timeout:
+        // only then is it news.
         for s in self.inbox.end_cycle(now).into_iter().flatten() {
             let row = instance_row(s.instance.kind, s.instance.node);
-            let Some(r) = row else { continue };
-            let news = match self.frame_status[r] {
-                None => true,
-                Some(last) => s.status == can_io::E2eStatus::Timeout && last != s.status,
-            };
-            if news {
+            if row.is_some_and(|r| self.frame_status[r] != Some(s.status)) {
                 self.count_stream(row, s.status);
             }
         }
