@@ -50,7 +50,7 @@ use planner_core::trajectory::Trajectory;
 
 use crate::planner::{CyclePlan, CyclePlanner, PlanFailure};
 use crate::planner_guard::PanicGuard;
-use crate::stream::handover::{CycleEnd, DigRecord, Event};
+use crate::stream::handover::{CycleEnd, DigRecord, Event, PlanKind};
 use crate::stream::motion::{dwell, joint_move, motion, Segment, SegmentKind};
 use crate::stream::Shared;
 use crate::supervisor::{State, Transition, Trigger};
@@ -100,6 +100,16 @@ fn remember(ids: &mut Vec<u64>, id: u64) {
         ids.remove(0);
     }
     ids.push(id);
+}
+
+/// The kind of a hold's cold replan `attempt` (1 or 2) in the planner
+/// statistics: the second one's time holds the first's.
+fn attempt_kind(attempt: u32) -> PlanKind {
+    if attempt > 1 {
+        PlanKind::Retried
+    } else {
+        PlanKind::Cold
+    }
 }
 
 /// The longest controlled stop: `max_j velocity_max_j / deceleration_j`, s.
@@ -894,7 +904,14 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             }
             let chosen = match result {
                 Ok(p) => {
-                    self.shared.planner.record(p.warm_replan(), p.plan_time_us);
+                    let kind = if warm_failed.is_some() {
+                        PlanKind::Retried
+                    } else if p.warm_replan() {
+                        PlanKind::Warm
+                    } else {
+                        PlanKind::Cold
+                    };
+                    self.shared.planner.record(kind, p.plan_time_us);
                     log::info!(
                         target: "runtime::planner",
                         "cycle {k}: {} plan {} feasible={} J={:.4e} {} iterations {:.1} ms",
@@ -1182,7 +1199,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 rejected = Some(p);
                 continue;
             }
-            self.shared.planner.record(false, p.plan_time_us);
+            self.shared
+                .planner
+                .record(attempt_kind(attempt), p.plan_time_us);
             (self.publish)(&p);
             let record = self.current(k);
             record.rejected = record.plan.replace(p.clone());
@@ -1208,8 +1227,11 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             return Ok(Some(p));
         }
         // No valid plan: what the planning came to, if it was a plan.
+        // (Only the second attempt leaves one: it clears or replaces the first's.)
         if let Some(p) = rejected {
-            self.shared.planner.record(false, p.plan_time_us);
+            self.shared
+                .planner
+                .record(PlanKind::Retried, p.plan_time_us);
             (self.publish)(&p);
         }
         Ok(None)

@@ -703,7 +703,7 @@ use core::sync::atomic::{AtomicBool, Ordering};
 use planner_core::params::NJ;
 
 use crate::cycle::{CycleLoop, LoopReport, LoopSettings};
-use crate::stream::handover::{DigRecord, Event, Handover, StreamEnd};
+use crate::stream::handover::{DigRecord, Event, Handover, PlanKind, StreamEnd};
 use crate::stream::motion::{Motion, Segment, SegmentKind};
 use crate::stream::{Dynamics, Shared};
 use crate::supervisor::Supervisor;
@@ -1263,12 +1263,18 @@ fn a_cold_retry_counts_the_failed_warm_attempts_time_also_when_it_was_an_error()
     // The published plans are the recorded ones, times and all.
     let published_times: Vec<u64> = published.iter().map(|p| p.plan_time_us).collect();
     assert_eq!(published_times, times);
-    // The status service's figures: three cold-started plans with these times.
-    let (n, [last, mean, max]) = shared.planner.get(false);
-    assert_eq!((n, last), (3, WARM_US + COLD_US));
-    assert_eq!(mean, times.iter().sum::<u64>() / 3);
-    assert_eq!(max, times.iter().copied().max().unwrap_or(0));
-    assert_eq!(shared.planner.get(true).0, 0, "no warm plan was kept");
+    // The status service's figures: cycle 0's cold plan, and the two
+    // retries apart from it with both attempts' time.
+    assert_eq!(shared.planner.get(PlanKind::Cold), (1, [times[0]; 3]));
+    assert_eq!(
+        shared.planner.get(PlanKind::Retried),
+        (2, [WARM_US + COLD_US; 3])
+    );
+    assert_eq!(
+        shared.planner.get(PlanKind::Warm).0,
+        0,
+        "no warm plan was kept"
+    );
 }
 
 /// One planner call of [`Steps`]: the real planner, or cycle 0's plan again
@@ -1420,11 +1426,14 @@ fn the_cold_replans_in_a_hold_count_the_failed_attempts_time_and_publish_only_th
             (6, false, 50_000)
         ]
     );
-    // The status service counts the same four cold plans.
-    let (n, [last, mean, max]) = shared.planner.get(false);
-    assert_eq!((n, last), (4, 50_000));
-    assert_eq!(mean, (first + 37_000 + 37_000 + 50_000) / 4);
-    assert_eq!(max, first.max(50_000));
+    // The status service counts the same four: cycle 0's cold plan, and
+    // the three second attempts as retries.
+    assert_eq!(shared.planner.get(PlanKind::Cold), (1, [first; 3]));
+    let mean = (37_000 + 37_000 + 50_000) / 3;
+    assert_eq!(
+        shared.planner.get(PlanKind::Retried),
+        (3, [50_000, mean, 50_000])
+    );
     assert!(report.cycles[6]
         .events
         .iter()
@@ -1466,7 +1475,7 @@ fn a_hold_after_a_plan_that_was_not_valid_keeps_that_plan_beside_the_recovered_o
         vec![Fail(40_000), Fail(5_000)],
         vec![Invalid(40_000), Invalid(5_000), Valid(7_000)],
     ];
-    let (report, published, _) = steps_session(&config, &rt, &scenario, 3, &steps.concat());
+    let (report, published, shared) = steps_session(&config, &rt, &scenario, 3, &steps.concat());
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     let c2 = &report.cycles[2];
     let p = c2.plan.as_ref().expect("recovered");
@@ -1488,6 +1497,18 @@ fn a_hold_after_a_plan_that_was_not_valid_keeps_that_plan_beside_the_recovered_o
     assert_eq!(rejected["violated_family"].as_str(), Some("swept_volume"));
     assert_eq!(row["plan_time_ms"].as_f64(), Some(7.0), "{row}");
     assert!(crate::cli::run::cycle_row(&report.cycles[1])["rejected_plan"].is_null());
+    // In the status service's figures the hold's first cold replan is a
+    // cold plan like cycle 0's, the warm start's cold retry a retry.
+    let first = report.cycles[0]
+        .plan
+        .as_ref()
+        .expect("cycle 0")
+        .plan_time_us;
+    assert_eq!(
+        shared.planner.get(PlanKind::Cold),
+        (2, [7_000, (first + 7_000) / 2, first.max(7_000)])
+    );
+    assert_eq!(shared.planner.get(PlanKind::Retried), (1, [45_000; 3]));
 }
 
 // ---------------------------------------------------------------------------

@@ -190,7 +190,7 @@ fn screen(
     ));
     if let Some(s) = &status.last {
         o.push_str(&format!(
-            "  plans cold {} (last {:.1} ms, max {:.1})  warm {} (last {:.1} ms, mean {:.1}, max {:.1})\n",
+            "  plans cold {} (last {:.1} ms, max {:.1})  warm {} (last {:.1} ms, mean {:.1}, max {:.1})  retried {} (last {:.1} ms, max {:.1})\n",
             s.cold_plans,
             s.cold_plan_time_us[0] as f64 * 1e-3,
             s.cold_plan_time_us[2] as f64 * 1e-3,
@@ -198,6 +198,9 @@ fn screen(
             s.warm_plan_time_us[0] as f64 * 1e-3,
             s.warm_plan_time_us[1] as f64 * 1e-3,
             s.warm_plan_time_us[2] as f64 * 1e-3,
+            s.retried_plans,
+            s.retried_plan_time_us[0] as f64 * 1e-3,
+            s.retried_plan_time_us[2] as f64 * 1e-3,
         ));
         o.push_str(&format!(
             "  periods {}  deadline misses {}  period error p50 {:.0} us  p99 {:.0} us  max {:.0} us\n",

@@ -55,14 +55,15 @@ pub fn jitter_bin(error_us: f64) -> usize {
     }
 }
 
-/// Slow-rate health summary; size 688 bytes, alignment 8.
+/// Slow-rate health summary; size 720 bytes, alignment 8.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("excavator::StatusPayload")]
 pub struct StatusPayload {
     /// @0 u64: publisher's sequence number, +1 per sample.
     pub sequence: u64,
-    /// @8 u64: cold-started plans so far.
+    /// @8 u64: cold-started plans so far (one attempt each; retries are
+    /// `retried_plans`).
     pub cold_plans: u64,
     /// @16 u64: warm-started plans so far.
     pub warm_plans: u64,
@@ -84,6 +85,11 @@ pub struct StatusPayload {
     pub period_error_p99_us: f64,
     /// @680 f64: largest absolute period error, us.
     pub period_error_max_us: f64,
+    /// @688 u64: plans that took a second attempt (the cold retry after a
+    /// failed warm start, a hold's second cold replan).
+    pub retried_plans: u64,
+    /// @696 [u64; 3]: their planning time (both attempts) last, mean, max, us.
+    pub retried_plan_time_us: [u64; 3],
 }
 
 impl super::Topic for StatusPayload {
@@ -97,7 +103,7 @@ impl super::Topic for StatusPayload {
 
 const _: () = {
     use core::mem::{align_of, offset_of, size_of};
-    assert!(size_of::<StatusPayload>() == 688);
+    assert!(size_of::<StatusPayload>() == 720);
     assert!(align_of::<StatusPayload>() == 8);
     assert!(offset_of!(StatusPayload, sequence) == 0);
     assert!(offset_of!(StatusPayload, cold_plans) == 8);
@@ -111,6 +117,8 @@ const _: () = {
     assert!(offset_of!(StatusPayload, period_error_p50_us) == 664);
     assert!(offset_of!(StatusPayload, period_error_p99_us) == 672);
     assert!(offset_of!(StatusPayload, period_error_max_us) == 680);
+    assert!(offset_of!(StatusPayload, retried_plans) == 688);
+    assert!(offset_of!(StatusPayload, retried_plan_time_us) == 696);
 };
 
 #[cfg(test)]

@@ -76,6 +76,8 @@ fn full_status(sequence: u64) -> StatusPayload {
         period_error_p50_us: 3.5,
         period_error_p99_us: 41.0,
         period_error_max_us: 130.0,
+        retried_plans: 1,
+        retried_plan_time_us: [1_040_000, 1_040_000, 1_040_000],
         ..StatusPayload::default()
     };
     for (i, row) in s.e2e.iter_mut().enumerate() {

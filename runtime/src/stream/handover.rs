@@ -218,26 +218,43 @@ impl Event {
     }
 }
 
-/// Cold / warm plan counts and times, us (last, sum, max).
+/// Which kind of planning a recorded plan came from (`excavator/status`
+/// counts and times each kind apart).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanKind {
+    /// One cold attempt (search init), the cycle's whole planning.
+    Cold,
+    /// A warm replan, or the cold plan its comparison preferred.
+    Warm,
+    /// The second attempt of a planning whose first one failed: the cold
+    /// retry after a failed warm start, a hold's second cold replan. Its
+    /// time is both attempts', so it would skew the cold figures.
+    Retried,
+}
+
+/// Plan counts and times per [`PlanKind`], us (count, last, sum, max).
 #[derive(Debug, Default)]
 pub struct PlannerStats {
-    cold: [AtomicU64; 4],
-    warm: [AtomicU64; 4],
+    kinds: [[AtomicU64; 4]; 3],
 }
 
 impl PlannerStats {
-    /// Records one plan's solve time.
-    pub fn record(&self, warm: bool, time_us: u64) {
-        let a = if warm { &self.warm } else { &self.cold };
+    fn figures(&self, kind: PlanKind) -> &[AtomicU64; 4] {
+        &self.kinds[kind as usize]
+    }
+
+    /// Records one planning's time (all its attempts).
+    pub fn record(&self, kind: PlanKind, time_us: u64) {
+        let a = self.figures(kind);
         a[0].fetch_add(1, Ordering::Relaxed);
         a[1].store(time_us, Ordering::Relaxed);
         a[2].fetch_add(time_us, Ordering::Relaxed);
         a[3].fetch_max(time_us, Ordering::Relaxed);
     }
 
-    /// (count, [last, mean, max]) of cold (`warm = false`) or warm plans.
-    pub fn get(&self, warm: bool) -> (u64, [u64; 3]) {
-        let a = if warm { &self.warm } else { &self.cold };
+    /// (count, [last, mean, max]) of the plans of `kind`.
+    pub fn get(&self, kind: PlanKind) -> (u64, [u64; 3]) {
+        let a = self.figures(kind);
         let n = a[0].load(Ordering::Relaxed);
         let mean = a[2].load(Ordering::Relaxed).checked_div(n).unwrap_or(0);
         (
@@ -353,10 +370,12 @@ mod tests {
     #[test]
     fn planner_stats() {
         let s = PlannerStats::default();
-        s.record(false, 300);
-        s.record(true, 100);
-        s.record(true, 50);
-        assert_eq!(s.get(false), (1, [300, 300, 300]));
-        assert_eq!(s.get(true), (2, [50, 75, 100]));
+        s.record(PlanKind::Cold, 300);
+        s.record(PlanKind::Warm, 100);
+        s.record(PlanKind::Warm, 50);
+        s.record(PlanKind::Retried, 700);
+        assert_eq!(s.get(PlanKind::Cold), (1, [300, 300, 300]));
+        assert_eq!(s.get(PlanKind::Warm), (2, [50, 75, 100]));
+        assert_eq!(s.get(PlanKind::Retried), (1, [700, 700, 700]));
     }
 }

@@ -47,7 +47,7 @@ use crate::supervisor::{Outcome, State, Supervisor, Trigger};
 
 use deadline::{realtime_setup, Deadline, RealtimeStatus};
 use feedback::FeedbackView;
-use handover::{DigRecord, Event, PlannerStats, StreamEnd};
+use handover::{DigRecord, Event, PlanKind, PlannerStats, StreamEnd};
 use jitter::JitterStats;
 use motion::{Motion, SegmentKind, StopRamp};
 use watchdog::Watchdog;
@@ -1020,8 +1020,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
 
     fn publish_status(&mut self, p: &Ports) {
         self.status_seq += 1;
-        let (cold_plans, cold) = self.shared.planner.get(false);
-        let (warm_plans, warm) = self.shared.planner.get(true);
+        let (cold_plans, cold) = self.shared.planner.get(PlanKind::Cold);
+        let (warm_plans, warm) = self.shared.planner.get(PlanKind::Warm);
+        let (retried_plans, retried) = self.shared.planner.get(PlanKind::Retried);
         let s = StatusPayload {
             sequence: self.status_seq,
             cold_plans,
@@ -1035,6 +1036,8 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             period_error_p50_us: self.jitter.quantile_us(0.5),
             period_error_p99_us: self.jitter.quantile_us(0.99),
             period_error_max_us: self.jitter.max_us(),
+            retried_plans,
+            retried_plan_time_us: retried,
         };
         let _ = p.status.publish(&s);
     }
