@@ -16,6 +16,7 @@ use planner_core::soil::bucket_soil;
 use serde_json::{json, Value};
 
 use super::run::{cycle_rows, inproc_session, plan_time_us, stream_json, Recording};
+use crate::cycle::CycleRecord;
 use crate::evaluate::{cycle_tracking, executed_plan, DigTracking};
 use crate::figures::{terrain_figure, CycleCurves};
 use crate::planner::{Alternative, CyclePlan};
@@ -189,7 +190,11 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
             c.dig.map_or("-".into(), |d| d.deadline_misses.to_string()),
             c.events.len(),
         );
-        if let Some(line) = p.and_then(comparison_line) {
+        for line in p
+            .and_then(comparison_line)
+            .into_iter()
+            .chain(cycle_notes(c))
+        {
             println!("{:>5} {line}", "");
         }
         // The loop's row (as `run` prints it) and what the plant measured.
@@ -266,6 +271,20 @@ pub fn run(config: &Config, a: DemoArgs) -> Result<(), String> {
     }
 }
 
+/// Lines on how a cycle's planning went where the row alone would
+/// mislead: a cold retry (the row shows the retry, with both attempts'
+/// time) and a fallback (the row shows the plan that did not run).
+fn cycle_notes(c: &CycleRecord) -> Vec<String> {
+    let mut lines = Vec::new();
+    if let Some(why) = &c.retry {
+        lines.push(format!("cold retry after the {why}"));
+    }
+    if let Some(k) = c.fallback {
+        lines.push(format!("ran the plan of cycle {k} again"));
+    }
+    lines
+}
+
 /// One line on a compared replan: both plans' costs and which one runs.
 fn comparison_line(p: &CyclePlan) -> Option<String> {
     let kind = |warm: bool| if warm { "warm replan" } else { "cold plan" };
@@ -280,4 +299,38 @@ fn comparison_line(p: &CyclePlan) -> Option<String> {
         ),
         Alternative::Failed(f) => format!("compared: no cold plan ({})", f.message),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{cycle_notes, CycleRecord};
+
+    fn record(retry: Option<&str>, fallback: Option<u32>) -> CycleRecord {
+        CycleRecord {
+            cycle: 4,
+            plan: None,
+            fallback,
+            rejected: None,
+            failure: None,
+            retry: retry.map(String::from),
+            motion: None,
+            ground: None,
+            dig: None,
+            area_dug: 0.0,
+            events: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_retried_cycle_that_fell_back_says_both() {
+        let c = record(Some("warm start iteration_limit (feasible false)"), Some(3));
+        assert_eq!(
+            cycle_notes(&c),
+            [
+                "cold retry after the warm start iteration_limit (feasible false)",
+                "ran the plan of cycle 3 again"
+            ]
+        );
+        assert!(cycle_notes(&record(None, None)).is_empty());
+    }
 }
