@@ -219,7 +219,7 @@ pub struct Setpoint {
     pub position: f32,
     /// `StrokeVelocity` (m/s) or `AngularVelocity` (rad/s), ±2. Saturates.
     pub velocity: f32,
-    /// `Force` (N) ±600 kN or `Torque` (N·m) ±300 kN·m. Saturates.
+    /// `Force` (N) ±1.5 MN or `Torque` (N·m) ±300 kN·m. Saturates.
     pub feed_forward: f32,
 }
 

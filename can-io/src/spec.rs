@@ -460,7 +460,9 @@ pub const SETPOINT_LINEAR: [SignalSpec; 6] = [
         48,
         16,
         true,
-        20.0,
+        // 50 N: +-1.5 MN covers the boom's two cylinders at the relief
+        // pressure (1.21 MN); at 20 N it clipped at 0.6 MN.
+        50.0,
         (-30000, 30000),
         "N",
         Policy::Saturate,

@@ -79,11 +79,11 @@ proptest! {
 fn setpoint_golden_frame() {
     // By hand: ID = prio 2 | PF 0xEF | DA boom 0x22 | SA runtime 0x10;
     // byte1 = mode 1 << 4 | counter 3; stroke 1.0 m / 50 µm = 20000 = 0x4E20;
-    // velocity 0.5 / 0.0001 = 5000 = 0x1388; force -20000 / 20 = -1000 = 0xFC18.
+    // velocity 0.5 / 0.0001 = 5000 = 0x1388; force -20000 / 50 = -400 = 0xFE70.
     let f = encode(&Message::Setpoint(boom_setpoint()), &Addresses::DEFAULT).unwrap();
     assert_eq!(f.raw_id(), 0x08EF_2210);
     assert!(f.is_extended());
-    assert_eq!(&f.data8()[1..], &[0x13, 0x20, 0x4E, 0x88, 0x13, 0x18, 0xFC]);
+    assert_eq!(&f.data8()[1..], &[0x13, 0x20, 0x4E, 0x88, 0x13, 0x70, 0xFE]);
 }
 
 #[test]
@@ -149,7 +149,7 @@ fn encode_rejects_or_saturates_per_signal() {
     else {
         panic!()
     };
-    assert_eq!(sat.feed_forward, -600_000.0);
+    assert_eq!(sat.feed_forward, -1_500_000.0);
     let swing = Setpoint {
         axis: Axis::Swing,
         position: 3.2,

@@ -121,6 +121,32 @@ fn recv_timeout_returns_none_when_nothing_comes() {
     assert!(saw_none, "recv_timeout never timed out");
 }
 
+/// A wait under a microsecond still times out: the socket's timeout counts
+/// whole microseconds, and one of 0 would mean "block" (it blocked until a
+/// frame came). On a thread, so that a blocking call fails the test.
+#[test]
+fn a_sub_microsecond_recv_timeout_still_times_out() {
+    let Some(i) = iface("a_sub_microsecond_recv_timeout_still_times_out") else {
+        return;
+    };
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut a = open(&i);
+        let start = Instant::now();
+        // Frames of other tests may come first; a quiet moment must come.
+        while start.elapsed() < PATIENCE {
+            if a.recv_timeout(Duration::from_nanos(500)).unwrap().is_none() {
+                let _ = tx.send(start.elapsed());
+                return;
+            }
+        }
+    });
+    let took = rx
+        .recv_timeout(PATIENCE + Duration::from_secs(5))
+        .expect("recv_timeout(500 ns) blocked or never timed out");
+    println!("a 500 ns wait timed out after {took:?} in all");
+}
+
 #[test]
 fn every_message_round_trips_over_the_interface() {
     let Some(i) = iface("every_message_round_trips_over_the_interface") else {

@@ -182,6 +182,9 @@ impl CanTransport for SocketCanTransport {
         if timeout.is_zero() {
             return self.try_recv();
         }
+        // SO_RCVTIMEO counts whole microseconds, and {0 s, 0 us} means no
+        // timeout at all: a wait under 1 us would block until a frame came.
+        let timeout = timeout.max(Duration::from_micros(1));
         self.set_nonblocking(false)?;
         self.sock
             .set_read_timeout(timeout)
