@@ -266,6 +266,8 @@ struct Target {
     counter: u8,
     at: Timestamp,
     mode: SetpointMode,
+    /// Its position was clamped to the range (its velocity then reads 0).
+    clamped: bool,
 }
 
 /// One valve controller on the bus (see the module doc).
@@ -380,8 +382,9 @@ impl<T: CanTransport> ValveEcu<T> {
 
     /// The acceleration the ECU reads from its last two setpoints' velocities
     /// over its commissioned period (m/s^2, rad/s^2 for the swing), which
-    /// its velocity lead multiplies; 0 before a second setpoint, after a
-    /// clamped one or after a gap longer than the timeout.
+    /// its velocity lead multiplies; 0 before a second setpoint, for a
+    /// clamped one and the one after it, or after a gap longer than the
+    /// timeout.
     pub fn setpoint_acceleration(&self) -> f64 {
         self.target.map_or(0.0, |t| t.accel)
     }
@@ -438,8 +441,10 @@ impl<T: CanTransport> ValveEcu<T> {
                 // gap, whose jitter a difference would amplify; only from a
                 // setpoint that came within the timeout (an older one
                 // belongs to another motion).
+                // A clamped setpoint's velocity reads 0, so a difference
+                // with it on either side is no acceleration of the stream.
                 let accel = match self.target {
-                    Some(prev) if !self.clamped => {
+                    Some(prev) if !self.clamped && !prev.clamped => {
                         let steps = sp.counter.wrapping_sub(prev.counter) & 0x0f;
                         let gap_us = at.0.saturating_sub(prev.at.0);
                         if (1..=3).contains(&steps) && gap_us <= self.cfg.setpoint_timeout_us {
@@ -468,6 +473,7 @@ impl<T: CanTransport> ValveEcu<T> {
                     },
                     at,
                     mode: sp.mode,
+                    clamped: self.clamped,
                 });
                 self.timed_out = false;
                 self.e2e_error = false;

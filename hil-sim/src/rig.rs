@@ -4,7 +4,8 @@
 //! (from the plant state) and the frames that arrived, sets its spool
 //! command and sends what is due; then the plant integrates the period in
 //! sub-steps. A `CycleMarker` `End` received by the boom ECU ends the
-//! plant's work cycle (terrain lowered, volume dug recorded).
+//! plant's work cycle (terrain lowered, volume dug recorded); the markers
+//! the other three ECUs receive are dropped each tick.
 //!
 //! - **Lock-step** ([`LockStep`]): an in-process bus on a simulated clock;
 //!   `step()` ticks the rig and then advances the bus clock by the period, so
@@ -117,11 +118,19 @@ impl<T: CanTransport> Rig<T> {
         }
         self.plant.set_spool_commands(cmd);
         self.plant.advance(CONTROL_PERIOD)?;
-        let ends = self.ecus[1]
-            .take_cycle_events()
-            .iter()
-            .filter(|c| c.event == CycleEvent::End)
-            .count();
+        // Every ECU receives the broadcast markers; the boom's end the work
+        // cycle, and the others' are dropped here too, or they would pile
+        // up for as long as the rig runs.
+        let mut ends = 0;
+        for (j, ecu) in self.ecus.iter_mut().enumerate() {
+            let markers = ecu.take_cycle_events();
+            if j == 1 {
+                ends = markers
+                    .iter()
+                    .filter(|c| c.event == CycleEvent::End)
+                    .count();
+            }
+        }
         for _ in 0..ends {
             let r = self.plant.end_cycle()?;
             self.cycles.push(r);

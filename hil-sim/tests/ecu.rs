@@ -1,11 +1,15 @@
 //! ECU behaviour on the in-process bus in lock-step: safe state on setpoint
-//! timeout, E2E errors and emergency stop; clamped setpoints are flagged;
-//! the force feed-forward does not kick the arm when tracking starts.
+//! timeout, E2E errors and emergency stop; clamped setpoints are flagged
+//! and give no acceleration; the force feed-forward spans the cylinders'
+//! forces and does not kick the arm when tracking starts.
 
 mod common;
 
 use can_io::transport::inproc::BusNode;
-use can_io::{Addresses, AxisStatus, CanTransport, Inbound, Inbox, Message, Node, Rx};
+use can_io::{
+    decode, encode, Addresses, Axis, AxisStatus, CanTransport, CycleEvent, Inbound, Inbox, Message,
+    Node, Rx, Setpoint, SetpointMode,
+};
 use common::*;
 use hil_sim::rig::LockStep;
 use hil_sim::stream::SetpointStreamer;
@@ -259,6 +263,93 @@ fn out_of_range_setpoints_are_clamped_and_flagged() {
         q <= hi + 0.01 && q > hi - 0.02,
         "at the end of the range, not beyond"
     );
+}
+
+/// A clamped setpoint holds its velocity as 0, so the acceleration the
+/// ECU reads from the next one must not be that velocity's jump: along a
+/// stream at a constant 0.05 m/s with one setpoint beyond the stroke, every
+/// setpoint reads no acceleration (the one after the clamped one read
+/// 5 m/s^2, 0.05 m/s over 10 ms, and led the spool by it).
+#[test]
+fn the_setpoint_after_a_clamped_one_reads_no_acceleration() {
+    let (mut ls, mut rt, _) = rig();
+    let s0 = ls.rig.plant.actuators()[1].displacement(MID[1]).s as f32;
+    let v = 0.05f32;
+    let mut read = Vec::new();
+    for k in 0..200u32 {
+        if k % 10 == 0 {
+            let n = k / 10;
+            let mut sps = rt.setpoints(&MID, &[0.0; 4], &[0.0; 4]);
+            sps[1].position = if n == 10 {
+                3.2
+            } else {
+                s0 + v * 0.01 * n as f32
+            };
+            sps[1].velocity = v;
+            for sp in sps {
+                rt.send_message(&Message::Setpoint(sp)).unwrap();
+            }
+        }
+        ls.step().unwrap();
+        if k % 10 == 5 {
+            read.push(ls.rig.ecus[1].setpoint_acceleration());
+        }
+    }
+    assert_eq!(ls.rig.ecus[1].stats().clamped, 1);
+    println!("accelerations read: {read:.3?}");
+    for (n, a) in read.iter().enumerate().skip(1) {
+        assert!(a.abs() < 1e-3, "setpoint {n} reads {a} m/s^2: {read:?}");
+    }
+}
+
+/// Every ECU receives the runtime's cycle markers: each `End` ends one
+/// work cycle of the plant, and no ECU keeps them after the tick (the
+/// swing, stick and bucket ECUs kept every marker for as long as the rig ran).
+#[test]
+fn cycle_markers_end_one_work_cycle_each_and_pile_up_nowhere() {
+    let (mut ls, mut rt, _) = rig();
+    for cycle in 0..3 {
+        rt.cycle_marker(CycleEvent::Start, cycle, 0.0).unwrap();
+        ls.run(5).unwrap();
+        rt.cycle_marker(CycleEvent::End, cycle, 0.5).unwrap();
+        ls.run(5).unwrap();
+    }
+    assert_eq!(ls.rig.cycles.len(), 3, "one work cycle per End");
+    for (j, ecu) in ls.rig.ecus.iter_mut().enumerate() {
+        assert!(ecu.take_cycle_events().is_empty(), "ECU {j} keeps markers");
+    }
+}
+
+/// The force feed-forward's signal spans what each cylinder exerts at the
+/// relief pressure, both ways: the boom's two give 1.21 MN, which the
+/// 20 N scale (+-0.6 MN) clipped without a word.
+#[test]
+fn the_force_feed_forward_spans_every_cylinder_at_the_relief_pressure() {
+    let cfg = config();
+    let p = plant(&cfg, "soft", MID);
+    let a = Addresses::DEFAULT;
+    for (j, axis) in [(1, Axis::Boom), (2, Axis::Stick), (3, Axis::Bucket)] {
+        let force = p.actuators()[j].area_a * p.relief_pressure();
+        for f in [force, -force] {
+            let sp = Setpoint {
+                axis,
+                counter: 0,
+                mode: SetpointMode::Track,
+                position: 1.0,
+                velocity: 0.0,
+                feed_forward: f as f32,
+            };
+            let frame = encode(&Message::Setpoint(sp), &a).unwrap();
+            let Ok(Message::Setpoint(back)) = decode(&frame, &a) else {
+                panic!("{axis:?}: the setpoint does not decode")
+            };
+            let got = f64::from(back.feed_forward);
+            assert!(
+                (got - f).abs() <= 25.0 + 1e-6 * f.abs(),
+                "{axis:?}: {f:.0} N is sent as {got:.0} N"
+            );
+        }
+    }
 }
 
 /// The first setpoint after a hold carries the boom's whole gravity load as
