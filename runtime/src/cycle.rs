@@ -1127,6 +1127,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
 
     /// After a hold for want of a plan: waits for the controlled stop, plans
     /// cold (twice at most) and, with a valid plan, resumes (Hold -> Ready).
+    /// A hold that another trigger caused first (the operator's stop) is
+    /// not lifted: it waits for the operator as any stop does, and the run
+    /// ends with it when the operator wait is 0.
     ///
     /// The two attempts are one planning, as a warm start and its cold
     /// retry are: a failed attempt's time (an error's `elapsed_us`, a plan
@@ -1160,6 +1163,26 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
         }
         if self.state() != State::Hold {
             return Ok(None);
+        }
+        // Only a hold the loop asked for is the loop's to lift: one that came
+        // first (the operator's stop while the plan was made) is the
+        // operator's, as any stop is. Once the operator resumed, the loop
+        // still needs its plan, and holds again without one.
+        self.pump();
+        let own = self
+            .report
+            .transitions
+            .iter()
+            .rev()
+            .find(|t| t.to == State::Hold)
+            .is_some_and(|t| {
+                matches!(
+                    t.reason,
+                    Trigger::PlannerFailure { .. } | Trigger::PlanRejected { .. }
+                )
+            });
+        if !own {
+            self.wait_for_operator(State::Hold, k)?;
         }
         // Time the attempts so far took, us.
         let mut spent: u64 = 0;
@@ -1207,7 +1230,9 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
             record.rejected = record.plan.replace(p.clone());
             // The streaming thread holds the resume until the stop ramp
             // ends. (`wait_for` would give up at once: the state is Hold.)
-            self.control(Trigger::Resume);
+            if self.state() == State::Hold {
+                self.control(Trigger::Resume);
+            }
             let ready = self.wait_ready(Duration::from_secs(10))?;
             self.pump();
             if !ready {
@@ -1233,6 +1258,14 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 .planner
                 .record(PlanKind::Retried, p.plan_time_us);
             (self.publish)(&p);
+        }
+        if self.state() == State::Ready {
+            // The operator resumed a hold of theirs: hold for want of a plan.
+            self.control(Trigger::PlannerFailure {
+                cycle: k,
+                reason: "no valid cold plan",
+                fallback: false,
+            });
         }
         Ok(None)
     }

@@ -679,6 +679,139 @@ fn a_motion_stopped_and_resumed_while_no_plan_comes_is_dumped_not_waited_for() {
     );
 }
 
+/// The operator stops the machine while its first plan is made, and that
+/// planning fails: the hold is the operator's, not one the loop asked for.
+/// `calls` counts the planner calls.
+struct StopThenFail {
+    inner: SqpPlanner,
+    names: ServiceNames,
+    calls: std::sync::Arc<std::sync::atomic::AtomicU32>,
+}
+
+impl CyclePlanner for StopThenFail {
+    fn plan(
+        &mut self,
+        cycle: u32,
+        terrain: &DefaultTerrain,
+        previous: Option<&CyclePlan>,
+    ) -> Result<CyclePlan, PlanFailure> {
+        if self.calls.fetch_add(1, Ordering::Relaxed) > 0 {
+            return self.inner.plan(cycle, terrain, previous);
+        }
+        let ipc = Ipc::with_names(self.names.clone()).expect("ipc");
+        let states = ipc.state_subscriber().expect("state subscriber");
+        let commands = ipc.command_publisher().expect("command publisher");
+        assert_eq!(send(&commands, 1, operator::STOP), 1);
+        let until = Instant::now() + Duration::from_secs(30);
+        while Instant::now() < until {
+            let s = states
+                .receive_timeout(Duration::from_millis(20))
+                .expect("state");
+            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
+                return Err(no_plan(cycle));
+            }
+        }
+        panic!("the machine never held");
+    }
+}
+
+#[test]
+fn an_operator_stop_while_the_first_plan_fails_is_not_lifted_by_the_loops_cold_replan() {
+    let Some((config, mut rt, scenario, names)) = operator_setup("stop-no-plan") else {
+        return;
+    };
+    rt.cycle.operator_wait = 0.0;
+    // Before, the loop took the operator's hold for its own: it planned
+    // cold, resumed the machine and dug cycle 0.
+    let calls: std::sync::Arc<std::sync::atomic::AtomicU32> = std::sync::Arc::default();
+    let counted = std::sync::Arc::clone(&calls);
+    let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(StopThenFail {
+            inner,
+            names: names.clone(),
+            calls: counted.clone(),
+        })
+    };
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 2, true, &mut hook);
+    let report = &session.cycles;
+    assert_eq!(
+        report.stopped.as_deref(),
+        Some("supervisor hold: operator stop"),
+        "{:?}",
+        report.transitions
+    );
+    assert!(report.cycles[0].motion.is_none(), "cycle 0 was streamed");
+    assert!(
+        !report
+            .transitions
+            .iter()
+            .any(|t| t.reason == Trigger::Resume),
+        "{:?}",
+        report.transitions
+    );
+    assert_eq!(
+        calls.load(Ordering::Relaxed),
+        1,
+        "the loop planned cold in the operator's hold"
+    );
+}
+
+#[test]
+fn an_operator_stop_while_the_first_plan_fails_waits_for_the_operator_then_plans_cold() {
+    let Some((config, rt, scenario, names)) = operator_setup("stop-no-plan-resume") else {
+        return;
+    };
+    // The operator resumes once the state shows the hold; the loop then
+    // plans cold (no resume of its own: the machine is Ready) and digs.
+    let operator_names = names.clone();
+    let resumer = std::thread::spawn(move || {
+        let ipc = Ipc::with_names(operator_names).expect("ipc");
+        let states = ipc.state_subscriber().expect("state subscriber");
+        let commands = ipc.command_publisher().expect("command publisher");
+        let until = Instant::now() + Duration::from_secs(60);
+        while Instant::now() < until {
+            let s = states
+                .receive_timeout(Duration::from_millis(20))
+                .expect("state");
+            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
+                return send(&commands, 2, operator::RESUME);
+            }
+        }
+        0
+    });
+    let calls: std::sync::Arc<std::sync::atomic::AtomicU32> = std::sync::Arc::default();
+    let counted = std::sync::Arc::clone(&calls);
+    let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
+        Box::new(StopThenFail {
+            inner,
+            names: names.clone(),
+            calls: counted.clone(),
+        })
+    };
+    let (session, _plant) = hooked_session(&config, &rt, &scenario, 1, true, &mut hook);
+    assert_eq!(
+        resumer.join().expect("operator thread"),
+        1,
+        "resume delivered"
+    );
+    let report = &session.cycles;
+    assert_eq!(report.stopped, None, "{:?}", report.transitions);
+    let resumes = report
+        .transitions
+        .iter()
+        .filter(|t| t.reason == Trigger::Resume)
+        .count();
+    assert_eq!(resumes, 1, "the operator's only: {:?}", report.transitions);
+    assert_eq!(
+        calls.load(Ordering::Relaxed),
+        2,
+        "the failed plan and one cold replan"
+    );
+    let c0 = &report.cycles[0];
+    assert!(c0.plan.as_ref().is_some_and(|p| p.valid()), "{c0:?}");
+    assert!(c0.dig.is_some_and(|d| d.complete), "{:?}", c0.events);
+}
+
 #[test]
 fn the_wait_for_a_controlled_stop_covers_the_slowest_joint() {
     let config = Config::load_default().expect("config loads");
