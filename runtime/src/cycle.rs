@@ -1068,9 +1068,17 @@ impl<'a, 'q> CycleLoop<'a, 'q> {
                 self.current(k).motion = Some(id);
                 self.current(k).ground = Some(ground);
                 last_motion = Some(id);
-                let r = self.wait_for(Duration::from_secs(600), "the dig to end", |s| {
-                    s.digs.iter().any(|d| d.motion == id)
-                });
+                // A motion aborted before its dig has none: its stop is the
+                // answer, also when the operator resumed before the loop
+                // saw the stopping state.
+                let r = self
+                    .wait_for(Duration::from_secs(600), "the dig to end", |s| {
+                        s.digs.iter().any(|d| d.motion == id) || s.aborted.contains(&id)
+                    })
+                    .and_then(|()| match self.digs.iter().any(|d| d.motion == id) {
+                        true => Ok(()),
+                        false => Err(Stop::Supervisor(self.last_stop(State::Hold))),
+                    });
                 let pos = self.digs.iter().position(|d| d.motion == id);
                 let dig = pos.map(|i| self.digs.remove(i));
                 if let Some(d) = &dig {

@@ -847,12 +847,26 @@ const SCRIPT_DT: f64 = 0.01;
 /// What the scripted streaming end was given and did.
 #[derive(Debug, Default)]
 struct Streamed {
-    /// Every motion handed over, in order.
+    /// Every motion executed, in order.
     motions: Vec<Motion>,
+    /// The ids of the motions aborted ([`StreamScript::abort_first_unseen`]).
+    aborted: Vec<u64>,
     /// The dig record it reported per motion with a dig.
     digs: Vec<DigRecord>,
     /// The triggers the loop sent the supervisor.
     triggers: Vec<Trigger>,
+}
+
+/// How [`scripted_stream`] departs from executing every motion.
+#[derive(Debug, Clone, Copy, Default)]
+struct StreamScript {
+    /// End after this many motions, as a streaming thread that failed
+    /// would (`Shared::streaming_ended`).
+    ends_after: Option<usize>,
+    /// Abort the first motion in its first segment with an operator stop
+    /// and resume at once, the state never showing the hold (a cycle
+    /// thread that did not look in those periods).
+    abort_first_unseen: bool,
 }
 
 /// Plays the streaming thread's part: the supervisor Ready with a pose
@@ -862,16 +876,15 @@ struct Streamed {
 /// the motion done; runs until `stop`. The loop's triggers go to a real
 /// [`Supervisor`] (a planner failure without a fallback holds, a resume
 /// leaves the hold at once: the machine is at rest), whose transitions and
-/// noted triggers come back as the streaming thread reports them. With
-/// `ends_after`, it ends after that many motions, as a streaming thread
-/// that failed would (`Shared::streaming_ended`).
+/// noted triggers come back as the streaming thread reports them; see
+/// [`StreamScript`] for the rest.
 fn scripted_stream(
     mut end: StreamEnd<'_>,
     shared: &Shared,
     dynamics: &mut Dynamics,
     start: [f64; NJ],
     stop: &AtomicBool,
-    ends_after: Option<usize>,
+    script: StreamScript,
 ) -> Streamed {
     let mut out = Streamed::default();
     shared.set_pose(&start);
@@ -907,6 +920,41 @@ fn scripted_stream(
             std::thread::sleep(Duration::from_millis(1));
             continue;
         };
+        if script.abort_first_unseen && out.aborted.is_empty() && out.motions.is_empty() {
+            let kind = m.segments[0].kind;
+            let (motion, cycle) = (m.id, m.cycle);
+            let started = Event::SegmentStarted {
+                motion,
+                cycle,
+                index: 0,
+                kind,
+                time_s,
+            };
+            emit(&mut end, started);
+            for (k, t) in [Trigger::OperatorStop, Trigger::Resume]
+                .into_iter()
+                .enumerate()
+            {
+                let outcome = sup.handle(t, time_s);
+                emit(
+                    &mut end,
+                    Event::of_outcome(outcome, t, time_s, sup.state(), None),
+                );
+                if k == 0 {
+                    emit(
+                        &mut end,
+                        Event::MotionAborted {
+                            motion,
+                            cycle,
+                            time_s,
+                        },
+                    );
+                }
+            }
+            shared.state.store(sup.state().code(), Ordering::Release);
+            out.aborted.push(m.id);
+            continue;
+        }
         for (index, seg) in m.segments.iter().enumerate() {
             let kind = seg.kind;
             let started = Event::SegmentStarted {
@@ -945,7 +993,7 @@ fn scripted_stream(
         };
         emit(&mut end, done);
         out.motions.push(m);
-        if ends_after == Some(out.motions.len()) {
+        if script.ends_after == Some(out.motions.len()) {
             shared.streaming_ended.store(true, Ordering::Release);
             return out;
         }
@@ -994,7 +1042,11 @@ fn scripted_session_ending(
     ends_after: Option<usize>,
 ) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
     let settings = loop_settings(config, rt, cycles);
-    scripted_session_with(config, scenario, settings, planner, ends_after)
+    let script = StreamScript {
+        ends_after,
+        ..StreamScript::default()
+    };
+    scripted_session_with(config, scenario, settings, planner, script)
 }
 
 /// [`scripted_session_ending`] with the loop's `settings`.
@@ -1003,7 +1055,7 @@ fn scripted_session_with(
     scenario: &Scenario,
     settings: LoopSettings,
     planner: &mut dyn CyclePlanner,
-    ends_after: Option<usize>,
+    script: StreamScript,
 ) -> (LoopReport, Streamed, Vec<CyclePlan>, Shared) {
     let terrain = DefaultTerrain::new(&scenario.params.terrain).expect("terrain");
     let start = scenario.params.initial_keypoints[0];
@@ -1014,9 +1066,8 @@ fn scripted_session_with(
     let (mut cycle_end, stream_end) = handover.split();
     let mut published = Vec::new();
     let (report, streamed) = std::thread::scope(|s| {
-        let h = s.spawn(|| {
-            scripted_stream(stream_end, &shared, &mut dynamics, start, &stop, ends_after)
-        });
+        let h =
+            s.spawn(|| scripted_stream(stream_end, &shared, &mut dynamics, start, &stop, script));
         let wait = |d: Duration| {
             std::thread::sleep(d);
             true
@@ -1083,8 +1134,13 @@ fn the_report_keeps_the_latest_cycles_and_sums_up_the_earlier_ones() {
         kept_cycles: 2,
         ..loop_settings(&config, &rt, 5)
     };
-    let (report, streamed, published, _) =
-        scripted_session_with(&config, &scenario, settings, &mut planner, None);
+    let (report, streamed, published, _) = scripted_session_with(
+        &config,
+        &scenario,
+        settings,
+        &mut planner,
+        StreamScript::default(),
+    );
     assert_eq!(report.stopped, None, "{:?}", report.cycles);
     assert_eq!(published.len(), 5);
     let kept: Vec<u32> = report.cycles.iter().map(|c| c.cycle).collect();
@@ -1896,6 +1952,43 @@ fn a_panic_in_the_cycle_loop_ends_the_session_instead_of_hanging_it() {
         .is_err()
     });
     assert!(unwound, "the panic comes out of the session");
+}
+
+#[test]
+fn a_motion_aborted_before_its_dig_is_not_waited_for_when_the_hold_went_unseen() {
+    let Some((config, rt, scenario)) = release_setup() else {
+        return;
+    };
+    // The first motion is stopped in its move to the entry and resumed
+    // before the loop looks at the state: the loop waited 600 s for that
+    // motion's dig (the test fails after 120). Now the abort counts as the
+    // stop it was: with the operator's wait, to the dump pose and cycle 0
+    // again, which digs.
+    let (report, streamed) = within(Duration::from_secs(120), move || {
+        let mut planner = sqp_planner(&config, &rt, &scenario);
+        let mut settings = loop_settings(&config, &rt, 1);
+        settings.cycle.operator_wait = 60.0;
+        let script = StreamScript {
+            abort_first_unseen: true,
+            ..StreamScript::default()
+        };
+        let (report, streamed, _, _) =
+            scripted_session_with(&config, &scenario, settings, &mut planner, script);
+        (report, streamed)
+    });
+    assert_eq!(report.stopped, None, "{:?}", report.cycles);
+    assert_eq!(streamed.aborted.len(), 1);
+    let c0 = &report.cycles[0];
+    assert!(
+        c0.events
+            .iter()
+            .any(|e| e.contains("resumed after hold: to the dump pose")),
+        "{:?}",
+        c0.events
+    );
+    assert!(c0.dig.as_ref().is_some_and(|d| d.complete), "{c0:?}");
+    // The recovery move, then cycle 0's motion again.
+    assert_eq!(streamed.motions.len(), 2);
 }
 
 #[test]
