@@ -21,6 +21,7 @@ pub mod feedback;
 pub mod handover;
 pub mod jitter;
 pub mod motion;
+pub mod noted;
 pub mod watchdog;
 
 use core::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
@@ -287,6 +288,8 @@ pub struct Streamer<'q, T: CanTransport> {
     tracking_error: Option<f64>,
     /// Why the supervisor last changed state (SupervisorStatus on the bus).
     reason: (HoldReason, Option<can_io::Axis>),
+    /// Which noted triggers are reported (repeats are not).
+    noted: noted::NotedFilter,
     /// State in the last SupervisorStatus frame sent.
     status_sent: Option<State>,
     status_counter: u8,
@@ -354,6 +357,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             events_dropped: 0,
             tracking_error: None,
             reason: (HoldReason::None, None),
+            noted: noted::NotedFilter::default(),
             status_sent: None,
             status_counter: 0,
             periods: 0,
@@ -550,18 +554,16 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                 self.local_estop = false;
             }
         }
-        // Noted fault triggers repeat every period while the condition lasts; report only changes.
-        if matches!(e, Event::Transition { .. })
-            || !matches!(
-                t,
-                Trigger::FeedbackTimeout { .. }
-                    | Trigger::E2eErrors { .. }
-                    | Trigger::ValveFault { .. }
-                    | Trigger::TrackingError { .. }
-                    | Trigger::StartupTimeout { .. }
-                    | Trigger::SelfTestPassed
-            )
-        {
+        // Fault triggers and e-stop frames repeat while their condition
+        // lasts: each is reported once per stay (`noted`).
+        let report = match out {
+            Outcome::Changed(tr) => {
+                self.noted.transition(&tr.reason);
+                true
+            }
+            _ => self.noted.report(&t, self.sup.state()),
+        };
+        if report {
             self.emit(e);
         }
     }

@@ -1398,3 +1398,73 @@ fn events_name_the_cycle_whose_motion_produced_them_or_the_one_their_trigger_nam
         }
     });
 }
+
+/// Noted triggers of `log` for which `pick` holds.
+fn noted(log: &[Event], pick: impl Fn(&Trigger) -> bool) -> Vec<Trigger> {
+    log.iter()
+        .filter_map(|e| match e {
+            Event::Noted { trigger, .. } if pick(trigger) => Some(*trigger),
+            _ => None,
+        })
+        .collect()
+}
+
+/// An ECU's e-stop frames come every 20 ms while it is pressed. Held for
+/// 5 s, the transition into EStop is their one event: each frame was one
+/// (499 in 5 s, each a log line and an entry of the cycle's record, and
+/// the 255-slot event queue overflowed while the cycle thread planned).
+#[test]
+fn a_held_e_stop_is_one_event_not_one_per_frame() {
+    let e = env();
+    sim(&e, |sim| {
+        sim.script.lock().unwrap().estop = true;
+        for _ in 0..500 {
+            sim.tick();
+        }
+        assert_eq!(sim.state(), State::EStop);
+        assert!(sim.transitions().contains(&(State::Ready, State::EStop)));
+        let repeats = noted(&sim.log, |t| matches!(t, Trigger::EmergencyStop { .. }));
+        assert!(repeats.is_empty(), "{} noted e-stop frames", repeats.len());
+        assert_eq!(sim.s.events_dropped, 0);
+    });
+}
+
+/// A second, different fault while the supervisor is already in Fault (the
+/// boom's ECU falls silent after the stick's valve fault) is reported, once
+/// per feedback stream, though it repeats every period; before, no noted
+/// fault was reported at all, and a reset was refused with nothing saying
+/// why.
+#[test]
+fn a_second_fault_while_faulted_is_reported_once() {
+    let e = env();
+    sim(&e, |sim| {
+        sim.script.lock().unwrap().valve_faults = ValveFaults::SPOOL.bits();
+        sim.until(20, "fault", |s| s.state() == State::Fault);
+        let n0 = sim.log.len();
+        {
+            let mut script = sim.script.lock().unwrap();
+            script.valve_faults = 0;
+            script.silent = Some(1);
+        }
+        for _ in 0..100 {
+            sim.tick();
+        }
+        assert_eq!(sim.state(), State::Fault);
+        let timeouts = noted(&sim.log[n0..], |t| {
+            matches!(t, Trigger::FeedbackTimeout { .. })
+        });
+        assert!(
+            (1..=2).contains(&timeouts.len())
+                && timeouts.iter().all(|t| matches!(
+                    t,
+                    Trigger::FeedbackTimeout {
+                        axis: Axis::Boom,
+                        ..
+                    }
+                )),
+            "{timeouts:?}"
+        );
+        // The stick's fault that caused the transition is not repeated.
+        assert!(noted(&sim.log[n0..], |t| matches!(t, Trigger::ValveFault { .. })).is_empty());
+    });
+}
