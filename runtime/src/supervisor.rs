@@ -18,8 +18,8 @@
 //! | any but EStop | `EmergencyStop` (frame from any node, or the operator) | EStop | setpoints in `Hold` mode at once (ECUs latch the stop) |
 //! | Hold | `Resume` (accepted only when no fault condition is active) | Ready | hold |
 //! | Fault | `Reset` (accepted only when no fault condition is active) | Init | self test again |
-//! | EStop | `EStopReleased` | EStop (released) | still holding |
-//! | EStop (released) | `Reset` | Init | self test again |
+//! | EStop | `EStopReleased` (from a node whose stop is asserted) | EStop (released once every node has released its own) | still holding |
+//! | EStop (released) | `Reset` (also the operator's own stop's release) | Init | self test again |
 //!
 //! Anything else is refused (no transition) and reported as such, e.g.
 //! `Start` in Hold, `Resume` in Fault, `Reset` while the e-stop is pressed.
@@ -34,6 +34,9 @@ use core::fmt;
 use can_io::Axis;
 
 use crate::ipc::supervisor as wire;
+
+/// The e-stop sender address of the operator's own stop (no CAN node).
+pub const OPERATOR: u8 = 0xFF;
 
 /// Supervisor states (numbering of `StatePayload::supervisor_state`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -139,8 +142,11 @@ pub enum Trigger {
         /// Source address of the frame's sender (0xFF: the operator locally).
         sender: u8,
     },
-    /// The emergency stop was released.
-    EStopReleased,
+    /// A node released its emergency stop (a frame with `Active = 0`).
+    EStopReleased {
+        /// Source address of the releasing node.
+        sender: u8,
+    },
     /// A valve controller reported fault bits.
     ValveFault {
         /// Axis.
@@ -283,7 +289,9 @@ impl fmt::Display for Trigger {
                 }
             ),
             Trigger::EmergencyStop { sender } => write!(f, "emergency stop from {sender:#04x}"),
-            Trigger::EStopReleased => write!(f, "emergency stop released"),
+            Trigger::EStopReleased { sender } => {
+                write!(f, "emergency stop released by {sender:#04x}")
+            }
             Trigger::ValveFault { axis, bits } => {
                 write!(f, "valve fault on {axis:?} (bits {bits:#04x})")
             }
@@ -335,7 +343,10 @@ pub enum Outcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Supervisor {
     state: State,
-    estop_released: bool,
+    /// The nodes whose emergency stop is asserted (a bit per source
+    /// address): each releases only its own, and the operator's (0xFF) is
+    /// released by the operator's reset.
+    estop_senders: [u64; 4],
     /// A fault condition is present now (set by the watchdog each period);
     /// `Resume` and `Reset` are refused while it is.
     fault_active: bool,
@@ -353,7 +364,7 @@ impl Supervisor {
     pub fn new() -> Self {
         Self {
             state: State::Init,
-            estop_released: false,
+            estop_senders: [0; 4],
             fault_active: false,
             transitions: 0,
         }
@@ -383,10 +394,24 @@ impl Supervisor {
         };
         self.state = to;
         self.transitions += 1;
-        if to == State::EStop {
-            self.estop_released = false;
-        }
         Outcome::Changed(t)
+    }
+
+    fn set_estop(&mut self, sender: u8, asserted: bool) {
+        let (word, bit) = (usize::from(sender / 64), 1u64 << (sender % 64));
+        if asserted {
+            self.estop_senders[word] |= bit;
+        } else {
+            self.estop_senders[word] &= !bit;
+        }
+    }
+
+    /// Every node's e-stop released, the operator's own aside (a reset is
+    /// its release).
+    fn estop_released_but_operators(&self) -> bool {
+        let mut others = self.estop_senders;
+        others[usize::from(OPERATOR / 64)] &= !(1u64 << (OPERATOR % 64));
+        others == [0; 4]
     }
 
     /// Applies `trigger` at `time_s` (see the table in the module doc).
@@ -395,16 +420,16 @@ impl Supervisor {
         use Trigger as T;
         let s = self.state;
         match trigger {
-            T::EmergencyStop { .. } => match s {
-                EStop => {
-                    self.estop_released = false;
-                    Outcome::Noted
+            T::EmergencyStop { sender } => {
+                self.set_estop(sender, true);
+                match s {
+                    EStop => Outcome::Noted,
+                    _ => self.go(EStop, trigger, time_s),
                 }
-                _ => self.go(EStop, trigger, time_s),
-            },
-            T::EStopReleased => {
+            }
+            T::EStopReleased { sender } => {
                 if s == EStop {
-                    self.estop_released = true;
+                    self.set_estop(sender, false);
                     Outcome::Noted
                 } else {
                     Outcome::Refused
@@ -445,7 +470,8 @@ impl Supervisor {
             },
             T::Reset => match s {
                 Fault if !self.fault_active => self.go(Init, trigger, time_s),
-                EStop if self.estop_released && !self.fault_active => {
+                EStop if !self.fault_active && self.estop_released_but_operators() => {
+                    self.set_estop(OPERATOR, false);
                     self.go(Init, trigger, time_s)
                 }
                 _ => Outcome::Refused,
@@ -626,16 +652,54 @@ mod tests {
         // EStop: Reset refused until released; a new stop frame re-arms it.
         let mut s = at(EStop);
         assert_eq!(s.handle(Trigger::Reset, 1.0), Outcome::Refused);
-        assert_eq!(s.handle(Trigger::EStopReleased, 1.0), Outcome::Noted);
+        let released = |sender| Trigger::EStopReleased { sender };
+        assert_eq!(s.handle(released(0x21), 1.0), Outcome::Noted);
         assert_eq!(
             s.handle(Trigger::EmergencyStop { sender: 0x21 }, 1.0),
             Outcome::Noted
         );
         assert_eq!(s.handle(Trigger::Reset, 1.0), Outcome::Refused);
-        assert_eq!(s.handle(Trigger::EStopReleased, 1.0), Outcome::Noted);
+        assert_eq!(s.handle(released(0x21), 1.0), Outcome::Noted);
         assert!(matches!(s.handle(Trigger::Reset, 2.0), Outcome::Changed(t) if t.to == Init));
         // Released e-stop outside EStop is meaningless.
-        expect(Ready, Trigger::EStopReleased, None);
+        expect(Ready, released(0x21), None);
+    }
+
+    /// Each node releases only its own e-stop: the swing's release while
+    /// the boom's stop stands lets no reset through (a single flag did),
+    /// and the operator's own stop is released by the operator's reset.
+    #[test]
+    fn an_e_stop_is_released_only_by_its_own_sender() {
+        let mut s = at(EStop);
+        let boom = Trigger::EmergencyStop { sender: 0x22 };
+        assert_eq!(s.handle(boom, 0.5), Outcome::Noted);
+        let released = |sender| Trigger::EStopReleased { sender };
+        assert_eq!(s.handle(released(0x21), 1.0), Outcome::Noted);
+        assert_eq!(
+            s.handle(Trigger::Reset, 1.0),
+            Outcome::Refused,
+            "the boom's stands"
+        );
+        assert_eq!(s.handle(released(0x21), 1.1), Outcome::Noted);
+        assert_eq!(
+            s.handle(Trigger::Reset, 1.1),
+            Outcome::Refused,
+            "still the boom's"
+        );
+        assert_eq!(s.handle(released(0x22), 1.2), Outcome::Noted);
+        assert!(matches!(s.handle(Trigger::Reset, 1.3), Outcome::Changed(t) if t.to == Init));
+
+        let mut s = at(Ready);
+        let operator = Trigger::EmergencyStop { sender: OPERATOR };
+        assert!(matches!(s.handle(operator, 0.0), Outcome::Changed(t) if t.to == EStop));
+        assert!(matches!(s.handle(Trigger::Reset, 1.0), Outcome::Changed(t) if t.to == Init));
+        // With a node's stop as well, that node's release is still needed.
+        let mut s = at(Ready);
+        s.handle(operator, 0.0);
+        s.handle(boom, 0.1);
+        assert_eq!(s.handle(Trigger::Reset, 1.0), Outcome::Refused);
+        s.handle(released(0x22), 1.1);
+        assert!(matches!(s.handle(Trigger::Reset, 1.2), Outcome::Changed(t) if t.to == Init));
     }
 
     #[test]

@@ -543,7 +543,13 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             self.deferred.clear();
         }
         let e = Event::of_outcome(out, t, self.time_s, self.sup.state(), cycle);
-        if let (Outcome::Changed(tr), Trigger::EmergencyStop { sender: 0xFF }) = (out, t) {
+        if let (
+            Outcome::Changed(tr),
+            Trigger::EmergencyStop {
+                sender: crate::supervisor::OPERATOR,
+            },
+        ) = (out, t)
+        {
             self.local_estop = tr.to == State::EStop;
         }
         if let Outcome::Changed(tr) = out {
@@ -603,7 +609,7 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
                             if active {
                                 self.trigger(Trigger::EmergencyStop { sender: addr });
                             } else {
-                                self.trigger(Trigger::EStopReleased);
+                                self.trigger(Trigger::EStopReleased { sender: addr });
                             }
                         }
                         _ => {}
@@ -662,7 +668,9 @@ impl<'q, T: CanTransport> Streamer<'q, T> {
             }
         }
         while let Some(t) = self.ends.control.dequeue() {
-            if t == (Trigger::EmergencyStop { sender: 0xFF }) {
+            if t == (Trigger::EmergencyStop {
+                sender: crate::supervisor::OPERATOR,
+            }) {
                 self.local_estop = true;
             }
             self.take_trigger(t);
