@@ -7,7 +7,7 @@
 //!
 //! | from | trigger | to | what the streaming thread does |
 //! |---|---|---|---|
-//! | Init | `SelfTestPassed` (every axis reports, no fault bits) | Ready | hold the measured pose |
+//! | Init | `SelfTestPassed` (every axis reports, no fault bits, no e-stop latched) | Ready | hold the measured pose |
 //! | Init | `StartupTimeout` | Fault | hold |
 //! | Ready | `Start` | Active | stream the queued motion |
 //! | Active | `MotionFinished` (queue empty) | Ready | hold the final pose |
@@ -86,8 +86,11 @@ pub enum Trigger {
     SelfTestPassed,
     /// Not every axis reported within the start-up time.
     StartupTimeout {
-        /// An axis that did not report.
+        /// An axis that did not report, or reported its e-stop latched.
         axis: Axis,
+        /// The axis reports, but with `ESTOP_LATCHED`: its valve
+        /// controller still holds an e-stop (it needs its own reset).
+        estop_latched: bool,
     },
     /// Motion requested (a motion is queued).
     Start,
@@ -235,9 +238,17 @@ impl fmt::Display for Trigger {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             Trigger::SelfTestPassed => write!(f, "self test passed: all axes report, no faults"),
-            Trigger::StartupTimeout { axis } => {
-                write!(f, "start-up timeout: no feedback from {axis:?}")
-            }
+            Trigger::StartupTimeout {
+                axis,
+                estop_latched: false,
+            } => write!(f, "start-up timeout: no feedback from {axis:?}"),
+            Trigger::StartupTimeout {
+                axis,
+                estop_latched: true,
+            } => write!(
+                f,
+                "start-up timeout: {axis:?} reports its e-stop latched (reset its valve controller)"
+            ),
             Trigger::Start => write!(f, "start: motion queued"),
             Trigger::MotionFinished => write!(f, "motion finished"),
             Trigger::FeedbackTimeout {
@@ -538,7 +549,10 @@ mod tests {
                 axis: AX,
                 bits: 0x10,
             },
-            Trigger::StartupTimeout { axis: AX },
+            Trigger::StartupTimeout {
+                axis: AX,
+                estop_latched: false,
+            },
         ]
     }
 

@@ -1081,7 +1081,7 @@ const AXES: [can_io::Axis; NJ] = [
 /// The SupervisorStatus `HoldReason` (and axis) of a transition's trigger.
 fn hold_reason(t: &Trigger) -> (HoldReason, Option<can_io::Axis>) {
     match *t {
-        Trigger::FeedbackTimeout { axis, .. } | Trigger::StartupTimeout { axis } => {
+        Trigger::FeedbackTimeout { axis, .. } | Trigger::StartupTimeout { axis, .. } => {
             (HoldReason::FeedbackTimeout, Some(axis))
         }
         Trigger::E2eErrors { .. } => (HoldReason::E2eError, None),

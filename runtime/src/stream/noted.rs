@@ -37,7 +37,7 @@ impl Condition {
             Trigger::E2eErrors { .. } => Self::E2eErrors,
             Trigger::ValveFault { axis, bits } => Self::ValveFault(axis, bits),
             Trigger::TrackingError { .. } => Self::TrackingError,
-            Trigger::StartupTimeout { axis } => Self::StartupTimeout(axis),
+            Trigger::StartupTimeout { axis, .. } => Self::StartupTimeout(axis),
             Trigger::SelfTestPassed => Self::SelfTestPassed,
             Trigger::EmergencyStop { sender } => Self::EmergencyStop(sender),
             _ => return None,

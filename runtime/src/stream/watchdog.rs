@@ -120,15 +120,29 @@ impl Watchdog {
             None
         };
         let fresh = late.is_none();
+        // A valve controller that still latches an e-stop holds its spool
+        // centred whatever it is sent: the machine is not ready.
+        let latched = fb
+            .axes
+            .iter()
+            .position(|a| a.status.contains(AxisStatus::ESTOP_LATCHED));
+        let ready = fb.all_reported() && fresh && latched.is_none();
         if state == State::Init {
             self.started_us = self.started_us.min(now_us);
             let elapsed = now_us.saturating_sub(self.started_us);
-            if fb.all_reported() && fresh {
+            if ready {
                 // Self test below, after the fault bits.
             } else if elapsed > (self.cfg.startup_timeout * 1e6) as u64 {
                 fault = true;
-                let j = late.map_or(axis, |(_, j, _)| j);
-                let _ = out.push(Trigger::StartupTimeout { axis: AXES[j] });
+                let (j, estop_latched) = match (late, latched) {
+                    (Some((_, j, _)), _) => (j, false),
+                    (None, Some(j)) if fb.all_reported() => (j, true),
+                    _ => (axis, false),
+                };
+                let _ = out.push(Trigger::StartupTimeout {
+                    axis: AXES[j],
+                    estop_latched,
+                });
             }
         } else if let Some((stream, j, age)) = late {
             fault = true;
@@ -165,7 +179,7 @@ impl Watchdog {
                 break;
             }
         }
-        if state == State::Init && !fault && fb.all_reported() && fresh {
+        if state == State::Init && !fault && ready {
             let _ = out.push(Trigger::SelfTestPassed);
         }
         match tracking_error {
@@ -345,13 +359,57 @@ mod tests {
         assert!(f, "{t:?}");
         assert_eq!(
             t.as_slice(),
-            &[Trigger::StartupTimeout { axis: Axis::Stick }]
+            &[Trigger::StartupTimeout {
+                axis: Axis::Stick,
+                estop_latched: false
+            }]
         );
         // Once it comes, the self test passes.
         report(&mut v, startup_us + 20_000, AxisStatus::EMPTY);
         w.restart(startup_us + 20_000);
         let (t, f) = w.check(State::Init, &v, startup_us + 20_000, None);
         assert!(!f);
+        assert_eq!(t.as_slice(), &[Trigger::SelfTestPassed]);
+    }
+
+    /// A valve controller that reports its e-stop latched fails the self
+    /// test (it passed on the fault bits alone, and the machine then went
+    /// Ready with that axis held in its safe state), and at the start-up
+    /// timeout it is named; once it reports clear, the self test passes.
+    #[test]
+    fn the_self_test_waits_while_a_valve_controller_latches_an_e_stop() {
+        let s = settings();
+        let startup_us = (s.startup_timeout * 1e6) as u64;
+        let mut w = Watchdog::new(s, 0);
+        let mut v = view();
+        let latch_boom = |v: &mut FeedbackView, at_us: u64| {
+            report(v, at_us, AxisStatus::EMPTY);
+            let fb = AxisFeedback {
+                axis: Axis::Boom,
+                counter: 0,
+                mode: SetpointMode::Hold,
+                position: 0.8,
+                velocity: 0.0,
+                status: AxisStatus::ESTOP_LATCHED,
+            };
+            v.axis_feedback(&fb, Timestamp(at_us));
+        };
+        latch_boom(&mut v, 10_000);
+        let (t, f) = w.check(State::Init, &v, 10_000, None);
+        assert!(!f && t.is_empty(), "{t:?}");
+        latch_boom(&mut v, startup_us + 10_000);
+        let (t, f) = w.check(State::Init, &v, startup_us + 10_000, None);
+        assert!(f, "{t:?}");
+        assert_eq!(
+            t.as_slice(),
+            &[Trigger::StartupTimeout {
+                axis: Axis::Boom,
+                estop_latched: true
+            }]
+        );
+        report(&mut v, startup_us + 20_000, AxisStatus::EMPTY);
+        w.restart(startup_us + 20_000);
+        let (t, _) = w.check(State::Init, &v, startup_us + 20_000, None);
         assert_eq!(t.as_slice(), &[Trigger::SelfTestPassed]);
     }
 
