@@ -180,6 +180,30 @@ fn operator_setup(tag: &str) -> Option<(Config, RuntimeConfig, Scenario, Service
     Some((config, rt, scenario, names))
 }
 
+/// The operator on a thread of its own: once `excavator/state` shows the
+/// hold (within 120 s), a resume with `sequence`; returns how many
+/// subscribers got it (0: no hold came).
+fn resume_when_held(names: ServiceNames, sequence: u64) -> std::thread::JoinHandle<usize> {
+    std::thread::spawn(move || {
+        let ipc = Ipc::with_names(names).expect("ipc");
+        let states = ipc.state_subscriber().expect("state subscriber");
+        let commands = ipc.command_publisher().expect("command publisher");
+        let until = Instant::now() + Duration::from_secs(120);
+        while Instant::now() < until {
+            let s = states
+                .receive_timeout(Duration::from_millis(20))
+                .expect("state");
+            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
+                let delivered = send(&commands, sequence, operator::RESUME);
+                // Let the streaming thread take it before the publisher goes.
+                std::thread::sleep(Duration::from_millis(100));
+                return delivered;
+            }
+        }
+        0
+    })
+}
+
 /// Publishes one operator command; returns how many subscribers got it.
 fn send(commands: &Publisher<CommandPayload>, sequence: u64, command: u32) -> usize {
     let c = CommandPayload {
@@ -225,24 +249,7 @@ fn an_operator_stop_after_a_dig_holds_and_a_resume_dumps_and_digs_the_next_cycle
         return;
     };
     // The operator: resumes once the state shows the hold.
-    let operator_names = names.clone();
-    let resumer = std::thread::spawn(move || {
-        let ipc = Ipc::with_names(operator_names).expect("ipc");
-        let states = ipc.state_subscriber().expect("state subscriber");
-        let commands = ipc.command_publisher().expect("command publisher");
-        let until = Instant::now() + Duration::from_secs(120);
-        while Instant::now() < until {
-            let s = states
-                .receive_timeout(Duration::from_millis(50))
-                .expect("state");
-            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
-                let delivered = send(&commands, 1, operator::RESUME);
-                std::thread::sleep(Duration::from_millis(100));
-                return delivered;
-            }
-        }
-        0
-    });
+    let resumer = resume_when_held(names.clone(), 1);
     let stop_names = names.clone();
     let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
         Box::new(StopBefore {
@@ -763,22 +770,7 @@ fn an_operator_stop_while_the_first_plan_fails_waits_for_the_operator_then_plans
     };
     // The operator resumes once the state shows the hold; the loop then
     // plans cold (no resume of its own: the machine is Ready) and digs.
-    let operator_names = names.clone();
-    let resumer = std::thread::spawn(move || {
-        let ipc = Ipc::with_names(operator_names).expect("ipc");
-        let states = ipc.state_subscriber().expect("state subscriber");
-        let commands = ipc.command_publisher().expect("command publisher");
-        let until = Instant::now() + Duration::from_secs(60);
-        while Instant::now() < until {
-            let s = states
-                .receive_timeout(Duration::from_millis(20))
-                .expect("state");
-            if s.is_some_and(|s| s.supervisor_state == supervisor::HOLD) {
-                return send(&commands, 2, operator::RESUME);
-            }
-        }
-        0
-    });
+    let resumer = resume_when_held(names.clone(), 2);
     let calls: std::sync::Arc<std::sync::atomic::AtomicU32> = std::sync::Arc::default();
     let counted = std::sync::Arc::clone(&calls);
     let mut hook = move |inner: SqpPlanner| -> Box<dyn CyclePlanner> {
