@@ -408,8 +408,13 @@ impl Supervisor {
         Outcome::Changed(t)
     }
 
+    /// `sender`'s word and bit in `estop_senders`.
+    fn estop_bit(sender: u8) -> (usize, u64) {
+        (usize::from(sender / 64), 1u64 << (sender % 64))
+    }
+
     fn set_estop(&mut self, sender: u8, asserted: bool) {
-        let (word, bit) = (usize::from(sender / 64), 1u64 << (sender % 64));
+        let (word, bit) = Self::estop_bit(sender);
         if asserted {
             self.estop_senders[word] |= bit;
         } else {
@@ -420,8 +425,9 @@ impl Supervisor {
     /// Every node's e-stop released, the operator's own aside (a reset is
     /// its release).
     fn estop_released_but_operators(&self) -> bool {
+        let (word, bit) = Self::estop_bit(OPERATOR);
         let mut others = self.estop_senders;
-        others[usize::from(OPERATOR / 64)] &= !(1u64 << (OPERATOR % 64));
+        others[word] &= !bit;
         others == [0; 4]
     }
 
